@@ -1,0 +1,50 @@
+//! `brume`: render Brume scenes to EXR, inspect VDB files.
+//!
+//! Exit codes: 0 on success, 1 with a one-line message on stderr on any error.
+
+mod info;
+mod render_cmd;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Brume, a volume renderer for OpenVDB smoke, fire and clouds.
+#[derive(Debug, Parser)]
+#[command(name = "brume", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Render a scene file (TOML or JSON) to an OpenEXR image.
+    Render(render_cmd::RenderArgs),
+    /// Print what a VDB file holds, per grid.
+    Info {
+        /// The .vdb file.
+        file: PathBuf,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(args) => render_cmd::run(&args),
+        Command::Info { file, json } => info::run(&file, json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the context chain joined.
+            let msg: Vec<String> = e.chain().map(ToString::to_string).collect();
+            eprintln!("brume: error: {}", msg.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,118 @@
+//! `brume render`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use brume_render::{Integrator, RenderOutput, VolPath, render};
+use brume_scene::IntegratorKind;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Arguments of `brume render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// The scene file (.toml or .json).
+    pub scene: PathBuf,
+    /// Output EXR (overrides the scene's film.output; default: the scene's name with .exr).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Samples per pixel (overrides film.spp).
+    #[arg(long)]
+    pub spp: Option<u32>,
+    /// Seed of the random streams (overrides film.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads (default: all cores). The image does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Also write a tone-mapped sRGB PNG preview here.
+    #[arg(long)]
+    pub preview: Option<PathBuf>,
+    /// Exposure of the preview in stops.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub exposure: f32,
+    /// Override the integrator's max_depth (Mitsuba's convention: 1 = emission seen directly).
+    #[arg(long)]
+    pub max_depth: Option<u32>,
+}
+
+/// Runs `brume render`.
+pub fn run(args: &RenderArgs) -> Result<()> {
+    let t_start = Instant::now();
+    let desc = brume_scene::load_scene(&args.scene)?;
+    let built = brume_scene::build::build_scene(&desc)?;
+    for w in &built.warnings {
+        eprintln!("brume: warning: {w}");
+    }
+    let mut settings = built.settings;
+    if let Some(spp) = args.spp {
+        if spp == 0 {
+            bail!("--spp must be at least 1");
+        }
+        settings.spp = spp;
+    }
+    if let Some(seed) = args.seed {
+        settings.seed = seed;
+    }
+    let max_depth = args.max_depth.unwrap_or(built.integrator.max_depth);
+    if max_depth == 0 {
+        bail!("--max-depth must be at least 1");
+    }
+    let integrator: Box<dyn Integrator> = match built.integrator.kind {
+        IntegratorKind::VolPath => Box::new(VolPath::new(max_depth)),
+        IntegratorKind::RayMarch => bail!("{}: integrator.kind = \"raymarch\" is not implemented yet; use \"volpath\"", args.scene.display()),
+    };
+    let output = args.output.clone().or(built.output.clone()).unwrap_or_else(|| args.scene.with_extension("exr"));
+
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = args.threads {
+        if n == 0 {
+            bail!("--threads must be at least 1");
+        }
+        pool = pool.num_threads(n);
+    }
+    let pool = pool.build().context("starting the worker threads")?;
+
+    let total = u64::from(settings.width) * u64::from(settings.height) * u64::from(settings.spp);
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {percent:>3}% ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let load_seconds = t_start.elapsed().as_secs_f64();
+    let t_render = Instant::now();
+    let out: RenderOutput = pool.install(|| render(&built.scene, integrator.as_ref(), &settings, &|n| bar.inc(n)));
+    let render_seconds = t_render.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+
+    write_outputs(&out, &output, args.preview.as_deref(), args.exposure)?;
+    let s = &out.stats;
+    eprintln!(
+        "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}",
+        output.display(),
+        settings.width,
+        settings.height,
+        settings.spp,
+        load_seconds,
+        render_seconds,
+        total as f64 / render_seconds.max(1e-9) / 1e6,
+        s.real_collisions,
+        s.null_collisions,
+        s.null_per_real(),
+        s.shadow_rays,
+        s.nonfinite_samples,
+        s.nonfinite_voxels,
+    );
+    Ok(())
+}
+
+fn write_outputs(out: &RenderOutput, output: &Path, preview: Option<&Path>, exposure: f32) -> Result<()> {
+    let (w, h) = (out.width as usize, out.height as usize);
+    brume_exr::write_exr(output, w, h, &out.rgba, &[]).with_context(|| format!("writing {}", output.display()))?;
+    if let Some(png) = preview {
+        let rgb: Vec<[f32; 3]> = out.rgba.iter().map(|p| [p[0], p[1], p[2]]).collect();
+        brume_exr::write_png_preview(png, w, h, &rgb, exposure).with_context(|| format!("writing {}", png.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,81 @@
+//! Replacing a file without ever leaving it half-written: write a temporary sibling,
+//! flush it to disk, then rename it over the destination (atomic on POSIX file systems).
+
+use std::fs::{self, OpenOptions};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::ExrError;
+
+/// Distinguishes temporary files of concurrent writes within one process.
+static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Writes `bytes` to `path` atomically. On any failure the destination is untouched and
+/// the temporary file is removed.
+pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), ExrError> {
+    let temp_path = temp_sibling(path)?;
+    if let Err(source) = write_synced(&temp_path, bytes) {
+        let _ = fs::remove_file(&temp_path);
+        return Err(ExrError::Io {
+            path: temp_path,
+            action: "cannot write the temporary file",
+            source,
+        });
+    }
+    if let Err(source) = fs::rename(&temp_path, path) {
+        let _ = fs::remove_file(&temp_path);
+        return Err(ExrError::Io {
+            path: path.to_path_buf(),
+            action: "cannot replace the file with the written temporary file",
+            source,
+        });
+    }
+    Ok(())
+}
+
+/// `dir/.name.PID-N.tmp`: hidden, in the destination's folder (so the rename stays on
+/// one file system), unique per process and call.
+fn temp_sibling(path: &Path) -> Result<PathBuf, ExrError> {
+    let file_name = path.file_name().ok_or_else(|| ExrError::InvalidInput {
+        path: path.to_path_buf(),
+        reason: "the path has no file name".to_owned(),
+    })?;
+    let count = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+    let mut temp_name = std::ffi::OsString::from(".");
+    temp_name.push(file_name);
+    temp_name.push(format!(".{}-{count}.tmp", std::process::id()));
+    Ok(path.with_file_name(temp_name))
+}
+
+/// Creates `path` (which must not exist), writes `bytes` and flushes them to disk.
+fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut file = OpenOptions::new().write(true).create_new(true).open(path)?;
+    file.write_all(bytes)?;
+    file.sync_all()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temp_sibling_is_hidden_in_the_same_folder() -> Result<(), ExrError> {
+        let temp = temp_sibling(Path::new("out/image.exr"))?;
+        assert_eq!(temp.parent(), Some(Path::new("out")));
+        let name = temp
+            .file_name()
+            .and_then(|name| name.to_str())
+            .unwrap_or_default();
+        assert!(
+            name.starts_with(".image.exr.") && name.ends_with(".tmp"),
+            "{name}"
+        );
+        Ok(())
+    }
+
+    #[test]
+    fn no_file_name_is_an_error() {
+        assert!(temp_sibling(Path::new("/")).is_err());
+    }
+}

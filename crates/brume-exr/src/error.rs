@@ -1,0 +1,75 @@
+//! The one error type of image I/O.
+
+use std::path::PathBuf;
+
+/// Why an image could not be read or written. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ExrError {
+    /// An operating-system I/O error; `action` says what was being done.
+    #[error("{}: {action}: {source}", path.display())]
+    Io {
+        /// The image file (or its temporary sibling, for a failed write).
+        path: PathBuf,
+        /// What was being done, e.g. "cannot read the file".
+        action: &'static str,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// The file is not a readable EXR (bad magic number, truncated, corrupt, unsupported
+    /// compression), or the `exr` crate refused to encode the image.
+    #[error("{}: {action}: {source}", path.display())]
+    Exr {
+        /// The EXR file.
+        path: PathBuf,
+        /// "cannot decode the EXR file" or "cannot encode the EXR image".
+        action: &'static str,
+        /// The `exr` crate's error.
+        #[source]
+        source: exr::error::Error,
+    },
+
+    /// The PNG encoder failed.
+    #[error("{}: cannot encode the PNG image: {source}", path.display())]
+    Png {
+        /// The PNG file.
+        path: PathBuf,
+        /// The `png` crate's error.
+        #[source]
+        source: png::EncodingError,
+    },
+
+    /// The EXR is valid but holds something this crate does not represent (deep data,
+    /// subsampled channels, parts of different sizes, duplicate channel names).
+    #[error("{}: unsupported EXR content: {reason}", path.display())]
+    Unsupported {
+        /// The EXR file.
+        path: PathBuf,
+        /// What is unsupported.
+        reason: String,
+    },
+
+    /// The caller's arguments cannot make an image (zero size, buffer length not
+    /// `width * height`, bad channel name, non-finite exposure). Nothing was written.
+    #[error("{}: invalid image: {reason}", path.display())]
+    InvalidInput {
+        /// The file that was to be written.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+
+    /// The image has no colour channels `rgb()` can use.
+    #[error(
+        "{}: no colour channels: expected R, G and B (or one layer's L.R, L.G, L.B, or Y); found [{}]",
+        path.display(),
+        available.join(", ")
+    )]
+    MissingChannels {
+        /// The image's file ([`crate::Image::source`]).
+        path: PathBuf,
+        /// The channel names the image does have.
+        available: Vec<String>,
+    },
+}

@@ -1,0 +1,41 @@
+//! Brume's rendering core: camera, sampler, film, lights, media, phase functions and the
+//! integrators.
+//!
+//! **Architecture invariant:** this crate does no I/O and cannot fail once a [`Scene`] is
+//! built: bad input is rejected by `brume-scene` and `brume-vdb`. Every medium provides a
+//! conservative majorant, so the unbiased estimators stay unbiased.
+#![forbid(unsafe_code)]
+
+pub mod camera;
+pub mod frame;
+pub mod integrators;
+pub mod lights;
+pub mod majorant;
+pub mod medium;
+pub mod phase;
+pub mod ray_media;
+pub mod render;
+pub mod sampler;
+pub mod scene;
+pub mod stats;
+pub mod tracking;
+
+use glam::DVec3;
+
+pub use camera::Camera;
+pub use integrators::{Integrator, PathSample, ThreadContext, VolPath};
+pub use lights::Light;
+pub use medium::{Emission, GridMedium, MediumParams};
+pub use render::{RenderOutput, RenderSettings, render};
+pub use sampler::Sampler;
+pub use scene::Scene;
+pub use stats::RenderStats;
+
+/// A world-space ray `o + t d`, `d` of unit length, in f64.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    /// Origin.
+    pub o: DVec3,
+    /// Unit direction.
+    pub d: DVec3,
+}

@@ -1,0 +1,256 @@
+//! Heterogeneous media backed by VDB grids: optical coefficients and majorants.
+//!
+//! The VDB crate owns the data and its lookups; this module owns the optics:
+//! `sigma_t(x) = density_scale * max(density(x), 0)`, `sigma_s = albedo * sigma_t`,
+//! `sigma_a = (1 - albedo) * sigma_t`, Henyey–Greenstein scattering, and emitted radiance
+//! per metre `Le(x) = emission_scale * emission_color * max(emission(x), 0)` added to
+//! dL/ds directly (the scene format's and Cycles' convention).
+//!
+//! All geometry is in f64 (world and index space); density lookups take an f32 index-space
+//! point, which stays precise because it lies inside the grid's index range.
+
+use std::sync::Arc;
+
+use brume_vdb::{FloatAccessor, FloatGrid, IVec3};
+use glam::{DMat4, DVec3, Vec3};
+
+use crate::Ray;
+use crate::majorant::{Dda, MajorantGrid};
+use crate::phase::HenyeyGreenstein;
+
+/// Optical parameters of a grid medium.
+#[derive(Clone, Debug)]
+pub struct MediumParams {
+    /// sigma_t per unit density, 1/m.
+    pub density_scale: f32,
+    /// Single-scattering albedo sigma_s / sigma_t per channel, in [0, 1].
+    pub albedo: Vec3,
+    /// Henyey–Greenstein asymmetry in (-1, 1).
+    pub anisotropy: f64,
+}
+
+/// Volume emission from a grid: `radiance * max(grid(x), 0)` per metre.
+#[derive(Clone, Debug)]
+pub struct Emission {
+    /// The emission grid.
+    pub grid: Arc<FloatGrid>,
+    /// `emission_scale * emission_color`.
+    pub radiance: Vec3,
+    /// Maps the emission grid's index space to the world (scene transform included).
+    pub index_to_world: DMat4,
+}
+
+/// A ray in a medium's index space over the parameter interval where it crosses the
+/// medium's bounds. `t` is the world-space ray parameter (metres along the world ray).
+#[derive(Clone, Copy, Debug)]
+pub struct LocalRay {
+    /// Origin in index space.
+    pub o: DVec3,
+    /// Direction in index space (not normalised: index units per metre).
+    pub d: DVec3,
+    /// Entry parameter.
+    pub t_min: f64,
+    /// Exit parameter.
+    pub t_max: f64,
+}
+
+impl LocalRay {
+    /// The index-space point at parameter `t`.
+    #[inline]
+    pub fn at(&self, t: f64) -> Vec3 {
+        (self.o + self.d * t).as_vec3()
+    }
+}
+
+/// A VDB-backed heterogeneous medium placed in the world.
+#[derive(Debug)]
+pub struct GridMedium {
+    density: Arc<FloatGrid>,
+    world_to_index: DMat4,
+    index_to_world: DMat4,
+    /// Continuous index-space box outside which the density reconstruction is zero.
+    bounds_lo: DVec3,
+    bounds_hi: DVec3,
+    majorant: MajorantGrid,
+    density_scale: f32,
+    albedo: Vec3,
+    phase: HenyeyGreenstein,
+    emission: Option<EmissionField>,
+}
+
+#[derive(Debug)]
+struct EmissionField {
+    grid: Arc<FloatGrid>,
+    radiance: Vec3,
+    /// Density index space to emission index space.
+    density_to_emission: DMat4,
+}
+
+/// The coefficients of a medium at a point.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MediumSample {
+    /// Extinction, 1/m.
+    pub sigma_t: f32,
+    /// Emitted radiance per metre.
+    pub emission: Vec3,
+}
+
+impl GridMedium {
+    /// Places `density` in the world by `object_to_world` (the scene's transform, applied
+    /// after the grid's own index-to-world map). Returns `None` for a grid with no active
+    /// voxels (nothing to render).
+    pub fn new(density: Arc<FloatGrid>, object_to_world: DMat4, params: &MediumParams, emission: Option<Emission>) -> Option<Self> {
+        let (amin, amax) = density.active_index_bbox()?;
+        let index_to_world = object_to_world * density.index_to_world();
+        let world_to_index = index_to_world.inverse();
+        let mut lo = amin - IVec3::ONE;
+        let mut hi = amax + IVec3::ONE;
+        let emission = emission.map(|e| {
+            let density_to_emission = e.index_to_world.inverse() * index_to_world;
+            EmissionField { grid: e.grid, radiance: e.radiance, density_to_emission }
+        });
+        // Emission may extend beyond the density's active region: grow the bounds over it.
+        let mut emission_bounds = None;
+        if let Some(em) = &emission {
+            if let Some((emin, emax)) = em.grid.active_index_bbox() {
+                let to_density = em.density_to_emission.inverse();
+                let (elo, ehi) = transform_box(&to_density, (emin - IVec3::ONE).as_dvec3(), (emax + IVec3::ONE).as_dvec3());
+                let elo = elo.floor().as_ivec3();
+                let ehi = ehi.ceil().as_ivec3();
+                lo = lo.min(elo);
+                hi = hi.max(ehi);
+                emission_bounds = Some((elo, ehi));
+            }
+        }
+        // Where emission is non-zero the majorant must be positive, or delta tracking would
+        // never stop there to gather it: about four tentative collisions per cell.
+        let voxel_len = index_to_world.transform_vector3(DVec3::ONE).length() / 3f64.sqrt();
+        let floor = if emission.is_some() { (4.0 / (8.0 * voxel_len)) as f32 } else { 0.0 };
+        let needs_floor = |c_lo: IVec3, c_hi: IVec3| -> bool {
+            let (Some(em), Some((elo, ehi))) = (&emission, emission_bounds) else { return false };
+            if c_hi.cmplt(elo).any() || c_lo.cmpgt(ehi).any() {
+                return false;
+            }
+            let (blo, bhi) = transform_box(&em.density_to_emission, c_lo.as_dvec3(), c_hi.as_dvec3());
+            let r = em.grid.value_range(blo.floor().as_ivec3(), bhi.ceil().as_ivec3());
+            r.max > 0.0
+        };
+        let majorant = MajorantGrid::build(&density, params.density_scale, lo, hi, floor, &needs_floor);
+        Some(GridMedium {
+            density,
+            world_to_index,
+            index_to_world,
+            bounds_lo: lo.as_dvec3(),
+            bounds_hi: hi.as_dvec3(),
+            majorant,
+            density_scale: params.density_scale,
+            albedo: params.albedo,
+            phase: HenyeyGreenstein { g: params.anisotropy },
+            emission,
+        })
+    }
+
+    /// The density grid.
+    pub fn density(&self) -> &FloatGrid {
+        &self.density
+    }
+
+    /// The single-scattering albedo.
+    pub fn albedo(&self) -> Vec3 {
+        self.albedo
+    }
+
+    /// The phase function.
+    pub fn phase(&self) -> HenyeyGreenstein {
+        self.phase
+    }
+
+    /// Whether the medium emits.
+    pub fn emits(&self) -> bool {
+        self.emission.is_some()
+    }
+
+    /// The majorant grid.
+    pub fn majorant(&self) -> &MajorantGrid {
+        &self.majorant
+    }
+
+    /// Full index-to-world map.
+    pub fn index_to_world(&self) -> DMat4 {
+        self.index_to_world
+    }
+
+    /// World-space axis-aligned bounds of the medium.
+    pub fn world_bounds(&self) -> (DVec3, DVec3) {
+        transform_box(&self.index_to_world, self.bounds_lo, self.bounds_hi)
+    }
+
+    /// The part of `ray` (over `[0, t_max]`) inside the medium's bounds, in index space.
+    pub fn intersect(&self, ray: &Ray, t_max: f64) -> Option<LocalRay> {
+        let o = self.world_to_index.transform_point3(ray.o);
+        let d = self.world_to_index.transform_vector3(ray.d);
+        let (mut t0, mut t1) = (0.0f64, t_max);
+        for a in 0..3 {
+            if d[a] == 0.0 {
+                if o[a] < self.bounds_lo[a] || o[a] > self.bounds_hi[a] {
+                    return None;
+                }
+                continue;
+            }
+            let inv = 1.0 / d[a];
+            let (mut ta, mut tb) = ((self.bounds_lo[a] - o[a]) * inv, (self.bounds_hi[a] - o[a]) * inv);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+        (t0 < t1).then_some(LocalRay { o, d, t_min: t0, t_max: t1 })
+    }
+
+    /// The majorant segments along a local ray.
+    pub fn segments(&self, lr: &LocalRay) -> Dda<'_> {
+        self.majorant.segments(lr.o, lr.d, lr.t_min, lr.t_max)
+    }
+
+    /// Extinction at index-space point `p`. Non-finite reconstructions count as zero.
+    #[inline]
+    pub fn sigma_t(&self, acc: &mut FloatAccessor<'_>, p: Vec3) -> f32 {
+        let d = acc.sample_trilinear(p);
+        if d > 0.0 && d.is_finite() { self.density_scale * d } else { 0.0 }
+    }
+
+    /// Emitted radiance per metre at density-index-space point `p` (zero without emission).
+    pub fn emission_at(&self, p: Vec3) -> Vec3 {
+        match &self.emission {
+            None => Vec3::ZERO,
+            Some(em) => {
+                let q = em.density_to_emission.transform_point3(p.as_dvec3()).as_vec3();
+                let v = em.grid.sample_trilinear(q);
+                if v > 0.0 && v.is_finite() { em.radiance * v } else { Vec3::ZERO }
+            }
+        }
+    }
+
+    /// An accessor for density lookups (one per thread and medium).
+    pub fn accessor(&self) -> FloatAccessor<'_> {
+        self.density.accessor()
+    }
+}
+
+/// The axis-aligned box containing the image of box `[lo, hi]` under affine `m`.
+pub fn transform_box(m: &DMat4, lo: DVec3, hi: DVec3) -> (DVec3, DVec3) {
+    let mut out_lo = DVec3::splat(f64::INFINITY);
+    let mut out_hi = DVec3::splat(f64::NEG_INFINITY);
+    for corner in 0..8 {
+        let p = DVec3::new(
+            if corner & 1 == 0 { lo.x } else { hi.x },
+            if corner & 2 == 0 { lo.y } else { hi.y },
+            if corner & 4 == 0 { lo.z } else { hi.z },
+        );
+        let q = m.transform_point3(p);
+        out_lo = out_lo.min(q);
+        out_hi = out_hi.max(q);
+    }
+    (out_lo, out_hi)
+}

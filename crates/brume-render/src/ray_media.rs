@@ -1,0 +1,234 @@
+//! The media a ray crosses: per-ray index-space rays, majorant segments and coefficients.
+//!
+//! A ray that misses every medium's bounds does no medium work at all. With one medium the
+//! segments come straight from its DDA; with several overlapping media the segment
+//! streams are merged and their majorants (and coefficients) add.
+
+use brume_vdb::FloatAccessor;
+use glam::Vec3;
+use smallvec::SmallVec;
+
+use crate::Ray;
+use crate::majorant::Dda;
+use crate::medium::LocalRay;
+use crate::phase::HenyeyGreenstein;
+use crate::scene::Scene;
+use crate::tracking::{MajorantSegment, MergedSegments};
+
+/// Per-thread state: one cached density accessor per medium.
+pub struct MediaAccessors<'s> {
+    accessors: Vec<FloatAccessor<'s>>,
+}
+
+impl<'s> MediaAccessors<'s> {
+    /// Accessors for every medium of `scene`.
+    pub fn new(scene: &'s Scene) -> Self {
+        MediaAccessors { accessors: scene.media.iter().map(|m| m.accessor()).collect() }
+    }
+}
+
+/// The crossings of one ray with the scene's media, sorted by medium index.
+pub struct RayMedia {
+    hits: SmallVec<[(usize, LocalRay); 2]>,
+}
+
+/// The optical state at a real collision.
+#[derive(Clone, Debug)]
+pub struct Scatter {
+    /// sigma_s / sigma_t per channel (the path throughput factor of a real collision).
+    pub albedo: Vec3,
+    /// The phase lobes at the point.
+    pub phase: PhaseMix,
+}
+
+/// The phase function at a point: one HG lobe, or a mixture where media overlap.
+#[derive(Clone, Debug)]
+pub enum PhaseMix {
+    /// A single lobe (one medium).
+    One(HenyeyGreenstein),
+    /// Lobes of overlapping media with per-channel weights `sigma_s,i / sigma_s` and
+    /// scalar selection probabilities.
+    Many(SmallVec<[(Vec3, f64, HenyeyGreenstein); 2]>),
+}
+
+/// Phase evaluation: the per-channel value and the density with which `sample` draws it.
+#[derive(Clone, Copy, Debug)]
+pub struct PhaseEval {
+    /// Per-channel phase value.
+    pub value: Vec3,
+    /// Sampling density (solid angle).
+    pub pdf: f64,
+}
+
+impl PhaseMix {
+    /// Evaluates the mixture for travel directions `d_in` → `d_out`.
+    pub fn eval(&self, d_in: glam::DVec3, d_out: glam::DVec3) -> PhaseEval {
+        match self {
+            PhaseMix::One(hg) => {
+                let p = hg.eval(d_in, d_out);
+                PhaseEval { value: Vec3::splat(p as f32), pdf: p }
+            }
+            PhaseMix::Many(lobes) => {
+                let mut value = Vec3::ZERO;
+                let mut pdf = 0.0;
+                for (w, pick, hg) in lobes {
+                    let p = hg.eval(d_in, d_out);
+                    value += *w * p as f32;
+                    pdf += pick * p;
+                }
+                PhaseEval { value, pdf }
+            }
+        }
+    }
+
+    /// Samples a new travel direction; returns it with the throughput weight value / pdf
+    /// and the pdf (for MIS).
+    pub fn sample(&self, d_in: glam::DVec3, u0: f64, u1: f64, u2: f64) -> (glam::DVec3, Vec3, f64) {
+        match self {
+            PhaseMix::One(hg) => {
+                let s = hg.sample(d_in, u1, u2);
+                (s.d_out, Vec3::ONE, s.pdf)
+            }
+            PhaseMix::Many(lobes) => {
+                let mut acc = 0.0;
+                let mut chosen = lobes.len() - 1;
+                for (i, (_, pick, _)) in lobes.iter().enumerate() {
+                    acc += pick;
+                    if u0 < acc {
+                        chosen = i;
+                        break;
+                    }
+                }
+                let s = lobes[chosen].2.sample(d_in, u1, u2);
+                let e = self.eval(d_in, s.d_out);
+                let weight = if e.pdf > 0.0 { e.value / e.pdf as f32 } else { Vec3::ZERO };
+                (s.d_out, weight, e.pdf)
+            }
+        }
+    }
+}
+
+/// The coefficients at a tentative collision.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PointCoefficients {
+    /// Total extinction.
+    pub sigma_t: f32,
+    /// Total emitted radiance per metre.
+    pub emission: Vec3,
+}
+
+/// Majorant segments of a ray through the scene's media.
+pub enum Segments<'s> {
+    /// One medium: its DDA.
+    One(Dda<'s>),
+    /// Several media: merged DDAs.
+    Many(MergedSegments<Dda<'s>>),
+}
+
+impl Iterator for Segments<'_> {
+    type Item = MajorantSegment;
+
+    #[inline]
+    fn next(&mut self) -> Option<MajorantSegment> {
+        match self {
+            Segments::One(d) => d.next(),
+            Segments::Many(m) => m.next(),
+        }
+    }
+}
+
+impl RayMedia {
+    /// The media `ray` crosses over `[0, t_max]`.
+    #[inline]
+    pub fn new(scene: &Scene, ray: &Ray, t_max: f64) -> Self {
+        let mut hits = SmallVec::new();
+        for (i, m) in scene.media.iter().enumerate() {
+            if let Some(lr) = m.intersect(ray, t_max) {
+                hits.push((i, lr));
+            }
+        }
+        RayMedia { hits }
+    }
+
+    /// Whether the ray crosses no medium.
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.hits.is_empty()
+    }
+
+    /// The majorant segments along the ray.
+    pub fn segments<'s>(&self, scene: &'s Scene) -> Segments<'s> {
+        if self.hits.len() == 1 {
+            let (i, lr) = &self.hits[0];
+            Segments::One(scene.media[*i].segments(lr))
+        } else {
+            Segments::Many(MergedSegments::new(self.hits.iter().map(|(i, lr)| scene.media[*i].segments(lr)).collect()))
+        }
+    }
+
+    /// Total extinction at parameter `t`.
+    #[inline]
+    pub fn sigma_t(&self, scene: &Scene, acc: &mut MediaAccessors<'_>, t: f64) -> f32 {
+        let mut sigma_t = 0.0;
+        for (i, lr) in &self.hits {
+            if t >= lr.t_min && t <= lr.t_max {
+                sigma_t += scene.media[*i].sigma_t(&mut acc.accessors[*i], lr.at(t));
+            }
+        }
+        sigma_t
+    }
+
+    /// Extinction and emission at parameter `t` (emission only looked up in emitting media).
+    #[inline]
+    pub fn coefficients(&self, scene: &Scene, acc: &mut MediaAccessors<'_>, t: f64) -> PointCoefficients {
+        let mut c = PointCoefficients::default();
+        for (i, lr) in &self.hits {
+            if t >= lr.t_min && t <= lr.t_max {
+                let m = &scene.media[*i];
+                let p = lr.at(t);
+                c.sigma_t += m.sigma_t(&mut acc.accessors[*i], p);
+                if m.emits() {
+                    c.emission += m.emission_at(p);
+                }
+            }
+        }
+        c
+    }
+
+    /// The scattering state at a real collision at `t` (with total extinction `sigma_t` > 0).
+    pub fn scatter(&self, scene: &Scene, acc: &mut MediaAccessors<'_>, t: f64, sigma_t: f32) -> Scatter {
+        if self.hits.len() == 1 {
+            let m = &scene.media[self.hits[0].0];
+            return Scatter { albedo: m.albedo(), phase: PhaseMix::One(m.phase()) };
+        }
+        let mut sigma_s = Vec3::ZERO;
+        let mut lobes: SmallVec<[(Vec3, f64, HenyeyGreenstein); 2]> = SmallVec::new();
+        for (i, lr) in &self.hits {
+            if t >= lr.t_min && t <= lr.t_max {
+                let m = &scene.media[*i];
+                let s = m.sigma_t(&mut acc.accessors[*i], lr.at(t));
+                if s > 0.0 {
+                    let ss = m.albedo() * s;
+                    sigma_s += ss;
+                    lobes.push((ss, 0.0, m.phase()));
+                }
+            }
+        }
+        let inv = Vec3::new(
+            if sigma_s.x > 0.0 { 1.0 / sigma_s.x } else { 0.0 },
+            if sigma_s.y > 0.0 { 1.0 / sigma_s.y } else { 0.0 },
+            if sigma_s.z > 0.0 { 1.0 / sigma_s.z } else { 0.0 },
+        );
+        let total: f64 = lobes.iter().map(|(ss, _, _)| f64::from(ss.element_sum())).sum();
+        for lobe in lobes.iter_mut() {
+            lobe.1 = if total > 0.0 { f64::from(lobe.0.element_sum()) / total } else { 0.0 };
+            lobe.0 *= inv;
+        }
+        let albedo = if sigma_t > 0.0 { sigma_s / sigma_t } else { Vec3::ZERO };
+        match lobes.len() {
+            0 => Scatter { albedo: Vec3::ZERO, phase: PhaseMix::One(HenyeyGreenstein { g: 0.0 }) },
+            1 => Scatter { albedo, phase: PhaseMix::One(lobes[0].2) },
+            _ => Scatter { albedo, phase: PhaseMix::Many(lobes) },
+        }
+    }
+}

@@ -1,0 +1,41 @@
+//! Render statistics: the counts that matter, summed over threads deterministically.
+
+use std::ops::AddAssign;
+
+/// Counters gathered while rendering.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RenderStats {
+    /// Camera samples traced.
+    pub camera_samples: u64,
+    /// Real (scattering or absorbing) collisions of delta tracking.
+    pub real_collisions: u64,
+    /// Null collisions of delta tracking.
+    pub null_collisions: u64,
+    /// Shadow rays traced.
+    pub shadow_rays: u64,
+    /// Tentative collisions of ratio tracking on shadow rays.
+    pub shadow_collisions: u64,
+    /// Samples whose radiance was NaN or infinite (zeroed, never written to the image).
+    pub nonfinite_samples: u64,
+    /// Non-finite voxels the scene's grids held, treated as zero density.
+    pub nonfinite_voxels: u64,
+}
+
+impl AddAssign for RenderStats {
+    fn add_assign(&mut self, o: Self) {
+        self.camera_samples += o.camera_samples;
+        self.real_collisions += o.real_collisions;
+        self.null_collisions += o.null_collisions;
+        self.shadow_rays += o.shadow_rays;
+        self.shadow_collisions += o.shadow_collisions;
+        self.nonfinite_samples += o.nonfinite_samples;
+        self.nonfinite_voxels += o.nonfinite_voxels;
+    }
+}
+
+impl RenderStats {
+    /// Null collisions per real collision of delta tracking.
+    pub fn null_per_real(&self) -> f64 {
+        self.null_collisions as f64 / (self.real_collisions.max(1)) as f64
+    }
+}

@@ -1,0 +1,30 @@
+//! brume-scene: reads Brume scene files (TOML or JSON, one schema) and validates them.
+//!
+//! This crate owns the scene-file contract (`docs/scene-format.md`): parsing with key
+//! paths, defaults, resolving paths against the scene's folder, and rejecting every value
+//! the renderer could not give a meaning to — with an error naming the file, the key and
+//! what was expected. It does no rendering and opens no asset files (it only checks they
+//! exist); turning a [`SceneDesc`] into render objects is `build`'s job.
+//!
+//! ```no_run
+//! let scene = brume_scene::load_scene(std::path::Path::new("scenes/cloud_sky.toml"))?;
+//! println!("{} x {}", scene.film.width, scene.film.height);
+//! # Ok::<(), brume_scene::SceneError>(())
+//! ```
+
+#![forbid(unsafe_code)]
+
+pub mod build;
+pub mod desc;
+pub mod error;
+pub mod load;
+
+mod raw;
+mod validate;
+
+pub use desc::{
+    CameraDesc, EnvironmentDesc, FilmDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc,
+    SceneDesc, TransformDesc, VolumeDesc,
+};
+pub use error::SceneError;
+pub use load::{SceneFormat, load_scene, parse_scene_str};

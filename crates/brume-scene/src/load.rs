@@ -1,0 +1,169 @@
+//! Reading a scene file: choosing the format, parsing with key paths, then validating.
+
+use std::path::Path;
+
+use crate::desc::SceneDesc;
+use crate::error::SceneError;
+use crate::raw::RawScene;
+use crate::validate::validate_scene;
+
+/// The two encodings of the scene schema; both load to the same [`SceneDesc`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SceneFormat {
+    /// TOML 1.0 (`.toml`).
+    Toml,
+    /// JSON (`.json`).
+    Json,
+}
+
+impl SceneFormat {
+    /// The format a file name's extension selects (`.toml` or `.json`, any letter case).
+    pub fn from_path(path: &Path) -> Option<Self> {
+        let extension = path.extension()?.to_str()?;
+        if extension.eq_ignore_ascii_case("toml") {
+            Some(Self::Toml)
+        } else if extension.eq_ignore_ascii_case("json") {
+            Some(Self::Json)
+        } else {
+            None
+        }
+    }
+}
+
+/// Loads, parses and validates the scene file at `path`; the format follows the
+/// extension (`.toml` or `.json`). Relative paths in the scene are resolved against the
+/// folder of `path`.
+///
+/// # Errors
+/// A [`SceneError`] naming the file, the key path and what was expected, for an
+/// unsupported extension, an unreadable file, bad syntax, an unknown key, a wrong type, a
+/// missing or unacceptable value, or a referenced file that does not exist.
+pub fn load_scene(path: &Path) -> Result<SceneDesc, SceneError> {
+    let format = SceneFormat::from_path(path).ok_or_else(|| SceneError::UnsupportedFormat {
+        path: path.to_path_buf(),
+    })?;
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_scene_str(&text, format, path)
+}
+
+/// Parses and validates scene text. `path_for_errors` is the file the text stands for: it
+/// is named in errors, stored as [`SceneDesc::source`], and its folder is the base of the
+/// scene's relative paths (whose files must exist).
+///
+/// # Errors
+/// As [`load_scene`], except for reading the file.
+pub fn parse_scene_str(
+    text: &str,
+    format: SceneFormat,
+    path_for_errors: &Path,
+) -> Result<SceneDesc, SceneError> {
+    let raw = match format {
+        SceneFormat::Toml => parse_toml(text, path_for_errors)?,
+        SceneFormat::Json => parse_json(text, path_for_errors)?,
+    };
+    validate_scene(raw, path_for_errors)
+}
+
+/// Parses TOML into the raw schema, keeping the key path and line of the first problem.
+fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
+    let deserializer = toml::Deserializer::parse(text)
+        .map_err(|error| toml_error(text, path, String::new(), &error))?;
+    serde_path_to_error::deserialize(deserializer).map_err(|error| {
+        let key = error.path().to_string();
+        toml_error(text, path, key, error.inner())
+    })
+}
+
+/// Parses JSON into the raw schema, keeping the key path, line and column of the first
+/// problem. Trailing non-whitespace after the document is an error.
+fn parse_json(text: &str, path: &Path) -> Result<RawScene, SceneError> {
+    let mut deserializer = serde_json::Deserializer::from_str(text);
+    let raw: RawScene = serde_path_to_error::deserialize(&mut deserializer).map_err(|error| {
+        let key = error.path().to_string();
+        json_error(path, key, error.inner())
+    })?;
+    deserializer
+        .end()
+        .map_err(|error| json_error(path, String::new(), &error))?;
+    Ok(raw)
+}
+
+fn toml_error(text: &str, path: &Path, key: String, error: &toml::de::Error) -> SceneError {
+    let (line, column) = match error.span() {
+        Some(span) => {
+            let (line, column) = line_and_column(text, span.start);
+            (Some(line), Some(column))
+        }
+        None => (None, None),
+    };
+    SceneError::Parse {
+        path: path.to_path_buf(),
+        key,
+        line,
+        column,
+        message: error.message().trim_end().to_owned(),
+    }
+}
+
+fn json_error(path: &Path, key: String, error: &serde_json::Error) -> SceneError {
+    // serde_json's Display appends " at line L column C"; the position is kept separately.
+    let mut message = error.to_string();
+    let position = (error.line() > 0).then(|| (error.line(), error.column()));
+    if let Some((line, column)) = position {
+        let suffix = format!(" at line {line} column {column}");
+        if let Some(stripped) = message.strip_suffix(&suffix) {
+            message = stripped.to_owned();
+        }
+    }
+    SceneError::Parse {
+        path: path.to_path_buf(),
+        key,
+        line: position.map(|(line, _)| line),
+        column: position.map(|(_, column)| column),
+        message,
+    }
+}
+
+/// The 1-based line and column (in characters) of byte offset `offset` in `text`.
+fn line_and_column(text: &str, offset: usize) -> (usize, usize) {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |newline| newline + 1);
+    let column = before[line_start..].chars().count() + 1;
+    (line, column)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_and_column_counts_from_one() {
+        let text = "a = 1\nbé = 2\n";
+        assert_eq!(line_and_column(text, 0), (1, 1));
+        assert_eq!(line_and_column(text, 6), (2, 1));
+        assert_eq!(line_and_column(text, 9), (2, 3));
+        assert_eq!(line_and_column(text, 1000), (3, 1));
+    }
+
+    #[test]
+    fn format_follows_extension_in_any_case() {
+        assert_eq!(
+            SceneFormat::from_path(Path::new("a.TOML")),
+            Some(SceneFormat::Toml)
+        );
+        assert_eq!(
+            SceneFormat::from_path(Path::new("a.json")),
+            Some(SceneFormat::Json)
+        );
+        assert_eq!(SceneFormat::from_path(Path::new("a.yaml")), None);
+        assert_eq!(SceneFormat::from_path(Path::new("toml")), None);
+    }
+}

@@ -1,0 +1,329 @@
+//! Sampling a float grid: trilinear interpolation, a caching accessor, value ranges over
+//! index boxes and the per-block ranges that majorants are built from.
+
+use glam::{DVec3, IVec3, Vec3};
+
+use crate::grid::{
+    LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, Resolved, RootSlot, SparseGrid, TILE_BIT, UPPER_DIM,
+    UPPER_SLOTS, ValueRange, leaf_offset, slot_local,
+};
+
+/// A float grid (float, half and double files all load as `f32`).
+pub type FloatGrid = SparseGrid<f32>;
+
+/// One leaf or tile of a float grid, with the range of values its trilinear footprint can
+/// reach.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Block {
+    /// The block's minimum index corner.
+    pub origin: IVec3,
+    /// Its edge length in voxels: 8 (leaf or lower-node tile), 128 (upper-node tile) or
+    /// 4096 (root tile).
+    pub dim: i32,
+    /// Whether it is a leaf (else a tile, active or not).
+    pub is_leaf: bool,
+    /// Min/max of the stored values over the block grown by one voxel on every side
+    /// (non-finite values ignored).
+    pub range: ValueRange,
+}
+
+/// Trilinear interpolation of the 8 corner values `c[dx*4 + dy*2 + dz]`.
+#[inline]
+fn trilinear(c: [f32; 8], f: Vec3) -> f32 {
+    let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+    let x00 = lerp(c[0], c[4], f.x);
+    let x01 = lerp(c[1], c[5], f.x);
+    let x10 = lerp(c[2], c[6], f.x);
+    let x11 = lerp(c[3], c[7], f.x);
+    lerp(lerp(x00, x10, f.y), lerp(x01, x11, f.y), f.z)
+}
+
+/// Splits an index-space point into its lower corner voxel and the fractions.
+#[inline]
+fn split_point(p: Vec3) -> (IVec3, Vec3) {
+    let base = p.floor();
+    // `as` saturates (and maps NaN to 0): never panics.
+    (IVec3::new(base.x as i32, base.y as i32, base.z as i32), p - base)
+}
+
+/// The 8 corner offsets in the order `trilinear` expects.
+const CORNERS: [IVec3; 8] = [
+    IVec3::new(0, 0, 0),
+    IVec3::new(0, 0, 1),
+    IVec3::new(0, 1, 0),
+    IVec3::new(0, 1, 1),
+    IVec3::new(1, 0, 0),
+    IVec3::new(1, 0, 1),
+    IVec3::new(1, 1, 0),
+    IVec3::new(1, 1, 1),
+];
+
+/// Number of voxels in the inclusive box, as `i128` (no overflow for any `i32` box).
+fn box_volume(lo: IVec3, hi: IVec3) -> i128 {
+    let extent = |a: i32, b: i32| i128::from(b) - i128::from(a) + 1;
+    extent(lo.x, hi.x) * extent(lo.y, hi.y) * extent(lo.z, hi.z)
+}
+
+/// The intersection of two inclusive boxes, if any.
+fn clip(lo: IVec3, hi: IVec3, node_lo: IVec3, node_hi: IVec3) -> Option<(IVec3, IVec3)> {
+    let (a, b) = (lo.max(node_lo), hi.min(node_hi));
+    (a.cmple(b).all()).then_some((a, b))
+}
+
+/// The inclusive box of a node (`origin + dim - 1` cannot overflow for aligned origins).
+fn node_box(origin: IVec3, dim: i32) -> (IVec3, IVec3) {
+    (origin, origin + IVec3::splat(dim - 1))
+}
+
+impl FloatGrid {
+    /// Precomputes the per-node ranges (called once by the reader).
+    pub(crate) fn compute_ranges(&mut self) {
+        let leaf: Vec<ValueRange> = self
+            .leaf_values
+            .chunks_exact(LEAF_VOXELS)
+            .map(|values| {
+                let mut range = ValueRange::EMPTY;
+                values.iter().for_each(|&v| range.include(v));
+                range
+            })
+            .collect();
+        let node_range = |table: &[u32], children: &[ValueRange], tiles: &[f32]| {
+            let mut range = ValueRange::EMPTY;
+            for &slot in table {
+                if slot & TILE_BIT != 0 {
+                    if let Some(&value) = tiles.get((slot & !TILE_BIT) as usize) {
+                        range.include(value);
+                    }
+                } else if let Some(&child) = children.get(slot as usize) {
+                    range.union(child);
+                }
+            }
+            range
+        };
+        let lower: Vec<ValueRange> =
+            self.lower_table.chunks_exact(LOWER_SLOTS).map(|t| node_range(t, &leaf, &self.tile_values)).collect();
+        let upper: Vec<ValueRange> =
+            self.upper_table.chunks_exact(UPPER_SLOTS).map(|t| node_range(t, &lower, &self.tile_values)).collect();
+        self.ranges = Ranges { upper, lower, leaf };
+    }
+
+    /// A caching accessor for many nearby lookups.
+    pub fn accessor(&self) -> FloatAccessor<'_> {
+        FloatAccessor { grid: self, key: IVec3::splat(i32::MIN), cached: Resolved::Const(self.background) }
+    }
+
+    /// Trilinear interpolation at an index-space point (voxel centres at integer
+    /// coordinates; regions outside the tree give the background).
+    pub fn sample_trilinear(&self, p_index: Vec3) -> f32 {
+        let (base, f) = split_point(p_index);
+        let corners = CORNERS.map(|d| self.value(base.saturating_add(d)));
+        trilinear(corners, f)
+    }
+
+    /// Trilinear interpolation at a world-space point.
+    pub fn sample_world(&self, p_world: DVec3) -> f32 {
+        self.sample_trilinear(self.world_to_index.transform_point3(p_world).as_vec3())
+    }
+
+    /// Min/max of every stored value in the inclusive index box `lo..=hi`, including the
+    /// background where the box leaves the tree; non-finite values are ignored. Uses the
+    /// per-node ranges and scans only partially covered leaves.
+    pub fn value_range(&self, lo: IVec3, hi: IVec3) -> ValueRange {
+        let mut range = ValueRange::EMPTY;
+        if lo.cmpgt(hi).any() {
+            return range;
+        }
+        let mut covered = 0i128;
+        for entry in &self.root {
+            let (node_lo, node_hi) = node_box(entry.origin, UPPER_DIM);
+            let Some((a, b)) = clip(lo, hi, node_lo, node_hi) else { continue };
+            covered += box_volume(a, b);
+            match entry.slot {
+                RootSlot::Tile(idx) => range.include(self.tile_value(idx)),
+                RootSlot::Upper(idx) => self.upper_range(idx as usize, a, b, &mut range),
+            }
+        }
+        if covered < box_volume(lo, hi) {
+            range.include(self.background);
+        }
+        range
+    }
+
+    /// Adds the range of upper node `idx` over `lo..=hi` (inside the node).
+    fn upper_range(&self, idx: usize, lo: IVec3, hi: IVec3, range: &mut ValueRange) {
+        let origin = self.upper_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
+        if lo == origin && hi == origin + IVec3::splat(UPPER_DIM - 1) {
+            if let Some(&node) = self.ranges.upper.get(idx) {
+                range.union(node);
+            }
+            return;
+        }
+        let table = self.upper_table.get(idx * UPPER_SLOTS..(idx + 1) * UPPER_SLOTS).unwrap_or(&[]);
+        let (s_lo, s_hi): (IVec3, IVec3) = ((lo - origin) >> 7_i32, (hi - origin) >> 7_i32);
+        for sx in s_lo.x..=s_hi.x {
+            for sy in s_lo.y..=s_hi.y {
+                for sz in s_lo.z..=s_hi.z {
+                    let n = ((sx << 10) | (sy << 5) | sz) as usize;
+                    let Some(&slot) = table.get(n) else { continue };
+                    if slot & TILE_BIT != 0 {
+                        range.include(self.tile_value(slot & !TILE_BIT));
+                        continue;
+                    }
+                    let child_origin = origin + (IVec3::new(sx, sy, sz) << 7);
+                    let (node_lo, node_hi) = node_box(child_origin, LOWER_DIM);
+                    if let Some((a, b)) = clip(lo, hi, node_lo, node_hi) {
+                        self.lower_range(slot as usize, a, b, range);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds the range of lower node `idx` over `lo..=hi` (inside the node).
+    fn lower_range(&self, idx: usize, lo: IVec3, hi: IVec3, range: &mut ValueRange) {
+        let origin = self.lower_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
+        if lo == origin && hi == origin + IVec3::splat(LOWER_DIM - 1) {
+            if let Some(&node) = self.ranges.lower.get(idx) {
+                range.union(node);
+            }
+            return;
+        }
+        let table = self.lower_table.get(idx * LOWER_SLOTS..(idx + 1) * LOWER_SLOTS).unwrap_or(&[]);
+        let (s_lo, s_hi): (IVec3, IVec3) = ((lo - origin) >> 3_i32, (hi - origin) >> 3_i32);
+        for sx in s_lo.x..=s_hi.x {
+            for sy in s_lo.y..=s_hi.y {
+                for sz in s_lo.z..=s_hi.z {
+                    let n = ((sx << 8) | (sy << 4) | sz) as usize;
+                    let Some(&slot) = table.get(n) else { continue };
+                    if slot & TILE_BIT != 0 {
+                        range.include(self.tile_value(slot & !TILE_BIT));
+                        continue;
+                    }
+                    let leaf_origin = origin + (IVec3::new(sx, sy, sz) << 3);
+                    let (node_lo, node_hi) = node_box(leaf_origin, LEAF_DIM);
+                    if let Some((a, b)) = clip(lo, hi, node_lo, node_hi) {
+                        self.leaf_range(slot as usize, leaf_origin, a, b, range);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds the range of leaf `idx` over `lo..=hi` (inside the leaf).
+    fn leaf_range(&self, idx: usize, origin: IVec3, lo: IVec3, hi: IVec3, range: &mut ValueRange) {
+        if lo == origin && hi == origin + IVec3::splat(LEAF_DIM - 1) {
+            if let Some(&leaf) = self.ranges.leaf.get(idx) {
+                range.union(leaf);
+            }
+            return;
+        }
+        let values = self.leaf_values.get(idx * LEAF_VOXELS..(idx + 1) * LEAF_VOXELS).unwrap_or(&[]);
+        for x in lo.x..=hi.x {
+            for y in lo.y..=hi.y {
+                for z in lo.z..=hi.z {
+                    if let Some(&v) = values.get(leaf_offset(IVec3::new(x, y, z))) {
+                        range.include(v);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Every leaf and every tile (active or not), with the value range of its trilinear
+    /// footprint (its voxels plus a one-voxel border).
+    pub fn blocks(&self) -> impl Iterator<Item = Block> + '_ {
+        self.root.iter().flat_map(move |entry| -> Box<dyn Iterator<Item = Block> + '_> {
+            match entry.slot {
+                RootSlot::Tile(_) => Box::new(std::iter::once(self.block(entry.origin, UPPER_DIM, false))),
+                RootSlot::Upper(idx) => Box::new(self.upper_blocks(idx as usize)),
+            }
+        })
+    }
+
+    /// The blocks of upper node `idx`.
+    fn upper_blocks(&self, idx: usize) -> impl Iterator<Item = Block> + '_ {
+        let origin = self.upper_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
+        let table = self.upper_table.get(idx * UPPER_SLOTS..(idx + 1) * UPPER_SLOTS).unwrap_or(&[]);
+        table.iter().enumerate().flat_map(move |(n, &slot)| -> Box<dyn Iterator<Item = Block> + '_> {
+            let child_origin = origin + (slot_local(n, 5) << 7);
+            if slot & TILE_BIT != 0 {
+                Box::new(std::iter::once(self.block(child_origin, LOWER_DIM, false)))
+            } else {
+                Box::new(self.lower_blocks(slot as usize, child_origin))
+            }
+        })
+    }
+
+    /// The blocks of lower node `idx` at `origin`.
+    fn lower_blocks(&self, idx: usize, origin: IVec3) -> impl Iterator<Item = Block> + '_ {
+        let table = self.lower_table.get(idx * LOWER_SLOTS..(idx + 1) * LOWER_SLOTS).unwrap_or(&[]);
+        table.iter().enumerate().map(move |(n, &slot)| {
+            self.block(origin + (slot_local(n, 4) << 3), LEAF_DIM, slot & TILE_BIT == 0)
+        })
+    }
+
+    /// One block with its footprint range.
+    fn block(&self, origin: IVec3, dim: i32, is_leaf: bool) -> Block {
+        let lo = origin.saturating_sub(IVec3::ONE);
+        let hi = origin.saturating_add(IVec3::splat(dim));
+        Block { origin, dim, is_leaf, range: self.value_range(lo, hi) }
+    }
+}
+
+/// A lookup cursor over a [`FloatGrid`] that remembers the last 8³ block it resolved (a leaf,
+/// or the constant of a tile or background region).
+pub struct FloatAccessor<'a> {
+    grid: &'a FloatGrid,
+    key: IVec3,
+    cached: Resolved<f32>,
+}
+
+impl FloatAccessor<'_> {
+    /// Resolves (and caches) the 8³ block containing `ijk`.
+    #[inline]
+    fn block(&mut self, ijk: IVec3) -> Resolved<f32> {
+        let key = ijk & IVec3::splat(!(LEAF_DIM - 1));
+        if key != self.key {
+            self.key = key;
+            self.cached = self.grid.resolve(ijk);
+        }
+        self.cached
+    }
+
+    /// The stored value at `ijk` (as [`SparseGrid::value`]).
+    #[inline]
+    pub fn value(&mut self, ijk: IVec3) -> f32 {
+        match self.block(ijk) {
+            Resolved::Leaf(leaf_idx) => self.grid.leaf_value(leaf_idx, leaf_offset(ijk)),
+            Resolved::Const(value) => value,
+        }
+    }
+
+    /// Trilinear interpolation at an index-space point (as [`FloatGrid::sample_trilinear`]),
+    /// with a fast path when all 8 corners fall in one 8³ block.
+    #[inline]
+    pub fn sample_trilinear(&mut self, p_index: Vec3) -> f32 {
+        let (base, f) = split_point(p_index);
+        let local = base & IVec3::splat(LEAF_DIM - 1);
+        if local.cmplt(IVec3::splat(LEAF_DIM - 1)).all() {
+            match self.block(base) {
+                Resolved::Const(value) => return trilinear([value; 8], f),
+                Resolved::Leaf(leaf_idx) => {
+                    let start = leaf_idx * LEAF_VOXELS + leaf_offset(base);
+                    if let Some(v) = self.grid.leaf_values.get(start..start + 64 + 8 + 1 + 1) {
+                        let corners = [v[0], v[1], v[8], v[9], v[64], v[65], v[72], v[73]];
+                        return trilinear(corners, f);
+                    }
+                }
+            }
+        }
+        let corners = CORNERS.map(|d| self.value(base.saturating_add(d)));
+        trilinear(corners, f)
+    }
+
+    /// Trilinear interpolation at a world-space point.
+    pub fn sample_world(&mut self, p_world: DVec3) -> f32 {
+        let p = self.grid.world_to_index.transform_point3(p_world).as_vec3();
+        self.sample_trilinear(p)
+    }
+}

@@ -1,0 +1,110 @@
+//! Statistics for Monte Carlo tests.
+
+/// The complementary error function (Numerical Recipes' Chebyshev fit, |error| < 1.2e-7).
+pub fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t * (-z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07 + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+        .exp();
+    if x >= 0.0 { r } else { 2.0 - r }
+}
+
+/// Two-sided tail probability of a standard normal: P(|Z| > z).
+pub fn two_sided_p(z: f64) -> f64 {
+    erfc(z.abs() / std::f64::consts::SQRT_2)
+}
+
+/// The |z| whose two-sided tail probability is `p` (bisection on [`two_sided_p`]).
+pub fn z_for_two_sided_p(p: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 40.0f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if two_sided_p(mid) > p { lo = mid } else { hi = mid }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The per-test critical |z| of `n` independent two-sided tests at family-wise level
+/// `alpha` (Sidak: 1 - (1 - alpha)^(1/n) per test).
+pub fn sidak_z(n: usize, alpha: f64) -> f64 {
+    let per_test = -((-alpha).ln_1p() / n as f64).exp_m1();
+    z_for_two_sided_p(per_test)
+}
+
+/// The outcome of a per-pixel z-test between two images with variances.
+#[derive(Clone, Debug)]
+pub struct ZTest {
+    /// Number of values tested.
+    pub n: usize,
+    /// Critical |z| (Sidak-corrected).
+    pub z_crit: f64,
+    /// Values beyond it.
+    pub failures: usize,
+    /// Values beyond 3 standard errors.
+    pub beyond_3: usize,
+    /// The largest |z| with its index, value and reference.
+    pub worst: (f64, usize, f64, f64),
+    /// Mean of z^2 (1 for two unbiased estimates with correct variances).
+    pub mean_z2: f64,
+}
+
+impl ZTest {
+    /// Whether no value exceeds the critical z.
+    pub fn pass(&self) -> bool {
+        self.failures == 0
+    }
+}
+
+/// Per-value z-test of `a` (variance `va`) against `b` (variance `vb`). `rel_floor` adds
+/// `(rel_floor * |b|)^2` to every variance, so that values that are exact on both sides
+/// (an unobstructed environment) compare by relative precision instead of dividing by 0.
+pub fn z_test(a: &[f64], va: &[f64], b: &[f64], vb: &[f64], alpha: f64, rel_floor: f64) -> ZTest {
+    let n = a.len();
+    let z_crit = sidak_z(n, alpha);
+    let mut failures = 0;
+    let mut beyond_3 = 0;
+    let mut worst = (0.0, 0, 0.0, 0.0);
+    let mut sum_z2 = 0.0;
+    for i in 0..n {
+        let var = va[i] + vb[i] + (rel_floor * b[i].abs()).powi(2) + 1e-300;
+        let z = (a[i] - b[i]) / var.sqrt();
+        let az = if z.is_finite() { z.abs() } else { f64::INFINITY };
+        if az > z_crit {
+            failures += 1;
+        }
+        if az > 3.0 {
+            beyond_3 += 1;
+        }
+        if az > worst.0 || !az.is_finite() {
+            worst = (az, i, a[i], b[i]);
+        }
+        sum_z2 += az.min(1e6).powi(2);
+    }
+    ZTest { n, z_crit, failures, beyond_3, worst, mean_z2: sum_z2 / n.max(1) as f64 }
+}
+
+/// relMSE as the references define it: mean over pixels and channels of
+/// (a - b)^2 / (b^2 + eps), eps = 1e-2 (this reproduces the `noise_relmse` of
+/// `../shared/refs/*.json` from their variance images).
+pub fn rel_mse(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).powi(2) / (y * y + 1e-2)).sum::<f64>() / a.len().max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_quantiles() {
+        assert!((z_for_two_sided_p(0.05) - 1.959_964).abs() < 1e-5);
+        assert!((z_for_two_sided_p(0.0027) - 3.0).abs() < 1e-3);
+        // 57600 values at family-wise 1%: about 5.0.
+        let z = sidak_z(57_600, 0.01);
+        assert!(z > 4.9 && z < 5.2, "{z}");
+    }
+}

@@ -1,0 +1,42 @@
+//! Same scene + seed + spp gives the same image: on any thread count, and whether the
+//! scene was written in TOML or JSON.
+
+use brume_render::{VolPath, render};
+use brume_tests::{build_file, scratch_dir, shared};
+
+fn render_with_threads(path: &std::path::Path, threads: usize) -> Vec<[f32; 4]> {
+    let built = build_file(path);
+    let mut settings = built.settings;
+    settings.spp = 4;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+    let integrator = VolPath::new(built.integrator.max_depth);
+    pool.install(|| render(&built.scene, &integrator, &settings, &|_| {})).rgba
+}
+
+fn bits(img: &[[f32; 4]]) -> Vec<u32> {
+    img.iter().flat_map(|p| p.map(f32::to_bits)).collect()
+}
+
+#[test]
+fn one_and_two_threads_are_bit_identical() {
+    let scene = shared("scenes/cloud_sky.toml");
+    let one = render_with_threads(&scene, 1);
+    let two = render_with_threads(&scene, 2);
+    assert!(one.iter().any(|p| p[0] > 0.0));
+    assert_eq!(bits(&one), bits(&two));
+}
+
+#[test]
+fn toml_and_json_render_identically() {
+    let toml_path = shared("scenes/cloud_sky.toml");
+    let text = std::fs::read_to_string(&toml_path).expect("read");
+    let value: toml::Value = toml::from_str(&text).expect("toml");
+    let mut json = serde_json::to_value(&value).expect("json");
+    // Paths are relative to the scene file: make the copy's asset path absolute.
+    json["volumes"][0]["file"] = serde_json::Value::String(shared("assets/cloud.vdb").display().to_string());
+    let json_path = scratch_dir("determinism").join("cloud_sky.json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&json).expect("serialise")).expect("write");
+    let a = render_with_threads(&toml_path, 2);
+    let b = render_with_threads(&json_path, 2);
+    assert_eq!(bits(&a), bits(&b));
+}

@@ -1,0 +1,387 @@
+//! brume-scene accepts the shared scenes with the contract's meanings, TOML and JSON load
+//! identically, and the documented defaults and extensions hold.
+
+// In a test a panic is how a failure is reported.
+#![allow(clippy::panic)]
+
+use std::path::{Path, PathBuf};
+
+use brume_scene::{
+    IntegratorDesc, IntegratorKind, LightDesc, SceneDesc, SceneFormat, TransformDesc, load_scene,
+    parse_scene_str,
+};
+use glam::DVec3;
+
+fn shared(relative: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared")
+        .join(relative)
+}
+
+fn load(path: &Path) -> SceneDesc {
+    load_scene(path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The JSON form of a TOML scene, converted through `toml::Value`.
+fn toml_to_json(toml_text: &str) -> String {
+    let value: toml::Value = toml::from_str(toml_text).unwrap_or_else(|e| panic!("{e}"));
+    serde_json::to_string_pretty(&value).unwrap_or_else(|e| panic!("{e}"))
+}
+
+const SHARED_SCENES: [&str; 3] = ["box_absorb", "cloud_sky", "cloud_sun"];
+
+#[test]
+fn box_absorb_loads_with_its_values() {
+    let path = shared("scenes/box_absorb.toml");
+    let scene = load(&path);
+    let folder = shared("scenes");
+    assert_eq!(scene.source, path);
+    assert_eq!(
+        (
+            scene.film.width,
+            scene.film.height,
+            scene.film.spp,
+            scene.film.seed
+        ),
+        (160, 120, 64, 0)
+    );
+    assert_eq!(scene.film.output, Some(folder.join("box_absorb.exr")));
+    assert_eq!(scene.camera.position, [0.0, 0.5, 3.0]);
+    assert_eq!(scene.camera.look_at, [0.0, 0.5, 0.0]);
+    assert_eq!(scene.camera.up, [0.0, 1.0, 0.0]);
+    assert_eq!(scene.camera.fov_y, 40.0);
+    assert_eq!(
+        scene.integrator,
+        IntegratorDesc {
+            kind: IntegratorKind::VolPath,
+            max_depth: 64,
+            step: 0.5
+        }
+    );
+    assert_eq!(
+        scene.environment.as_ref().map(|e| e.radiance),
+        Some([0.8, 0.9, 1.0])
+    );
+    assert!(scene.lights.is_empty());
+    assert!(scene.meshes.is_empty());
+    let [volume] = scene.volumes.as_slice() else {
+        panic!("one volume expected")
+    };
+    assert_eq!(volume.file, folder.join("../assets/box.vdb"));
+    assert!(volume.file.is_file());
+    assert_eq!(volume.density_grid.as_deref(), Some("density"));
+    assert_eq!(volume.density_scale, 2.0);
+    assert_eq!(volume.albedo, [0.0; 3]);
+    assert_eq!(volume.anisotropy, 0.0);
+    assert_eq!(volume.emission_grid, None);
+    assert_eq!(
+        (volume.emission_scale, volume.emission_color),
+        (1.0, [1.0; 3])
+    );
+    assert_eq!(volume.transform, TransformDesc::IDENTITY);
+    assert_eq!(volume.key, "volumes[0]");
+}
+
+#[test]
+fn cloud_sky_and_cloud_sun_load_with_their_values() {
+    for name in ["cloud_sky", "cloud_sun"] {
+        let scene = load(&shared(&format!("scenes/{name}.toml")));
+        let folder = shared("scenes");
+        assert_eq!(
+            (
+                scene.film.width,
+                scene.film.height,
+                scene.film.spp,
+                scene.film.seed
+            ),
+            (160, 120, 256, 0)
+        );
+        assert_eq!(scene.film.output, Some(folder.join(format!("{name}.exr"))));
+        assert_eq!(scene.camera.position, [0.0, 1.1, 3.3]);
+        assert_eq!(scene.camera.look_at, [0.15, 0.9, -0.1]);
+        assert_eq!(scene.camera.fov_y, 40.0);
+        assert_eq!(scene.integrator.kind, IntegratorKind::VolPath);
+        assert_eq!(scene.integrator.max_depth, 64);
+        assert_eq!(
+            scene.environment.as_ref().map(|e| e.radiance),
+            Some([0.05, 0.05, 0.08])
+        );
+        assert_eq!(
+            scene.lights,
+            [LightDesc::Directional {
+                direction: [-0.4, -1.0, -0.3],
+                irradiance: [3.0; 3]
+            }]
+        );
+        let [volume] = scene.volumes.as_slice() else {
+            panic!("one volume expected")
+        };
+        assert_eq!(volume.file, folder.join("../assets/cloud.vdb"));
+        assert_eq!(volume.density_scale, 15.0);
+        assert_eq!(volume.albedo, [0.9; 3]);
+        assert_eq!(volume.anisotropy, 0.3);
+        assert_eq!(volume.emission_grid, None);
+        match name {
+            "cloud_sky" => assert!(scene.meshes.is_empty()),
+            _ => {
+                let [mesh] = scene.meshes.as_slice() else {
+                    panic!("one mesh expected")
+                };
+                assert_eq!(mesh.file, folder.join("../assets/floor.gltf"));
+                assert_eq!(mesh.transform, TransformDesc::IDENTITY);
+                assert_eq!(mesh.base_color_override, None);
+                assert_eq!(mesh.key, "meshes[0]");
+            }
+        }
+    }
+}
+
+#[test]
+fn toml_and_json_give_identical_scenes() {
+    for name in SHARED_SCENES {
+        let toml_path = shared(&format!("scenes/{name}.toml"));
+        let from_toml = load(&toml_path);
+        let json_text =
+            toml_to_json(&std::fs::read_to_string(&toml_path).unwrap_or_else(|e| panic!("{e}")));
+        // The JSON stands beside the TOML, so relative paths resolve the same way.
+        let json_path = shared(&format!("scenes/{name}.json"));
+        let mut from_json = parse_scene_str(&json_text, SceneFormat::Json, &json_path)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(from_json.source, json_path);
+        from_json.source = from_toml.source.clone();
+        assert_eq!(from_json, from_toml, "{name}");
+    }
+}
+
+#[test]
+fn a_json_file_loads_from_disk() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let text =
+        std::fs::read_to_string(shared("scenes/cloud_sun.toml")).unwrap_or_else(|e| panic!("{e}"));
+    let text = text.replace("../assets/", &format!("{}/", shared("assets").display()));
+    let json_path = dir.path().join("cloud_sun.JSON");
+    std::fs::write(&json_path, toml_to_json(&text)).unwrap_or_else(|e| panic!("{e}"));
+    let scene = load(&json_path);
+    assert_eq!(scene.film.output, Some(dir.path().join("cloud_sun.exr")));
+    assert_eq!(scene.meshes.len(), 1);
+}
+
+/// Every key the format knows, with non-default values.
+fn full_scene() -> String {
+    let assets = shared("assets");
+    format!(
+        r#"
+[film]
+width = 8
+height = 65536
+spp = 1
+seed = 9007199254740993
+output = "renders/full.exr"
+
+[camera]
+position = [1, 2, 3]
+look_at = [0.0, 0.0, 0.0]
+up = [0.0, 0.0, 1.0]
+fov_y = 179.5
+
+[integrator]
+kind = "raymarch"
+max_depth = -1
+step = 0.25
+
+[environment]
+radiance = [0.0, 0.0, 0.0]
+
+[[lights]]
+kind = "point"
+position = [1.0, 3.0, 1.0]
+intensity = [10.0, 0.0, 1e3]
+
+[[lights]]
+kind = "directional"
+direction = [0.0, -1.0, 0.0]
+irradiance = [0.0, 0.0, 0.0]
+
+[[volumes]]
+file = "{assets}/fire.vdb"
+density_scale = 0
+albedo = [1.0, 0.5, 0.0]
+anisotropy = -0.999
+emission_grid = "flame"
+emission_scale = 2.5
+emission_color = [1.0, 0.5, 0.1]
+transform = {{ translate = [1.0, 2.0, 3.0], rotate_y = 90.0, scale = 2.0 }}
+
+[[volumes]]
+file = "{assets}/cloud.vdb"
+density_scale = 1e-3
+albedo = [0.5, 0.5, 0.5]
+emission_grid = "density"
+transform = {{ rotate_y = -30 }}
+
+[[meshes]]
+file = "{assets}/suzanne.glb"
+transform = {{ scale = 0.5 }}
+material = {{ base_color = [0.8, 0.1, 1.0] }}
+"#,
+        assets = assets.display()
+    )
+}
+
+#[test]
+fn every_key_loads_and_matches_json() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let path = dir.path().join("full.toml");
+    std::fs::write(&path, full_scene()).unwrap_or_else(|e| panic!("{e}"));
+    let scene = load(&path);
+
+    assert_eq!(scene.film.height, 65536);
+    assert_eq!(scene.film.seed, 9_007_199_254_740_993);
+    assert_eq!(scene.film.output, Some(dir.path().join("renders/full.exr")));
+    assert_eq!(scene.camera.position, [1.0, 2.0, 3.0]);
+    assert_eq!(
+        scene.integrator,
+        IntegratorDesc {
+            kind: IntegratorKind::RayMarch,
+            max_depth: u32::MAX,
+            step: 0.25
+        }
+    );
+    assert_eq!(
+        scene.environment.as_ref().map(|e| e.radiance),
+        Some([0.0; 3])
+    );
+    assert_eq!(
+        scene.lights,
+        [
+            LightDesc::Point {
+                position: [1.0, 3.0, 1.0],
+                intensity: [10.0, 0.0, 1000.0]
+            },
+            LightDesc::Directional {
+                direction: [0.0, -1.0, 0.0],
+                irradiance: [0.0; 3]
+            },
+        ]
+    );
+    let fire = &scene.volumes[0];
+    assert_eq!(fire.density_grid, None, "density_grid is optional");
+    assert_eq!(fire.density_scale, 0.0);
+    assert_eq!(fire.albedo, [1.0, 0.5, 0.0]);
+    assert_eq!(fire.anisotropy, -0.999);
+    assert_eq!(fire.emission_grid.as_deref(), Some("flame"));
+    assert_eq!(
+        (fire.emission_scale, fire.emission_color),
+        (2.5, [1.0, 0.5, 0.1])
+    );
+    assert_eq!(
+        fire.transform,
+        TransformDesc {
+            translate: [1.0, 2.0, 3.0],
+            rotate_y: 90.0,
+            scale: 2.0
+        }
+    );
+    let cloud = &scene.volumes[1];
+    assert_eq!(
+        (cloud.emission_scale, cloud.emission_color),
+        (1.0, [1.0; 3]),
+        "emission defaults"
+    );
+    assert_eq!(
+        cloud.transform,
+        TransformDesc {
+            translate: [0.0; 3],
+            rotate_y: -30.0,
+            scale: 1.0
+        }
+    );
+    assert_eq!(cloud.key, "volumes[1]");
+    let mesh = &scene.meshes[0];
+    assert_eq!(mesh.transform.scale, 0.5);
+    assert_eq!(mesh.base_color_override, Some([0.8, 0.1, 1.0]));
+
+    // The seed is above 2^53: JSON must carry it as an integer, not a double.
+    let json = toml_to_json(&full_scene());
+    let mut from_json =
+        parse_scene_str(&json, SceneFormat::Json, &path).unwrap_or_else(|e| panic!("{e}"));
+    from_json.source = scene.source.clone();
+    assert_eq!(from_json, scene);
+}
+
+#[test]
+fn optional_tables_and_keys_take_their_defaults() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let minimal = "[film]\nwidth = 4\nheight = 3\nspp = 2\n\n[camera]\nposition = [0, 0, 1]\nlook_at = [0, 0, 0]\nup = [0, 1, 0]\nfov_y = 30\n";
+    let path = dir.path().join("minimal.toml");
+    std::fs::write(&path, minimal).unwrap_or_else(|e| panic!("{e}"));
+    let scene = load(&path);
+    assert_eq!(scene.film.seed, 0);
+    assert_eq!(scene.film.output, None);
+    assert_eq!(scene.integrator, IntegratorDesc::DEFAULT);
+    assert_eq!(
+        scene.integrator,
+        IntegratorDesc {
+            kind: IntegratorKind::VolPath,
+            max_depth: 64,
+            step: 0.5
+        }
+    );
+    assert_eq!(scene.environment, None);
+    assert!(scene.lights.is_empty() && scene.volumes.is_empty() && scene.meshes.is_empty());
+
+    // Each [integrator] key defaults on its own.
+    let partial = format!("{minimal}\n[integrator]\nkind = \"raymarch\"\n");
+    let scene =
+        parse_scene_str(&partial, SceneFormat::Toml, &path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        scene.integrator,
+        IntegratorDesc {
+            kind: IntegratorKind::RayMarch,
+            max_depth: 64,
+            step: 0.5
+        }
+    );
+    let partial = format!("{minimal}\n[integrator]\nmax_depth = 2\n");
+    let scene =
+        parse_scene_str(&partial, SceneFormat::Toml, &path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        scene.integrator,
+        IntegratorDesc {
+            kind: IntegratorKind::VolPath,
+            max_depth: 2,
+            step: 0.5
+        }
+    );
+
+    // JSON null is the same as leaving the key out.
+    let json = r#"{"film": {"width": 4, "height": 3, "spp": 2, "seed": null},
+                   "camera": {"position": [0, 0, 1], "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y": 30},
+                   "environment": null, "lights": null}"#;
+    let scene = parse_scene_str(json, SceneFormat::Json, &path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        (scene.film.seed, scene.environment, scene.lights.len()),
+        (0, None, 0)
+    );
+}
+
+#[test]
+fn transform_scales_then_rotates_about_y_then_translates() {
+    let transform = TransformDesc {
+        translate: [1.0, 2.0, 3.0],
+        rotate_y: 90.0,
+        scale: 2.0,
+    };
+    let matrix = transform.to_matrix();
+    let moved = matrix.transform_point3(DVec3::new(1.0, 0.0, 0.0));
+    // Scale: (2, 0, 0); +90 degrees about +Y takes +X to -Z: (0, 0, -2); translate.
+    assert!(
+        (moved - DVec3::new(1.0, 2.0, 1.0)).length() < 1e-12,
+        "{moved}"
+    );
+    let up = matrix.transform_point3(DVec3::new(0.0, 1.0, 0.0));
+    assert!((up - DVec3::new(1.0, 4.0, 3.0)).length() < 1e-12, "{up}");
+    // Column-vector convention: the translation sits in the last column.
+    assert_eq!(matrix.w_axis.truncate(), DVec3::new(1.0, 2.0, 3.0));
+    assert_eq!(TransformDesc::default().to_matrix(), glam::DMat4::IDENTITY);
+}

@@ -1,0 +1,400 @@
+"""Renders a Brume scene file with Blender 3.4 Cycles (CPU, headless) to an EXR.
+
+Run inside Blender (tools/blender/render.sh does this):
+
+    blender -b --factory-startup --python-exit-code 1 -P tools/blender/brume2blender.py -- \\
+        SCENE.toml -o OUT.exr [--spp N] [--seed S] [--max-depth N] [--percent P]
+        [--step-rate 0.1] [--threads N] [--save-blend FILE.blend]
+
+Settings follow /work/shared/REFERENCE_NOTES.md: the volume object is shifted by -0.5 voxel
+(Cycles puts voxel i's value at index coordinate i + 0.5), volume space WORLD, precision
+FULL, clipping 0, step rate 0.1, Volume Scatter + Volume Absorption (both colour albedo,
+density k * max(density, 0)) for sigma_t = k * density, sun strength = irradiance, point
+watts = 4 pi x intensity (radius 0), world background = radiance, bounces = max_depth - 2,
+box filter of width 1, no clamping, no light threshold, no denoising, no adaptive sampling,
+scene axes (x, y, z) -> Blender (x, -z, y). Meshes come straight from the glTF buffers
+(tools/common/brume_scene.py), not through Debian's glTF importer, which fails on np.bool.
+VDB files are checked with `brume info --json` first: Blender 3.4 aborts on bad ones.
+--percent renders at P% of film.width x film.height (compare against a reference
+block-averaged by 100/P: tools/compare_exr.py --downsample-b).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "common"))
+import brume_scene as bs  # noqa: E402
+
+# Scene (x, y, z) -> Blender (x, -z, y): +Y up becomes +Z up.
+AXES = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+
+
+def to_blender(m: np.ndarray) -> Matrix:
+    return Matrix((AXES @ m).tolist())
+
+
+def rgb_split(v):
+    """An RGB quantity as (colour with max 1, scalar strength)."""
+    v = [float(x) for x in v]
+    s = max(v)
+    if s <= 0:
+        return (0.0, 0.0, 0.0), 0.0
+    return tuple(x / s for x in v), s
+
+
+def clear_scene():
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj, do_unlink=True)
+    for coll in (bpy.data.meshes, bpy.data.lights, bpy.data.cameras, bpy.data.materials, bpy.data.volumes):
+        for block in list(coll):
+            coll.remove(block)
+
+
+def link(obj):
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+# ----------------------------------------------------------------------------- volumes
+
+
+def volume_material(name: str, vol: dict, grid: str, emission_grid: str | None) -> bpy.types.Material:
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    attr = nt.nodes.new("ShaderNodeAttribute")
+    attr.attribute_type = "GEOMETRY"
+    attr.attribute_name = grid
+    clamp = nt.nodes.new("ShaderNodeMath")
+    clamp.operation = "MAXIMUM"
+    clamp.inputs[1].default_value = 0.0
+    mul = nt.nodes.new("ShaderNodeMath")
+    mul.operation = "MULTIPLY"
+    mul.inputs[1].default_value = float(vol["density_scale"])
+    nt.links.new(attr.outputs["Fac"], clamp.inputs[0])
+    nt.links.new(clamp.outputs[0], mul.inputs[0])
+    albedo = [float(a) for a in vol.get("albedo", [1.0, 1.0, 1.0])]
+    scatter = nt.nodes.new("ShaderNodeVolumeScatter")
+    scatter.inputs["Color"].default_value = (*albedo, 1.0)
+    scatter.inputs["Anisotropy"].default_value = float(vol.get("anisotropy", 0.0))
+    absorb = nt.nodes.new("ShaderNodeVolumeAbsorption")
+    absorb.inputs["Color"].default_value = (*albedo, 1.0)
+    nt.links.new(mul.outputs[0], scatter.inputs["Density"])
+    nt.links.new(mul.outputs[0], absorb.inputs["Density"])
+    add = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(scatter.outputs[0], add.inputs[0])
+    nt.links.new(absorb.outputs[0], add.inputs[1])
+    shader = add.outputs[0]
+    if emission_grid:
+        # Cycles' volume emission is radiance per metre, as in the scene format.
+        eattr = nt.nodes.new("ShaderNodeAttribute")
+        eattr.attribute_type = "GEOMETRY"
+        eattr.attribute_name = emission_grid
+        eclamp = nt.nodes.new("ShaderNodeMath")
+        eclamp.operation = "MAXIMUM"
+        eclamp.inputs[1].default_value = 0.0
+        emul = nt.nodes.new("ShaderNodeMath")
+        emul.operation = "MULTIPLY"
+        emul.inputs[1].default_value = float(vol.get("emission_scale", 1.0))
+        emit = nt.nodes.new("ShaderNodeEmission")
+        emit.inputs["Color"].default_value = (*[float(c) for c in vol.get("emission_color", [1, 1, 1])], 1.0)
+        nt.links.new(eattr.outputs["Fac"], eclamp.inputs[0])
+        nt.links.new(eclamp.outputs[0], emul.inputs[0])
+        nt.links.new(emul.outputs[0], emit.inputs["Strength"])
+        add2 = nt.nodes.new("ShaderNodeAddShader")
+        nt.links.new(shader, add2.inputs[0])
+        nt.links.new(emit.outputs[0], add2.inputs[1])
+        shader = add2.outputs[0]
+    nt.links.new(shader, out.inputs["Volume"])
+    mat.cycles.volume_interpolation = "LINEAR"
+    mat.cycles.homogeneous_volume = False
+    return mat
+
+
+def add_volume(scene: bs.Scene, vol: dict, index: int, objects_boxes: list):
+    path = scene.resolve(vol["file"])
+    report = bs.validate_vdb(path, scene)   # raises SceneError for files brume rejects
+    grid = bs.density_grid_name(vol, report)
+    linear = np.eye(3)
+    if report is not None:
+        g = next((g for g in report["grids"] if g["name"] == grid), None)
+        if g is None:
+            raise bs.SceneError(f"{path}: no grid named '{grid}' (has {[x['name'] for x in report['grids']]})")
+        if g["value_type"] != "float":
+            raise bs.SceneError(f"{path}: grid '{grid}' holds {g['value_type']}, expected float")
+        linear = np.array(g["index_to_world"])[:3, :3]
+        if g.get("index_bbox"):
+            lo, hi = np.array(g["index_bbox"][0]) - 1.0, np.array(g["index_bbox"][1]) + 1.0
+            i2w = np.array(g["index_to_world"])
+            objects_boxes.append(bs.transform_box(bs.scene_transform(vol.get("transform")) @ i2w, lo, hi))
+    else:
+        scene.warn(f"{path.name}: without brume's report the -0.5 voxel shift assumes 1 m voxels; build brume")
+    data = bpy.data.volumes.new(f"volume_{index}")
+    data.filepath = str(path)
+    data.render.space = "WORLD"
+    data.render.precision = "FULL"
+    data.render.clipping = 0.0
+    data.render.step_size = 0.0          # automatic: the voxel size, times the scene's step rate
+    # Cycles samples voxel i at index coordinate i + 0.5: move the object back half a voxel.
+    shift = linear @ np.array([-0.5, -0.5, -0.5])
+    obj = link(bpy.data.objects.new(f"volume_{index}", data))
+    obj.matrix_world = to_blender(bs.scene_transform(vol.get("transform")) @ bs.translate(shift))
+    emission_grid = vol.get("emission_grid")
+    obj.data.materials.append(volume_material(f"volume_{index}", vol, grid, emission_grid))
+    data.grids.load()
+    names = [g.name for g in data.grids]
+    if grid not in names:
+        raise bs.SceneError(f"{path}: Blender sees no grid '{grid}' (it sees {names})")
+    if emission_grid and emission_grid not in names:
+        raise bs.SceneError(f"{path}: Blender sees no emission grid '{emission_grid}' (it sees {names})")
+
+
+# ----------------------------------------------------------------------------- meshes
+
+
+def surface_material(name: str, p: bs.Primitive) -> bpy.types.Material:
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    diffuse = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (*p.base_color, 1.0)
+    diffuse.inputs["Roughness"].default_value = 0.0   # Lambertian
+    shader = diffuse.outputs[0]
+    if max(p.emission) > 0:
+        emit = nt.nodes.new("ShaderNodeEmission")
+        colour, strength = rgb_split(p.emission)
+        emit.inputs["Color"].default_value = (*colour, 1.0)
+        emit.inputs["Strength"].default_value = strength
+        add = nt.nodes.new("ShaderNodeAddShader")
+        nt.links.new(shader, add.inputs[0])
+        nt.links.new(emit.outputs[0], add.inputs[1])
+        shader = add.outputs[0]
+    if not p.double_sided:
+        # One-sided, as Mitsuba's bare diffuse and area emitter: black from behind.
+        geo = nt.nodes.new("ShaderNodeNewGeometry")
+        black = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        black.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        nt.links.new(geo.outputs["Backfacing"], mix.inputs["Fac"])
+        nt.links.new(shader, mix.inputs[1])
+        nt.links.new(black.outputs[0], mix.inputs[2])
+        shader = mix.outputs[0]
+    nt.links.new(shader, out.inputs["Surface"])
+    return mat
+
+
+def add_meshes(scene: bs.Scene, mesh: dict, index: int, volume_boxes: list):
+    for p_idx, p in enumerate(bs.mesh_primitives(scene, mesh)):
+        name = f"mesh_{index}_{p_idx}"
+        me = bpy.data.meshes.new(name)
+        me.from_pydata(p.positions.tolist(), [], p.indices.tolist())
+        me.update()
+        if p.normals is not None:
+            me.polygons.foreach_set("use_smooth", [True] * len(me.polygons))
+            me.use_auto_smooth = True
+            me.normals_split_custom_set_from_vertices(p.normals.tolist())
+        me.materials.append(surface_material(name, p))
+        obj = link(bpy.data.objects.new(name, me))
+        obj.matrix_world = to_blender(p.node_matrix)
+        box = bs.primitive_bbox(p)
+        if any(bs.boxes_overlap(box, vb) for vb in volume_boxes):
+            scene.warn(f"{mesh['file']}: {p.name} reaches into a volume's box (Cycles handles it; Mitsuba does not)")
+
+
+# ----------------------------------------------------------------------------- lights, camera, world
+
+
+def look_rotation(forward: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
+    """A 3x3 rotation whose local -Z is `forward` and local +Y lies towards `up_hint` (scene axes)."""
+    f = forward / np.linalg.norm(forward)
+    r = np.cross(f, up_hint)
+    if np.linalg.norm(r) < 1e-9:
+        r = np.cross(f, np.array([1.0, 0.0, 0.0]) if abs(f[0]) < 0.9 else np.array([0.0, 0.0, 1.0]))
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    return np.c_[r, u, -f]
+
+
+def add_lights(scene: bs.Scene):
+    for i, light in enumerate(scene.lights):
+        kind = light.get("kind")
+        if kind == "directional":
+            data = bpy.data.lights.new(f"light_{i}", "SUN")
+            colour, strength = rgb_split(light["irradiance"])
+            data.energy = strength                   # W/m^2 = irradiance
+            data.angle = 0.0                          # a delta light (default 0.526 degrees)
+            m = np.eye(4)
+            m[:3, :3] = look_rotation(np.array(light["direction"], float), np.array([0.0, 1.0, 0.0]))
+        elif kind == "point":
+            data = bpy.data.lights.new(f"light_{i}", "POINT")
+            colour, strength = rgb_split(light["intensity"])
+            data.energy = 4.0 * math.pi * strength    # watts = 4 pi x W/sr
+            data.shadow_soft_size = 0.0               # a point, not the default 0.25 m sphere
+            m = bs.translate(light["position"])
+        else:
+            raise bs.SceneError(f"{scene.path}: lights[{i}].kind = '{kind}': expected directional or point")
+        data.color = colour
+        data.use_shadow = True
+        data.cycles.max_bounces = 1024
+        data.cycles.use_multiple_importance_sampling = True
+        obj = link(bpy.data.objects.new(f"light_{i}", data))
+        obj.matrix_world = to_blender(m)
+
+
+def add_world(scene: bs.Scene):
+    world = bpy.data.worlds.new("environment")
+    bpy.context.scene.world = world
+    world.use_nodes = True
+    bg = world.node_tree.nodes["Background"]
+    radiance = scene.environment or [0.0, 0.0, 0.0]
+    bg.inputs["Color"].default_value = (*[float(x) for x in radiance], 1.0)
+    bg.inputs["Strength"].default_value = 1.0
+    world.cycles.sampling_method = "MANUAL"   # a constant background: no importance map needed
+    world.cycles.sample_map_resolution = 64
+
+
+def add_camera(scene: bs.Scene):
+    cam = scene.camera
+    data = bpy.data.cameras.new("camera")
+    data.type = "PERSP"
+    data.sensor_fit = "VERTICAL"
+    data.angle_y = math.radians(float(cam["fov_y"]))
+    data.clip_start = 1e-4
+    data.clip_end = 1e6
+    pos = np.array(cam["position"], float)
+    m = np.eye(4)
+    m[:3, :3] = look_rotation(np.array(cam["look_at"], float) - pos, np.array(cam.get("up", [0, 1, 0]), float))
+    m[:3, 3] = pos
+    obj = link(bpy.data.objects.new("camera", data))
+    obj.matrix_world = to_blender(m)
+    bpy.context.scene.camera = obj
+
+
+# ----------------------------------------------------------------------------- render settings
+
+
+def render_settings(scene: bs.Scene, args, out: Path):
+    s = bpy.context.scene
+    s.render.engine = "CYCLES"
+    c = s.cycles
+    c.device = "CPU"
+    c.samples = args.spp
+    c.seed = args.seed
+    c.use_adaptive_sampling = False
+    c.use_denoising = False
+    c.pixel_filter_type = "BOX"
+    c.filter_width = 1.0
+    bounces = max(scene.max_depth(args.max_depth) - 2, 0)
+    c.max_bounces = bounces
+    c.diffuse_bounces = bounces
+    c.glossy_bounces = bounces
+    c.transmission_bounces = bounces
+    c.volume_bounces = bounces
+    c.transparent_max_bounces = max(bounces, 64)
+    c.sample_clamp_direct = 0.0
+    c.sample_clamp_indirect = 0.0
+    c.light_sampling_threshold = 0.0
+    c.caustics_reflective = True
+    c.caustics_refractive = True
+    c.blur_glossy = 0.0
+    c.volume_step_rate = args.step_rate
+    c.volume_preview_step_rate = args.step_rate
+    c.volume_max_steps = 100000          # 0.1-voxel steps across a 170-voxel cloud exceed the default 1024
+    s.render.film_transparent = False
+    s.render.resolution_x = int(scene.film["width"])
+    s.render.resolution_y = int(scene.film["height"])
+    s.render.resolution_percentage = args.percent
+    s.render.use_border = False
+    s.render.use_persistent_data = False
+    if args.threads:
+        s.render.threads_mode = "FIXED"
+        s.render.threads = args.threads
+    s.view_settings.view_transform = "Standard"
+    s.view_settings.look = "None"
+    s.view_settings.exposure = 0.0
+    s.view_settings.gamma = 1.0
+    s.display_settings.display_device = "sRGB"
+    s.sequencer_colorspace_settings.name = "Linear"
+    img = s.render.image_settings
+    img.file_format = "OPEN_EXR"
+    img.color_mode = "RGB"
+    img.color_depth = "32"
+    img.exr_codec = "ZIP"
+    s.render.use_file_extension = False
+    s.render.filepath = str(out)
+
+
+def parse_args():
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    ap = argparse.ArgumentParser(prog="brume2blender.py", description="Brume scene -> Blender 3.4 Cycles EXR")
+    ap.add_argument("scene")
+    ap.add_argument("-o", "--output", required=True)
+    ap.add_argument("--spp", type=int, help="samples per pixel (default: film.spp)")
+    ap.add_argument("--seed", type=int, help="Cycles seed (default: film.seed)")
+    ap.add_argument("--max-depth", type=int, help="override integrator.max_depth")
+    ap.add_argument("--percent", type=int, default=100, help="render at this percentage of the film size")
+    ap.add_argument("--step-rate", type=float, default=0.1, help="Cycles volume step rate (default 0.1)")
+    ap.add_argument("--threads", type=int, default=0, help="render threads (default: all)")
+    ap.add_argument("--save-blend", help="also save the built .blend here")
+    return ap.parse_args(argv)
+
+
+def main() -> int:
+    args = parse_args()
+    try:
+        scene = bs.load_scene(args.scene)
+        args.spp = args.spp or int(scene.film.get("spp", 64))
+        args.seed = args.seed if args.seed is not None else int(scene.film.get("seed", 0))
+        out = Path(args.output).resolve()
+        t0 = time.perf_counter()
+        clear_scene()
+        volume_boxes = []
+        for i, vol in enumerate(scene.volumes):
+            add_volume(scene, vol, i, volume_boxes)
+        for a in range(len(volume_boxes)):
+            for b in range(a + 1, len(volume_boxes)):
+                if bs.boxes_overlap(volume_boxes[a], volume_boxes[b]):
+                    scene.warn(f"volumes {a} and {b} overlap (Cycles sums them; Mitsuba does not)")
+        for i, mesh in enumerate(scene.meshes):
+            add_meshes(scene, mesh, i, volume_boxes)
+        add_lights(scene)
+        add_world(scene)
+        add_camera(scene)
+        render_settings(scene, args, out)
+        if args.save_blend:
+            bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.save_blend).resolve()))
+        load_s = time.perf_counter() - t0
+    except bs.SceneError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    t1 = time.perf_counter()
+    bpy.ops.render.render(write_still=True)
+    render_s = time.perf_counter() - t1
+    s = bpy.context.scene
+    w = s.render.resolution_x * s.render.resolution_percentage // 100
+    h = s.render.resolution_y * s.render.resolution_percentage // 100
+    print(f"blender {bpy.app.version_string} cycles: {w}x{h}, {args.spp} spp, seed {args.seed}, "
+          f"bounces {s.cycles.max_bounces}, step rate {s.cycles.volume_step_rate}: load {load_s:.2f} s, "
+          f"render {render_s:.2f} s -> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    code = main()
+    if code:
+        sys.exit(code)

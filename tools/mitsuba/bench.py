@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""Mitsuba 3.9.1 baseline: render time at equal spp and relMSE against the shared references.
+
+    tools/.venv/bin/python tools/mitsuba/bench.py [--spp 256] [--repeats 3]
+        [--scenes cloud_sky cloud_sun] [--variants llvm_ad_rgb scalar_rgb] [--json OUT.json]
+
+For each scene and variant: the scene is loaded once, then rendered --repeats times with
+seeds 0, 1, 2, ...; the table gives the median render time (scene loading excluded, the
+first LLVM render includes its JIT compilation; the kernel cache in ~/.drjit makes later
+processes faster), the mean relMSE of those renders against /work/shared/refs/SCENE.exr
+(relMSE = mean over pixels and RGB of (a - b)^2 / (b^2 + 1e-2), the refs' own definition),
+that minus the reference's own noise_relmse, and relMSE x seconds (inverse efficiency). The
+process CPU time (all threads) is printed too: on a machine shared with compilers the wall time
+swells with the load average, the CPU time much less; both are printed with the load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import brume2mitsuba as b2m  # noqa: E402
+import compare_exr  # noqa: E402
+
+SHARED = Path(os.environ.get("BRUME_SHARED", Path(__file__).resolve().parents[3] / "shared"))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--spp", type=int, default=256)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--scenes", nargs="+", default=["cloud_sky", "cloud_sun"])
+    ap.add_argument("--variants", nargs="+", default=["llvm_ad_rgb", "scalar_rgb"])
+    ap.add_argument("--shared", default=str(SHARED), help="the shared folder (scenes/, refs/)")
+    ap.add_argument("--json", help="also write the rows here")
+    args = ap.parse_args()
+    shared = Path(args.shared)
+
+    rows = []
+    for variant in args.variants:
+        mi = b2m.setup_mitsuba(variant)
+        for name in args.scenes:
+            scene_path = shared / "scenes" / f"{name}.toml"
+            ref = compare_exr.read_exr(str(shared / "refs" / f"{name}.exr"))
+            ref_info = json.loads((shared / "refs" / f"{name}.json").read_text())
+            ns = argparse.Namespace(scene=str(scene_path), max_depth=None, alpha=False)
+            scene, scene_obj, load_s = b2m.load(mi, ns, args.spp, 0)
+            times, cpu, errs = [], [], []
+            for seed in range(args.repeats):
+                c0 = time.process_time()
+                img, sec = b2m.render_array(mi, scene_obj, seed, args.spp)
+                cpu.append(time.process_time() - c0)
+                times.append(sec)
+                errs.append(compare_exr.compare(img[..., :3], ref)["relmse"])
+                print(f"{name} {variant} seed {seed}: {sec:.2f} s ({cpu[-1]:.2f} s CPU), relMSE {errs[-1]:.3e}, "
+                      f"load average {os.getloadavg()[0]:.2f}", flush=True)
+            med = statistics.median(times)
+            rel = float(np.mean(errs))
+            rows.append({
+                "scene": name, "variant": variant, "spp": args.spp, "width": int(scene.film["width"]),
+                "height": int(scene.film["height"]), "max_depth": scene.max_depth(), "load_s": load_s,
+                "render_s": times, "render_s_median": med,
+                "cpu_s": cpu, "cpu_s_median": statistics.median(cpu), "relmse": errs, "relmse_mean": rel,
+                "ref_noise_relmse": ref_info["noise_relmse"], "relmse_x_s": rel * med,
+                "loadavg": os.getloadavg(),
+            })
+
+    print()
+    print(f"Mitsuba {mi.__version__}, {args.spp} spp, median of {args.repeats} (render only), "
+          f"relMSE eps 1e-2 vs shared/refs; cpus {os.cpu_count()}")
+    print(f"| scene | variant | render s (median) | all runs s | CPU s (median) | relMSE | relMSE - ref noise | relMSE x s |")
+    print("|---|---|---:|---|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['variant']} | {r['render_s_median']:.2f} | "
+              f"{', '.join(f'{t:.2f}' for t in r['render_s'])} | {r['cpu_s_median']:.2f} | {r['relmse_mean']:.3e} | "
+              f"{r['relmse_mean'] - r['ref_noise_relmse']:.3e} | {r['relmse_x_s']:.4f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

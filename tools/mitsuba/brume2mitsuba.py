@@ -1,0 +1,349 @@
+#!/usr/bin/env python3
+"""Renders a Brume scene file with Mitsuba 3.9.1, for comparison images and references.
+
+    tools/.venv/bin/python tools/mitsuba/brume2mitsuba.py SCENE.toml [-o OUT.exr]
+        [--variant llvm_ad_rgb|scalar_rgb] [--spp N] [--seed S] [--max-depth N] [--alpha]
+    tools/.venv/bin/python tools/mitsuba/brume2mitsuba.py SCENE.toml -o REF.exr \\
+        --reference K --spp-per-chunk N [--seed-base B]
+
+A plain render writes OUT.exr and prints the render time (scene loading excluded). With
+--reference K it renders K chunks with seeds B..B+K-1, N spp each, and writes REF.exr (the
+mean), REF.var.exr (per-pixel variance of that mean: across-chunk sample variance / K) and
+REF.json in the format of /work/shared/refs/*.json.
+
+The conversion follows /work/shared/REFERENCE_NOTES.md; what Mitsuba cannot express is
+printed as a warning (and recorded in the reference's JSON). Setup: tools/setup.sh.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "common"))
+import brume_scene as bs  # noqa: E402
+
+# The relMSE of the refs' "noise_relmse": mean over pixels and channels of var / (ref^2 + EPS).
+RELMSE_EPS = 1e-2
+LLVM_DEFAULT = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
+
+
+def setup_mitsuba(variant: str):
+    if variant.startswith("llvm") and not os.environ.get("DRJIT_LIBLLVM_PATH"):
+        if os.path.exists(LLVM_DEFAULT):
+            os.environ["DRJIT_LIBLLVM_PATH"] = LLVM_DEFAULT
+            print(f"note: DRJIT_LIBLLVM_PATH unset; using {LLVM_DEFAULT}", flush=True)
+        else:
+            sys.exit("error: the llvm variants need DRJIT_LIBLLVM_PATH (libLLVM 19); run tools/setup.sh")
+    import mitsuba as mi
+
+    mi.set_variant(variant)
+    return mi
+
+
+# ----------------------------------------------------------------------------- volumes
+
+
+def read_openvdb():
+    try:
+        import pyopenvdb as vdb
+    except ImportError:
+        import openvdb as vdb
+    return vdb
+
+
+def index_to_world_matrix(grid) -> np.ndarray:
+    """The grid's (affine) index-to-world map as a 4x4 matrix, from four mapped points."""
+    o = np.array(grid.transform.indexToWorld((0.0, 0.0, 0.0)))
+    m = np.eye(4)
+    for axis in range(3):
+        e = [0.0, 0.0, 0.0]
+        e[axis] = 1.0
+        m[:3, axis] = np.array(grid.transform.indexToWorld(tuple(e))) - o
+    m[:3, 3] = o
+    return m
+
+
+class DenseVolume:
+    """A VDB density grid's active box as a dense array, padded by one background voxel."""
+
+    def __init__(self, scene: bs.Scene, vol: dict, index: int):
+        self.path = scene.resolve(vol["file"])
+        report = bs.validate_vdb(self.path, scene)
+        name = bs.density_grid_name(vol, report)
+        vdb = read_openvdb()
+        try:
+            grid = vdb.read(str(self.path), name)
+        except Exception as e:  # OpenVDB raises its own types (KeyError, RuntimeError, ...)
+            raise bs.SceneError(f"{self.path}: grid '{name}': {e}") from e
+        if grid.valueTypeName != "float":
+            raise bs.SceneError(f"{self.path}: grid '{name}' holds {grid.valueTypeName}, expected float")
+        if grid.empty() or grid.activeVoxelCount() == 0:
+            raise bs.SceneError(f"{self.path}: grid '{name}' has no active voxels")
+        if not grid.transform.isLinear:
+            raise bs.SceneError(f"{self.path}: grid '{name}' has a non-linear (frustum) transform")
+        lo, hi = grid.evalActiveVoxelBoundingBox()
+        self.i0 = np.array(lo) - 1                       # padded start
+        self.shape = np.array(hi) - np.array(lo) + 3     # padded size per axis
+        dense = np.full(tuple(int(n) for n in self.shape), grid.background, dtype=np.float32)
+        grid.copyToArray(dense, ijk=tuple(int(i) for i in self.i0))
+        bad = ~np.isfinite(dense)
+        if bad.any():
+            scene.warn(f"{self.path.name}: {int(bad.sum())} non-finite voxels set to 0")
+            dense[bad] = 0.0
+        if (dense < 0).any():
+            scene.warn(f"{self.path.name}: negative densities clamped to 0 per voxel before interpolation "
+                       "(the scene format clamps after interpolation)")
+            np.maximum(dense, 0.0, out=dense)
+        if grid.background != 0.0:
+            scene.warn(f"{self.path.name}: background {grid.background} is 0 outside the padded box in Mitsuba")
+        self.data_xyz = dense
+        self.index_to_world = index_to_world_matrix(grid)
+        self.object_to_world = bs.scene_transform(vol.get("transform"))
+        # Array element k of N sits at u = (k + 0.5) / N: index i0 - 0.5 + u N = i0 + k.
+        self.grid_to_world = (self.object_to_world @ self.index_to_world
+                              @ bs.translate(self.i0 - 0.5) @ bs.scale(self.shape))
+        self.cube_to_world = self.grid_to_world @ bs.translate([0.5, 0.5, 0.5]) @ bs.scale(0.5)
+        self.world_box = bs.transform_box(self.grid_to_world, [0, 0, 0], [1, 1, 1])
+        self.density_scale = float(vol["density_scale"])
+        self.albedo = [float(a) for a in vol.get("albedo", [1.0, 1.0, 1.0])]
+        self.g = float(vol.get("anisotropy", 0.0))
+        self.index = index
+        if "emission_grid" in vol:
+            scene.warn(f"volume {index} ({self.path.name}): emission_grid '{vol['emission_grid']}' ignored: "
+                       "Mitsuba 3.9.1 has no volume emission")
+
+    def contains(self, point) -> bool:
+        local = np.linalg.solve(self.grid_to_world, np.r_[np.asarray(point, float), 1.0])[:3]
+        return bool(np.all(local > 0) and np.all(local < 1))
+
+
+# ----------------------------------------------------------------------------- scene dict
+
+
+def rgb(v):
+    return {"type": "rgb", "value": [float(x) for x in v]}
+
+
+def build_scene_dict(mi, scene: bs.Scene, spp: int, seed: int, max_depth: int, alpha: bool, tmpdir: Path):
+    T = lambda m: mi.ScalarTransform4f(np.asarray(m, dtype=np.float64).tolist())  # noqa: E731
+    film, cam = scene.film, scene.camera
+    d = {
+        "type": "scene",
+        "integrator": {"type": "volpath", "max_depth": int(max_depth)},
+    }
+
+    volumes = [DenseVolume(scene, v, i) for i, v in enumerate(scene.volumes)]
+    for a in range(len(volumes)):
+        for b in range(a + 1, len(volumes)):
+            if bs.boxes_overlap(volumes[a].world_box, volumes[b].world_box):
+                scene.warn(f"volumes {a} and {b} overlap: Mitsuba does not sum overlapping media "
+                           "(the image is wrong where they overlap)")
+    media = {}
+    for v in volumes:
+        medium = {
+            "type": "heterogeneous",
+            "sigma_t": {
+                "type": "gridvolume",
+                "grid": mi.VolumeGrid(np.ascontiguousarray(v.data_xyz.transpose(2, 1, 0))[..., None]),
+                "to_world": T(v.grid_to_world),
+                "filter_type": "trilinear",
+            },
+            "albedo": {"type": "constvolume", "value": rgb(v.albedo)},
+            "scale": v.density_scale,
+            "phase": {"type": "hg", "g": v.g},
+        }
+        media[v.index] = medium
+        d[f"volume_{v.index}"] = {
+            "type": "cube",
+            "to_world": T(v.cube_to_world),
+            "bsdf": {"type": "null"},
+            "interior": {"type": "ref", "id": f"medium_{v.index}"},
+        }
+        d[f"medium_{v.index}"] = medium
+
+    sensor = {
+        "type": "perspective",
+        "fov": float(cam["fov_y"]),
+        "fov_axis": "y",
+        "to_world": mi.ScalarTransform4f().look_at(
+            origin=[float(x) for x in cam["position"]],
+            target=[float(x) for x in cam["look_at"]],
+            up=[float(x) for x in cam.get("up", [0.0, 1.0, 0.0])]),
+        "film": {
+            "type": "hdrfilm",
+            "width": int(film["width"]),
+            "height": int(film["height"]),
+            "pixel_format": "rgba" if alpha else "rgb",
+            "component_format": "float32",
+            "rfilter": {"type": "box"},
+        },
+        "sampler": {"type": "independent", "sample_count": int(spp), "seed": int(seed)},
+    }
+    inside = [v for v in volumes if v.contains(cam["position"])]
+    if inside:
+        if len(inside) > 1:
+            scene.warn("the camera is inside more than one volume: Mitsuba uses the first")
+        sensor["medium"] = {"type": "ref", "id": f"medium_{inside[0].index}"}
+    d["sensor"] = sensor
+
+    for i, light in enumerate(scene.lights):
+        kind = light.get("kind")
+        if kind == "directional":
+            d[f"light_{i}"] = {"type": "directional", "direction": [float(x) for x in light["direction"]],
+                               "irradiance": rgb(light["irradiance"])}
+        elif kind == "point":
+            d[f"light_{i}"] = {"type": "point", "position": [float(x) for x in light["position"]],
+                               "intensity": rgb(light["intensity"])}
+        else:
+            raise bs.SceneError(f"{scene.path}: lights[{i}].kind = '{kind}': expected directional or point")
+    if scene.environment is not None:
+        d["environment"] = {"type": "constant", "radiance": rgb(scene.environment)}
+
+    for mi_idx, mesh in enumerate(scene.meshes):
+        for p_idx, p in enumerate(bs.mesh_primitives(scene, mesh)):
+            ply = tmpdir / f"mesh{mi_idx}_{p_idx}.ply"
+            bs.write_ply(ply, p.positions, p.normals, p.indices)
+            bsdf = {"type": "diffuse", "reflectance": rgb(p.base_color)}
+            if p.double_sided:
+                bsdf = {"type": "twosided", "bsdf": bsdf}
+            shape = {"type": "ply", "filename": str(ply), "to_world": T(p.node_matrix), "bsdf": bsdf,
+                     "face_normals": p.normals is None}
+            if max(p.emission) > 0:
+                shape["emitter"] = {"type": "area", "radiance": rgb(p.emission)}
+                if p.double_sided:
+                    scene.warn(f"{mesh['file']}: {p.name} is double-sided and emissive: Mitsuba's area "
+                               "emitter emits from the front face (normal side) only")
+            box = bs.primitive_bbox(p)
+            for v in volumes:
+                if bs.boxes_overlap(box, v.world_box):
+                    scene.warn(f"{mesh['file']}: {p.name} reaches into volume {v.index}'s bounding cube: "
+                               "Mitsuba loses the medium for paths bouncing off it there")
+            d[f"mesh_{mi_idx}_{p_idx}"] = shape
+    return d
+
+
+# ----------------------------------------------------------------------------- rendering
+
+
+def render_array(mi, scene_obj, seed: int, spp: int):
+    """Renders and returns (image as float64 numpy, seconds); the timing includes evaluation."""
+    import drjit as dr
+
+    t0 = time.perf_counter()
+    img = mi.render(scene_obj, seed=seed, spp=spp)
+    dr.eval(img)
+    dr.sync_thread()
+    arr = np.array(img, dtype=np.float64)
+    return arr, time.perf_counter() - t0
+
+
+def write_exr(mi, path: Path, arr: np.ndarray):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    bmp = mi.Bitmap(np.ascontiguousarray(arr.astype(np.float32)),
+                    mi.Bitmap.PixelFormat.RGBA if arr.shape[-1] == 4 else mi.Bitmap.PixelFormat.RGB)
+    bmp.write(str(path))
+
+
+def load(mi, args, spp: int, seed: int):
+    scene = bs.load_scene(args.scene)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="brume2mitsuba-") as tmp:
+        d = build_scene_dict(mi, scene, spp, seed, scene.max_depth(args.max_depth), args.alpha, Path(tmp))
+        scene_obj = mi.load_dict(d)
+    return scene, scene_obj, time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scene", help="Brume scene file (.toml or .json)")
+    ap.add_argument("-o", "--output", help="output EXR (default: SCENE_STEM.mitsuba.exr in the current folder)")
+    ap.add_argument("--variant", default="llvm_ad_rgb", choices=["llvm_ad_rgb", "scalar_rgb"])
+    ap.add_argument("--spp", type=int, help="samples per pixel (default: film.spp)")
+    ap.add_argument("--seed", type=int, help="sampler seed (default: film.seed)")
+    ap.add_argument("--max-depth", type=int, help="override integrator.max_depth")
+    ap.add_argument("--alpha", action="store_true", help="write RGBA instead of RGB")
+    ap.add_argument("--reference", type=int, metavar="K", help="render K chunks and write mean, variance, json")
+    ap.add_argument("--spp-per-chunk", type=int, default=1024)
+    ap.add_argument("--seed-base", type=int, default=1000)
+    args = ap.parse_args(argv)
+
+    mi = setup_mitsuba(args.variant)
+    out = Path(args.output) if args.output else Path.cwd() / (Path(args.scene).stem + ".mitsuba.exr")
+
+    try:
+        if args.reference:
+            return reference(mi, args, out)
+        probe = bs.load_scene(args.scene)
+        spp = args.spp or int(probe.film.get("spp", 64))
+        seed = args.seed if args.seed is not None else int(probe.film.get("seed", 0))
+        scene, scene_obj, load_s = load(mi, args, spp, seed)
+    except bs.SceneError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    arr, render_s = render_array(mi, scene_obj, seed, spp)
+    write_exr(mi, out, arr)
+    print(f"mitsuba {mi.__version__} {args.variant}: {spp} spp, seed {seed}, max_depth {scene.max_depth(args.max_depth)}: "
+          f"load {load_s:.2f} s, render {render_s:.2f} s -> {out}")
+    return 0
+
+
+def reference(mi, args, out: Path) -> int:
+    k, n = args.reference, args.spp_per_chunk
+    if k < 2:
+        sys.exit("error: --reference needs K >= 2 chunks for a variance")
+    seeds = list(range(args.seed_base, args.seed_base + k))
+    scene, scene_obj, load_s = load(mi, args, n, seeds[0])
+    chunks, times = [], []
+    for s in seeds:
+        arr, sec = render_array(mi, scene_obj, s, n)
+        chunks.append(arr)
+        times.append(sec)
+        print(f"chunk seed {s}: {n} spp in {sec:.2f} s", flush=True)
+    stack = np.stack(chunks)
+    mean = stack.mean(0)
+    var_of_mean = stack.var(0, ddof=1) / k
+    rgb_mean, rgb_var = mean[..., :3], var_of_mean[..., :3]
+    finite = np.isfinite(stack).all(0)
+    stem = out.with_suffix("")
+    write_exr(mi, out, mean)
+    write_exr(mi, Path(str(stem) + ".var.exr"), var_of_mean)
+    info = {
+        "scene": os.path.relpath(scene.path, out.parent.resolve()),
+        "variant": args.variant,
+        "max_depth": scene.max_depth(args.max_depth),
+        "chunks": k,
+        "spp_per_chunk": n,
+        "spp_total": k * n,
+        "seeds": seeds,
+        "width": int(scene.film["width"]),
+        "height": int(scene.film["height"]),
+        "sha256": scene.sha256_map(),
+        "mitsuba": mi.__version__,
+        "load_s": load_s,
+        "render_s_new_chunks": times,
+        "noise_relmse": float(np.mean(rgb_var / (rgb_mean ** 2 + RELMSE_EPS))),
+        "noise_mse": float(np.mean(rgb_var)),
+        "noise_note": "expected relMSE/MSE of this reference against the converged image, from the across-chunk "
+                      "variance; E[metric(test, ref)] = metric(test, truth) + this; "
+                      f"relMSE = mean over pixels and RGB of (a - b)^2 / (b^2 + {RELMSE_EPS:g})",
+        "mean_rgb": [float(c) for c in rgb_mean.reshape(-1, 3).mean(0)],
+        "nonfinite_fraction": float(1.0 - finite.mean()),
+        "warnings": scene.warnings,
+    }
+    Path(str(stem) + ".json").write_text(json.dumps(info, indent=1) + "\n")
+    print(f"reference: {k} x {n} spp, noise_relmse {info['noise_relmse']:.3e}, "
+          f"render {sum(times):.1f} s -> {out}, {stem}.var.exr, {stem}.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
