@@ -2,7 +2,7 @@
 //! depths, and the statistics of image comparisons (per-pixel z-tests with a Sidak
 //! correction, as Mitsuba's test suite does).
 
-pub mod stats;
+pub use brume_compare::stats;
 
 use std::path::{Path, PathBuf};
 

@@ -140,7 +140,18 @@ def add_volume(scene: bs.Scene, vol: dict, index: int, objects_boxes: list):
             i2w = np.array(g["index_to_world"])
             objects_boxes.append(bs.transform_box(bs.scene_transform(vol.get("transform")) @ i2w, lo, hi))
     else:
-        scene.warn(f"{path.name}: without brume's report the -0.5 voxel shift assumes 1 m voxels; build brume")
+        # No brume report: take the grid's map from pyopenvdb (Debian's python3-openvdb is on
+        # Blender's Python path too).
+        try:
+            try:
+                import pyopenvdb as vdb
+            except ImportError:
+                import openvdb as vdb
+            g = vdb.read(str(path), grid)
+        except Exception as e:  # ImportError, or OpenVDB's own errors
+            raise bs.SceneError(f"{path}: cannot read grid '{grid}' for its transform without brume: {e}") from e
+        o = np.array(g.transform.indexToWorld((0.0, 0.0, 0.0)))
+        linear = np.stack([np.array(g.transform.indexToWorld(tuple(e))) - o for e in np.eye(3)], 1)
     data = bpy.data.volumes.new(f"volume_{index}")
     data.filepath = str(path)
     data.render.space = "WORLD"
@@ -389,7 +400,7 @@ def main() -> int:
     w = s.render.resolution_x * s.render.resolution_percentage // 100
     h = s.render.resolution_y * s.render.resolution_percentage // 100
     print(f"blender {bpy.app.version_string} cycles: {w}x{h}, {args.spp} spp, seed {args.seed}, "
-          f"bounces {s.cycles.max_bounces}, step rate {s.cycles.volume_step_rate}: load {load_s:.2f} s, "
+          f"bounces {s.cycles.max_bounces}, step rate {s.cycles.volume_step_rate:g}: load {load_s:.2f} s, "
           f"render {render_s:.2f} s -> {out}")
     return 0
 

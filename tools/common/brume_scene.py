@@ -217,10 +217,11 @@ def validate_vdb(path: Path, scene: Scene | None = None) -> dict | None:
             msg = (proc.stderr or proc.stdout).strip()
             raise SceneError(f"{path}: rejected by `brume info` ({exe}): {msg}")
         try:
-            return json.loads(proc.stdout)
+            report = json.loads(proc.stdout)
         except ValueError:
             raise SceneError(f"{path}: `brume info --json` printed no JSON: {proc.stdout[:200]!r}")
-        print(f"note: {path.name} validated by {os.path.relpath(exe, Path.cwd()) if exe.is_relative_to(REPO) else exe}")
+        print(f"note: {path.name} validated by {exe}", flush=True)
+        return report
     note = ("the brume binary is not built (cargo build --release -p brume-cli): "
             f"{path.name} checked by its header only")
     if scene is not None:

@@ -2,7 +2,8 @@
 """Mitsuba 3.9.1 baseline: render time at equal spp and relMSE against the shared references.
 
     tools/.venv/bin/python tools/mitsuba/bench.py [--spp 256] [--repeats 3]
-        [--scenes cloud_sky cloud_sun] [--variants llvm_ad_rgb scalar_rgb] [--json OUT.json]
+        [--scenes cloud_sky cloud_sun] [--variants llvm_ad_rgb scalar_rgb] [--brume [BINARY]]
+        [--json OUT.json]
 
 For each scene and variant: the scene is loaded once, then rendered --repeats times with
 seeds 0, 1, 2, ...; the table gives the median render time (scene loading excluded, the
@@ -10,8 +11,10 @@ first LLVM render includes its JIT compilation; the kernel cache in ~/.drjit mak
 processes faster), the mean relMSE of those renders against /work/shared/refs/SCENE.exr
 (relMSE = mean over pixels and RGB of (a - b)^2 / (b^2 + 1e-2), the refs' own definition),
 that minus the reference's own noise_relmse, and relMSE x seconds (inverse efficiency). The
-process CPU time (all threads) is printed too: on a machine shared with compilers the wall time
-swells with the load average, the CPU time much less; both are printed with the load.
+process CPU time (all threads) is printed too: on a machine shared with compilers the wall
+time swells with the load average, the CPU time much less; both are printed with the load.
+--brume times Brume's own `render` at the same spp in the same run (a speed claim needs both
+figures from one run).
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +39,37 @@ import compare_exr  # noqa: E402
 SHARED = Path(os.environ.get("BRUME_SHARED", Path(__file__).resolve().parents[3] / "shared"))
 
 
+def bench_brume(args, shared: Path, name: str):
+    """Brume at the same spp, in the same run: wall time of the whole process (load included)."""
+    scene_path = shared / "scenes" / f"{name}.toml"
+    ref = compare_exr.read_exr(str(shared / "refs" / f"{name}.exr"))
+    ref_info = json.loads((shared / "refs" / f"{name}.json").read_text())
+    times, cpu, errs = [], [], []
+    with tempfile.TemporaryDirectory(prefix="bench-brume-") as tmp:
+        for seed in range(args.repeats):
+            out = Path(tmp) / f"{name}_{seed}.exr"
+            cmd = [args.brume, "render", str(scene_path), "-o", str(out), "--spp", str(args.spp), "--seed", str(seed)]
+            r0 = os.times()
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            sec = time.perf_counter() - t0
+            r1 = os.times()
+            if proc.returncode != 0 or not out.is_file():
+                print(f"brume: `{' '.join(cmd)}` failed ({proc.returncode}): {(proc.stderr or proc.stdout).strip()[:300]}")
+                return None
+            times.append(sec)
+            cpu.append((r1.children_user - r0.children_user) + (r1.children_system - r0.children_system))
+            errs.append(compare_exr.compare(compare_exr.read_exr(str(out)), ref)["relmse"])
+            print(f"{name} brume seed {seed}: {sec:.2f} s ({cpu[-1]:.2f} s CPU), relMSE {errs[-1]:.3e}, "
+                  f"load average {os.getloadavg()[0]:.2f}", flush=True)
+    med = statistics.median(times)
+    rel = float(np.mean(errs))
+    return {"scene": name, "variant": "brume (process, load incl.)", "spp": args.spp, "render_s": times,
+            "render_s_median": med, "cpu_s": cpu, "cpu_s_median": statistics.median(cpu), "relmse": errs,
+            "relmse_mean": rel, "ref_noise_relmse": ref_info["noise_relmse"], "relmse_x_s": rel * med,
+            "loadavg": os.getloadavg()}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--spp", type=int, default=256)
@@ -41,6 +77,9 @@ def main() -> int:
     ap.add_argument("--scenes", nargs="+", default=["cloud_sky", "cloud_sun"])
     ap.add_argument("--variants", nargs="+", default=["llvm_ad_rgb", "scalar_rgb"])
     ap.add_argument("--shared", default=str(SHARED), help="the shared folder (scenes/, refs/)")
+    ap.add_argument("--brume", nargs="?", const="target/release/brume", metavar="BINARY",
+                    help="also time `BINARY render SCENE --spp N --seed S` in the same run (process wall "
+                         "time, scene loading included; default binary target/release/brume)")
     ap.add_argument("--json", help="also write the rows here")
     args = ap.parse_args()
     shared = Path(args.shared)
@@ -52,8 +91,9 @@ def main() -> int:
             scene_path = shared / "scenes" / f"{name}.toml"
             ref = compare_exr.read_exr(str(shared / "refs" / f"{name}.exr"))
             ref_info = json.loads((shared / "refs" / f"{name}.json").read_text())
-            ns = argparse.Namespace(scene=str(scene_path), max_depth=None, alpha=False)
-            scene, scene_obj, load_s = b2m.load(mi, ns, args.spp, 0)
+            scene = b2m.bs.load_scene(scene_path)
+            ns = argparse.Namespace(max_depth=None, alpha=False)
+            scene_obj, load_s = b2m.load(mi, scene, ns, args.spp, 0)
             times, cpu, errs = [], [], []
             for seed in range(args.repeats):
                 c0 = time.process_time()
@@ -73,6 +113,12 @@ def main() -> int:
                 "ref_noise_relmse": ref_info["noise_relmse"], "relmse_x_s": rel * med,
                 "loadavg": os.getloadavg(),
             })
+
+    if args.brume:
+        for name in args.scenes:
+            row = bench_brume(args, shared, name)
+            if row:
+                rows.append(row)
 
     print()
     print(f"Mitsuba {mi.__version__}, {args.spp} spp, median of {args.repeats} (render only), "

@@ -253,13 +253,13 @@ def write_exr(mi, path: Path, arr: np.ndarray):
     bmp.write(str(path))
 
 
-def load(mi, args, spp: int, seed: int):
-    scene = bs.load_scene(args.scene)
+def load(mi, scene: bs.Scene, args, spp: int, seed: int):
+    """Builds and loads the Mitsuba scene; returns (mitsuba scene, seconds)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="brume2mitsuba-") as tmp:
         d = build_scene_dict(mi, scene, spp, seed, scene.max_depth(args.max_depth), args.alpha, Path(tmp))
         scene_obj = mi.load_dict(d)
-    return scene, scene_obj, time.perf_counter() - t0
+    return scene_obj, time.perf_counter() - t0
 
 
 def main(argv=None) -> int:
@@ -273,7 +273,9 @@ def main(argv=None) -> int:
     ap.add_argument("--alpha", action="store_true", help="write RGBA instead of RGB")
     ap.add_argument("--reference", type=int, metavar="K", help="render K chunks and write mean, variance, json")
     ap.add_argument("--spp-per-chunk", type=int, default=1024)
-    ap.add_argument("--seed-base", type=int, default=1000)
+    ap.add_argument("--seed-base", type=int, default=1000,
+                    help="first chunk seed (default 1000, as the shared refs; use another base, e.g. 5000, "
+                         "for a render to be compared with them, so that the two are independent)")
     args = ap.parse_args(argv)
 
     mi = setup_mitsuba(args.variant)
@@ -282,10 +284,10 @@ def main(argv=None) -> int:
     try:
         if args.reference:
             return reference(mi, args, out)
-        probe = bs.load_scene(args.scene)
-        spp = args.spp or int(probe.film.get("spp", 64))
-        seed = args.seed if args.seed is not None else int(probe.film.get("seed", 0))
-        scene, scene_obj, load_s = load(mi, args, spp, seed)
+        scene = bs.load_scene(args.scene)
+        spp = args.spp or int(scene.film.get("spp", 64))
+        seed = args.seed if args.seed is not None else int(scene.film.get("seed", 0))
+        scene_obj, load_s = load(mi, scene, args, spp, seed)
     except bs.SceneError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -301,7 +303,8 @@ def reference(mi, args, out: Path) -> int:
     if k < 2:
         sys.exit("error: --reference needs K >= 2 chunks for a variance")
     seeds = list(range(args.seed_base, args.seed_base + k))
-    scene, scene_obj, load_s = load(mi, args, n, seeds[0])
+    scene = bs.load_scene(args.scene)
+    scene_obj, load_s = load(mi, scene, args, n, seeds[0])
     chunks, times = [], []
     for s in seeds:
         arr, sec = render_array(mi, scene_obj, s, n)

@@ -2,6 +2,7 @@
 //!
 //! Exit codes: 0 on success, 1 with a one-line message on stderr on any error.
 
+mod compare;
 mod info;
 mod render_cmd;
 
@@ -22,6 +23,10 @@ struct Cli {
 enum Command {
     /// Render a scene file (TOML or JSON) to an OpenEXR image.
     Render(render_cmd::RenderArgs),
+    /// Compare an image with a reference: RMSE, relMSE, MAE, mean ratio and, with a
+    /// variance image, the per-pixel z-test. Exit 0 when compared (3 with --require-pass
+    /// and a failed z-test), 2 on a size mismatch, 1 on unreadable files.
+    Compare(compare::CompareArgs),
     /// Print what a VDB file holds, per grid.
     Info {
         /// The .vdb file.
@@ -35,11 +40,12 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Render(args) => render_cmd::run(&args),
-        Command::Info { file, json } => info::run(&file, json),
+        Command::Render(args) => render_cmd::run(&args).map(|()| ExitCode::SUCCESS),
+        Command::Compare(args) => compare::run(&args),
+        Command::Info { file, json } => info::run(&file, json).map(|()| ExitCode::SUCCESS),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             // One line: the context chain joined.
             let msg: Vec<String> = e.chain().map(ToString::to_string).collect();

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use brume_render::{Integrator, RenderOutput, VolPath, render};
+use brume_render::{Integrator, RayMarch, RenderOutput, VolPath, render};
 use brume_scene::IntegratorKind;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -35,6 +35,18 @@ pub struct RenderArgs {
     /// Override the integrator's max_depth (Mitsuba's convention: 1 = emission seen directly).
     #[arg(long)]
     pub max_depth: Option<u32>,
+    /// Override the integrator kind: volpath or raymarch.
+    #[arg(long, value_parser = ["volpath", "raymarch"])]
+    pub integrator: Option<String>,
+    /// Override the ray marcher's step, in voxels.
+    #[arg(long)]
+    pub step: Option<f64>,
+    /// Also write the per-pixel variance of the mean as channels variance.R/G/B.
+    #[arg(long)]
+    pub variance: bool,
+    /// Print the statistics line as one JSON object on stdout too.
+    #[arg(long)]
+    pub stats_json: bool,
 }
 
 /// Runs `brume render`.
@@ -59,9 +71,18 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     if max_depth == 0 {
         bail!("--max-depth must be at least 1");
     }
-    let integrator: Box<dyn Integrator> = match built.integrator.kind {
+    let kind = match args.integrator.as_deref() {
+        Some("raymarch") => IntegratorKind::RayMarch,
+        Some(_) => IntegratorKind::VolPath,
+        None => built.integrator.kind,
+    };
+    let step = args.step.unwrap_or(built.integrator.step);
+    if !(step > 0.0 && step.is_finite()) {
+        bail!("--step must be a positive number of voxels");
+    }
+    let integrator: Box<dyn Integrator> = match kind {
         IntegratorKind::VolPath => Box::new(VolPath::new(max_depth)),
-        IntegratorKind::RayMarch => bail!("{}: integrator.kind = \"raymarch\" is not implemented yet; use \"volpath\"", args.scene.display()),
+        IntegratorKind::RayMarch => Box::new(RayMarch { step, max_depth: max_depth.min(2) }),
     };
     let output = args.output.clone().or(built.output.clone()).unwrap_or_else(|| args.scene.with_extension("exr"));
 
@@ -86,7 +107,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let render_seconds = t_render.elapsed().as_secs_f64();
     bar.finish_and_clear();
 
-    write_outputs(&out, &output, args.preview.as_deref(), args.exposure)?;
+    write_outputs(&out, &output, args.preview.as_deref(), args.exposure, args.variance)?;
     let s = &out.stats;
     eprintln!(
         "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}",
@@ -104,12 +125,31 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         s.nonfinite_samples,
         s.nonfinite_voxels,
     );
+    if args.stats_json {
+        let json = serde_json::json!({
+            "output": output.display().to_string(),
+            "width": settings.width, "height": settings.height, "spp": settings.spp, "seed": settings.seed,
+            "integrator": match kind { IntegratorKind::VolPath => "volpath", IntegratorKind::RayMarch => "raymarch" },
+            "max_depth": max_depth, "step": step,
+            "load_seconds": load_seconds, "render_seconds": render_seconds,
+            "real_collisions": s.real_collisions, "null_collisions": s.null_collisions,
+            "shadow_rays": s.shadow_rays, "shadow_collisions": s.shadow_collisions,
+            "nonfinite_samples": s.nonfinite_samples, "nonfinite_voxels": s.nonfinite_voxels,
+        });
+        println!("{json}");
+    }
     Ok(())
 }
 
-fn write_outputs(out: &RenderOutput, output: &Path, preview: Option<&Path>, exposure: f32) -> Result<()> {
+fn write_outputs(out: &RenderOutput, output: &Path, preview: Option<&Path>, exposure: f32, variance: bool) -> Result<()> {
     let (w, h) = (out.width as usize, out.height as usize);
-    brume_exr::write_exr(output, w, h, &out.rgba, &[]).with_context(|| format!("writing {}", output.display()))?;
+    let var: Vec<Vec<f32>> = if variance { (0..3).map(|c| out.variance.iter().map(|v| v[c]).collect()).collect() } else { Vec::new() };
+    let extra: Vec<(&str, &[f32])> = if variance {
+        vec![("variance.R", var[0].as_slice()), ("variance.G", var[1].as_slice()), ("variance.B", var[2].as_slice())]
+    } else {
+        Vec::new()
+    };
+    brume_exr::write_exr(output, w, h, &out.rgba, &extra).with_context(|| format!("writing {}", output.display()))?;
     if let Some(png) = preview {
         let rgb: Vec<[f32; 3]> = out.rgba.iter().map(|p| [p[0], p[1], p[2]]).collect();
         brume_exr::write_png_preview(png, w, h, &rgb, exposure).with_context(|| format!("writing {}", png.display()))?;

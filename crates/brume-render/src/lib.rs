@@ -18,12 +18,13 @@ pub mod render;
 pub mod sampler;
 pub mod scene;
 pub mod stats;
+pub mod surface;
 pub mod tracking;
 
 use glam::DVec3;
 
 pub use camera::Camera;
-pub use integrators::{Integrator, PathSample, ThreadContext, VolPath};
+pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::Light;
 pub use medium::{Emission, GridMedium, MediumParams};
 pub use render::{RenderOutput, RenderSettings, render};

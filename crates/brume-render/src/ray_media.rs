@@ -166,6 +166,12 @@ impl RayMedia {
         }
     }
 
+    /// World-space length of `voxels` voxels along the ray: the smallest over the media
+    /// the ray crosses (index units per metre is the length of the index-space direction).
+    pub fn voxel_step(&self, voxels: f64) -> f64 {
+        self.hits.iter().map(|(_, lr)| voxels / lr.d.length()).fold(f64::INFINITY, f64::min)
+    }
+
     /// Total extinction at parameter `t`.
     #[inline]
     pub fn sigma_t(&self, scene: &Scene, acc: &mut MediaAccessors<'_>, t: f64) -> f32 {

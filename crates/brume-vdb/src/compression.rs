@@ -121,20 +121,24 @@ pub(crate) fn read_compressed_values<T: GridValue>(
     out.clear();
     out.reserve(count);
     if compacted {
+        // Active slots take the next stored value, inactive ones an inactive value.
         let mut stored = bytes.chunks_exact(elem);
-        for idx in 0..count {
-            let value = if value_mask.is_on(idx) {
-                match stored.next() {
-                    Some(chunk) => T::decode(chunk, codec.stored),
-                    None => return Err(cur.ctx.corrupt(data_at, "fewer stored values than active voxels")),
-                }
-            } else if selection.is_on(idx) {
-                inactive1
-            } else {
-                inactive0
-            };
-            out.push(value);
+        for (&active_word, &select_word) in value_mask.words().iter().zip(selection.words()) {
+            for bit in 0..64 {
+                let value = if (active_word >> bit) & 1 == 1 {
+                    match stored.next() {
+                        Some(chunk) => T::decode(chunk, codec.stored),
+                        None => return Err(cur.ctx.corrupt(data_at, "fewer stored values than active voxels")),
+                    }
+                } else if (select_word >> bit) & 1 == 1 {
+                    inactive1
+                } else {
+                    inactive0
+                };
+                out.push(value);
+            }
         }
+        out.truncate(count);
     } else {
         out.extend(bytes.chunks_exact(elem).take(count).map(|chunk| T::decode(chunk, codec.stored)));
     }

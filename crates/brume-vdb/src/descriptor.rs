@@ -167,7 +167,7 @@ fn read_descriptor(data: &[u8], pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, 
     if (after..=file_len).contains(&grid_pos) && end_pos > file_len {
         return Err(grid_ctx.truncated(
             grid_pos as usize,
-            &format!("grid data (the descriptor says it ends at byte {end_pos}; truncated file?)"),
+            &format!("grid data up to byte {end_pos} (from its descriptor)"),
             (end_pos - grid_pos) as usize,
             (file_len - grid_pos) as usize,
         ));

@@ -76,17 +76,9 @@ fn node_box(origin: IVec3, dim: i32) -> (IVec3, IVec3) {
 }
 
 impl FloatGrid {
-    /// Precomputes the per-node ranges (called once by the reader).
+    /// Precomputes the internal-node ranges from the leaf ranges the reader gathered.
     pub(crate) fn compute_ranges(&mut self) {
-        let leaf: Vec<ValueRange> = self
-            .leaf_values
-            .chunks_exact(LEAF_VOXELS)
-            .map(|values| {
-                let mut range = ValueRange::EMPTY;
-                values.iter().for_each(|&v| range.include(v));
-                range
-            })
-            .collect();
+        let leaf = std::mem::take(&mut self.ranges.leaf);
         let node_range = |table: &[u32], children: &[ValueRange], tiles: &[f32]| {
             let mut range = ValueRange::EMPTY;
             for &slot in table {
@@ -134,7 +126,11 @@ impl FloatGrid {
             return range;
         }
         let mut covered = 0i128;
-        for entry in &self.root {
+        // The root is sorted by x first: only entries whose x slab meets the box matter.
+        let x_first = lo.x & !(UPPER_DIM - 1);
+        let start = self.root.partition_point(|entry| entry.origin.x < x_first);
+        let end = self.root.partition_point(|entry| entry.origin.x <= hi.x);
+        for entry in self.root.get(start..end.max(start)).unwrap_or(&[]) {
             let (node_lo, node_hi) = node_box(entry.origin, UPPER_DIM);
             let Some((a, b)) = clip(lo, hi, node_lo, node_hi) else { continue };
             covered += box_volume(a, b);

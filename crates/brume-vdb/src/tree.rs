@@ -12,8 +12,8 @@ use crate::compression::{Codec, read_compressed_values, read_full};
 use crate::cursor::Cursor;
 use crate::error::VdbError;
 use crate::grid::{
-    GridClass, LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, RootEntry, RootSlot, SparseGrid, Stats, TILE_BIT,
-    UPPER_DIM, UPPER_SLOTS, origin_cmp, slot_local,
+    GridClass, LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, RootEntry, RootSlot, SparseGrid, Stats, TILE_BIT,
+    UPPER_DIM, UPPER_SLOTS, ValueRange, origin_cmp, slot_local,
 };
 use crate::mask::NodeMask;
 use crate::value::{GridValue, stored_size};
@@ -39,6 +39,7 @@ struct Builder<T> {
     tile_values: Vec<T>,
     stats: Stats,
     scratch: Vec<T>,
+    leaf_ranges: Vec<ValueRange>,
 }
 
 /// Reads the tree at the cursor (the topology start) into a [`SparseGrid`].
@@ -61,11 +62,13 @@ pub(crate) fn read_tree<T: GridValue>(cur: &mut Cursor<'_>, codec: Codec, info: 
         tile_values: Vec::new(),
         stats: Stats::default(),
         scratch: Vec::new(),
+        leaf_ranges: Vec::new(),
     };
     builder.read_root(cur)?;
     let (leaf_values, leaf_masks) = builder.read_buffers(cur)?;
-    let Builder { root, upper_origins, upper_table, lower_origins, lower_table, leaf_origins, tile_values, stats, .. } =
-        builder;
+    let Builder {
+        root, upper_origins, upper_table, lower_origins, lower_table, leaf_origins, tile_values, stats, leaf_ranges, ..
+    } = builder;
     let world_to_index = info.index_to_world.inverse();
     Ok(SparseGrid {
         name: info.name,
@@ -84,7 +87,7 @@ pub(crate) fn read_tree<T: GridValue>(cur: &mut Cursor<'_>, codec: Codec, info: 
         leaf_masks,
         tile_values,
         stats,
-        ranges: Default::default(),
+        ranges: Ranges { leaf: leaf_ranges, ..Ranges::default() },
     })
 }
 
@@ -268,8 +271,19 @@ impl<T: GridValue> Builder<T> {
             }
             self.stats.extend_bbox(origin + lo, origin + hi);
         }
-        let n_nonfinite = values.iter().filter(|v| !v.is_finite_value()).count();
-        self.stats.nonfinite_count += n_nonfinite as u64;
+        // One pass for the non-finite count and (scalar grids) the leaf's value range.
+        let mut range = ValueRange::EMPTY;
+        let mut n_nonfinite = 0u64;
+        for &value in values {
+            if !value.is_finite_value() {
+                n_nonfinite += 1;
+            } else if let Some(scalar) = value.as_scalar() {
+                range.min = range.min.min(scalar);
+                range.max = range.max.max(scalar);
+            }
+        }
+        self.stats.nonfinite_count += n_nonfinite;
+        self.leaf_ranges.push(range);
     }
 }
 

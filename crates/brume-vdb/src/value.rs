@@ -53,6 +53,8 @@ pub trait GridValue: sealed::Sealed + Copy + PartialEq + std::fmt::Debug + Send 
     fn is_finite_value(self) -> bool;
     /// Bitwise equality (NaN-safe), used to share identical tile values.
     fn same_bits(self, other: Self) -> bool;
+    /// The value as a scalar, for value ranges (`None` for vectors).
+    fn as_scalar(self) -> Option<f32>;
 }
 
 impl GridValue for f32 {
@@ -68,6 +70,9 @@ impl GridValue for f32 {
     }
     fn same_bits(self, other: Self) -> bool {
         self.to_bits() == other.to_bits()
+    }
+    fn as_scalar(self) -> Option<f32> {
+        Some(self)
     }
 }
 
@@ -85,6 +90,9 @@ impl GridValue for [f32; 3] {
     }
     fn same_bits(self, other: Self) -> bool {
         self.iter().zip(other.iter()).all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+    fn as_scalar(self) -> Option<f32> {
+        None
     }
 }
 

@@ -1,6 +1,7 @@
 //! Integrators: one per file. Each turns a camera ray into a radiance estimate and does
 //! no I/O; all randomness comes from the [`Sampler`](crate::Sampler) it is handed.
 
+pub mod raymarch;
 pub mod volpath;
 
 use glam::Vec3;
@@ -11,6 +12,7 @@ use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::stats::RenderStats;
 
+pub use raymarch::RayMarch;
 pub use volpath::VolPath;
 
 /// One camera sample's estimate.

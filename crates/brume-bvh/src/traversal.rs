@@ -1,0 +1,157 @@
+//! The conservative node test shared by both hierarchies, and f64 -> f32 rounding helpers.
+//!
+//! obvhs's own child test (`CwBvhNode::intersect_ray`) starts every child interval at
+//! t = 1e-4 instead of the ray's `tmin` and is not conservative under rounding, so a ray
+//! starting closer than 0.1 mm to a surface, or grazing a child box at a corner, can skip a
+//! leaf it crosses. This test widens every slab by a bound on its own floating-point error
+//! instead (Ize, "Robust BVH Ray Traversal", JCGT 2013, adapted to quantised nodes), so it
+//! never culls a box the exact ray touches; the exact answer is left to the leaf tests.
+
+use glam::{DVec3, Vec3A};
+use obvhs::cwbvh::node::{CwBvhNode, extract_byte64};
+
+/// Relative error bound of one slab distance, `(p + q e - o) / d` evaluated in f32 as
+/// `q (e / d) + (p - o) / d`: rounding of the origin and direction to f32, of `p - o`, of
+/// the reciprocal, of both products and of the sum, plus obvhs's quantisation, which can
+/// be one half-ulp short of conservative. Seven half-ulps (2^-24 each) are below 2^-21;
+/// 2^-20 leaves a factor two of margin.
+const SLAB_ERROR: f32 = 1.0 / (1 << 20) as f32;
+
+/// Direction components smaller than this (in f32) are replaced by it, with the sign the
+/// octant test sees, so slab distances stay finite and a per-axis error bound exists. The
+/// perturbed ray drifts by `1e-30 t`, far below any slab widening.
+const MIN_DIRECTION: f32 = 1e-30;
+
+/// The largest f32 not above `x` (`-inf` below the f32 range).
+pub(crate) fn f32_down(x: f64) -> f32 {
+    let y = x as f32;
+    if f64::from(y) > x { next_toward_neg_inf(y) } else { y }
+}
+
+/// The smallest f32 not below `x` (`inf` above the f32 range).
+pub(crate) fn f32_up(x: f64) -> f32 {
+    let y = x as f32;
+    if f64::from(y) < x { -next_toward_neg_inf(-y) } else { y }
+}
+
+fn next_toward_neg_inf(y: f32) -> f32 {
+    if y.is_nan() || y == f32::NEG_INFINITY {
+        return y;
+    }
+    if y == 0.0 {
+        return -f32::from_bits(1);
+    }
+    let bits = y.to_bits();
+    if y > 0.0 { f32::from_bits(bits - 1) } else { f32::from_bits(bits + 1) }
+}
+
+/// A ray prepared for the f32 node tests.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct NodeRay {
+    origin: Vec3A,
+    /// The direction handed to obvhs for the child order (octant); no zero components.
+    pub(crate) direction: Vec3A,
+    inv_direction: [f32; 3],
+    negative: [bool; 3],
+    t_min: f32,
+    /// Upper end of the parameter range; closest-hit traversal lowers it.
+    pub(crate) t_max: f32,
+}
+
+impl NodeRay {
+    /// Prepares `o + t d`, `t` in `[t_min, t_max]`, rounding the range outwards.
+    pub(crate) fn new(o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Self {
+        let mut direction = [0.0f32; 3];
+        let mut inv_direction = [0.0f32; 3];
+        let mut negative = [false; 3];
+        for axis in 0..3 {
+            let mut component = d[axis] as f32;
+            if component.abs() < MIN_DIRECTION {
+                // -0.0 counts as positive in obvhs's octant test; keep the same sign here.
+                component = if component < 0.0 { -MIN_DIRECTION } else { MIN_DIRECTION };
+            }
+            direction[axis] = component;
+            inv_direction[axis] = 1.0 / component;
+            negative[axis] = component < 0.0;
+        }
+        Self {
+            origin: Vec3A::new(o.x as f32, o.y as f32, o.z as f32),
+            direction: Vec3A::from(direction),
+            inv_direction,
+            negative,
+            t_min: f32_down(t_min),
+            t_max: f32_up(t_max),
+        }
+    }
+
+    /// Lowers the upper end of the range to (an f32 not below) `t`.
+    pub(crate) fn shorten(&mut self, t: f64) {
+        self.t_max = self.t_max.min(f32_up(t));
+    }
+}
+
+/// obvhs's child hit mask for `node`: a bit for every child box the ray may cross within
+/// its range. Conservative: every child the exact ray touches is reported.
+#[inline(always)]
+pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> u32 {
+    let extent = node.compute_extent();
+    let corner = Vec3A::from(node.p);
+    // Per axis: t = q * scale + offset, with the offset widened by the error bound
+    // (lowered for entries, raised for exits).
+    let mut scale = [0.0f32; 3];
+    let mut offset_in = [0.0f32; 3];
+    let mut offset_out = [0.0f32; 3];
+    for axis in 0..3 {
+        let inv = ray.inv_direction[axis];
+        let base = (corner[axis] - ray.origin[axis]) * inv;
+        let magnitude = corner[axis].abs() + 255.0 * extent[axis] + ray.origin[axis].abs();
+        let pad = SLAB_ERROR * magnitude * inv.abs();
+        scale[axis] = extent[axis] * inv;
+        offset_in[axis] = base - pad;
+        offset_out[axis] = base + pad;
+    }
+    let pick = |negative: bool, min: &[u8; 8], max: &[u8; 8]| if negative { (*max, *min) } else { (*min, *max) };
+    let (in_x, out_x) = pick(ray.negative[0], &node.child_min_x, &node.child_max_x);
+    let (in_y, out_y) = pick(ray.negative[1], &node.child_min_y, &node.child_max_y);
+    let (in_z, out_z) = pick(ray.negative[2], &node.child_min_z, &node.child_max_z);
+
+    let mut crossed = [false; 8];
+    for child in 0..8 {
+        // f32::max/min return the other operand for a NaN (an overflowing slab), which
+        // only ever widens the interval.
+        let t_in = (f32::from(in_x[child]) * scale[0] + offset_in[0])
+            .max(f32::from(in_y[child]) * scale[1] + offset_in[1])
+            .max(f32::from(in_z[child]) * scale[2] + offset_in[2])
+            .max(ray.t_min);
+        let t_out = (f32::from(out_x[child]) * scale[0] + offset_out[0])
+            .min(f32::from(out_y[child]) * scale[1] + offset_out[1])
+            .min(f32::from(out_z[child]) * scale[2] + offset_out[2])
+            .min(ray.t_max);
+        crossed[child] = t_in <= t_out;
+    }
+
+    let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
+    let mut hit_mask = 0u32;
+    for (child, &is_crossed) in crossed.iter().enumerate() {
+        if is_crossed {
+            hit_mask |= extract_byte64(child_bits8, child) << extract_byte64(bit_index8, child);
+        }
+    }
+    hit_mask
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rounding_brackets_the_value() {
+        for x in [0.1f64, -0.1, 1.0 / 3.0, -7.3e-12, 1e300, -1e300, 0.0, 5.0, f64::INFINITY] {
+            let (lo, hi) = (f32_down(x), f32_up(x));
+            assert!(f64::from(lo) <= x && x <= f64::from(hi), "{x}: {lo} {hi}");
+        }
+        assert_eq!(f32_down(1.0), 1.0);
+        assert_eq!(f32_up(1.0), 1.0);
+        assert!(f32_down(0.1) < f32_up(0.1));
+    }
+}

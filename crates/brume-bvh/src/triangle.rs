@@ -1,0 +1,402 @@
+//! The triangle hierarchy: a compressed wide BVH (obvhs's CWBVH8) over world-space
+//! triangles, traversed with the conservative node test of [`crate::traversal`] and the
+//! watertight ray/triangle test below.
+
+use std::time::Duration;
+
+use glam::{DVec3, UVec2, Vec3, Vec3A};
+use obvhs::{BvhBuildParams, aabb::Aabb, cwbvh::CwBvh, cwbvh::builder::build_cwbvh};
+
+use crate::traversal::{NodeRay, intersect_node};
+
+/// Coordinates at or beyond this magnitude (metres) are rejected with the non-finite ones:
+/// beyond any scene scale, and they would overflow the f32 node arithmetic.
+const MAX_COORDINATE: f32 = 1e18;
+
+/// The closest intersection of a ray with a [`TriangleBvh`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// Ray parameter of the hit: the point is `o + t d` (in units of `|d|`).
+    pub t: f64,
+    /// The triangle: its index in the `Vec` given to [`TriangleBvh::build`].
+    pub prim: u32,
+    /// Barycentric coordinate of the triangle's vertex 1.
+    pub b1: f32,
+    /// Barycentric coordinate of the triangle's vertex 2 (vertex 0 has `1 - b1 - b2`).
+    pub b2: f32,
+}
+
+/// A bounding volume hierarchy over world-space triangles. Immutable once built;
+/// `Send + Sync`, so all render threads share one.
+#[derive(Clone, Debug)]
+pub struct TriangleBvh {
+    bvh: CwBvh,
+    /// Triangles in the hierarchy's leaf order (`bvh.primitive_indices` applied).
+    triangles: Vec<[Vec3; 3]>,
+    /// For each entry of `triangles`, its index in the caller's `Vec`.
+    ids: Vec<u32>,
+    /// The caller's triangles by id, degenerate ones included, for [`Self::triangle`].
+    len: usize,
+    /// Id -> position in `triangles`, `u32::MAX` for skipped triangles.
+    position_of_id: Vec<u32>,
+}
+
+impl TriangleBvh {
+    /// Builds the hierarchy. Primitive ids are indices into `triangles`. Triangles with a
+    /// non-finite (or absurdly large, `>= 1e18`) coordinate or zero area are left out:
+    /// they are never hit, but keep their ids.
+    pub fn build(triangles: Vec<[Vec3; 3]>) -> Self {
+        let len = triangles.len();
+        let mut kept_ids: Vec<u32> = Vec::with_capacity(len);
+        let mut boxes: Vec<Aabb> = Vec::with_capacity(len);
+        for (id, triangle) in triangles.iter().enumerate() {
+            if !is_hittable(triangle) {
+                continue;
+            }
+            let Ok(id) = u32::try_from(id) else { break };
+            let [a, b, c] = triangle.map(Vec3A::from);
+            boxes.push(Aabb::new(a.min(b).min(c), a.max(b).max(c)));
+            kept_ids.push(id);
+        }
+        let bvh = if boxes.is_empty() {
+            CwBvh::default()
+        } else {
+            build_cwbvh(&boxes, build_params(), &mut Duration::default())
+        };
+        // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
+        let mut ordered = Vec::with_capacity(bvh.primitive_indices.len());
+        let mut ids = Vec::with_capacity(bvh.primitive_indices.len());
+        let mut position_of_id = vec![u32::MAX; len];
+        for (position, &index) in bvh.primitive_indices.iter().enumerate() {
+            let id = kept_ids[index as usize];
+            ordered.push(triangles[id as usize]);
+            ids.push(id);
+            position_of_id[id as usize] = position as u32;
+        }
+        Self { bvh, triangles: ordered, ids, len, position_of_id }
+    }
+
+    /// Number of triangles given to [`Self::build`] (skipped ones included).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether [`Self::build`] was given no triangles.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Number of triangles that can be hit (the others were degenerate or non-finite).
+    pub fn hittable_len(&self) -> usize {
+        self.triangles.len()
+    }
+
+    /// The vertices of triangle `prim`, if it is in the hierarchy (not skipped at build).
+    pub fn triangle(&self, prim: u32) -> Option<[Vec3; 3]> {
+        let position = *self.position_of_id.get(prim as usize)?;
+        self.triangles.get(position as usize).copied()
+    }
+
+    /// The hit point from the hit's barycentrics, in f64. Its distance from the
+    /// triangle's plane is a few f64 ulps of the vertex coordinates whatever the ray's
+    /// length, which is what [`crate::offset_ray_origin`]'s offset is sized for (`o + t d`
+    /// also works unless the ray origin is ~1e5 times farther away than the point).
+    pub fn hit_point(&self, hit: &Hit) -> Option<DVec3> {
+        let [a, b, c] = self.triangle(hit.prim)?.map(Vec3::as_dvec3);
+        Some(a + f64::from(hit.b1) * (b - a) + f64::from(hit.b2) * (c - a))
+    }
+
+    /// The closest hit of `o + t d` with `t_min < t < t_max`, or `None`. `d` need not be
+    /// unit length; `t` is in units of `|d|`. Of hits at exactly the same `t` (a ray
+    /// through a shared edge) the lowest primitive id wins, so the answer never depends on
+    /// the tree's shape.
+    pub fn intersect(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
+        let ray = WatertightRay::new(o, d)?;
+        if !(t_min <= t_max) || t_max.is_nan() {
+            return None;
+        }
+        let mut node_ray = NodeRay::new(o, d, t_min, t_max);
+        let mut best: Option<(f64, usize, f64, f64)> = None;
+        let mut best_t = t_max;
+        let mut state = self.bvh.new_traversal(node_ray.direction);
+        let mut node;
+        obvhs::traverse!(self.bvh, node, state, intersect_node(node, &node_ray, state.oct_inv4), {
+            let position = state.primitive_id as usize;
+            if let Some((t, b1, b2)) = ray.intersect(&self.triangles[position], t_min, best_t) {
+                let closer = match best {
+                    None => true,
+                    Some((best_t, best_position, _, _)) => {
+                        t < best_t || (t == best_t && self.ids[position] < self.ids[best_position])
+                    }
+                };
+                if closer {
+                    best = Some((t, position, b1, b2));
+                    // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
+                    best_t = t.next_up_f64();
+                    node_ray.shorten(t);
+                }
+            }
+        });
+        best.map(|(t, position, b1, b2)| Hit { t, prim: self.ids[position], b1: b1 as f32, b2: b2 as f32 })
+    }
+
+    /// Whether `o + t d` hits any triangle with `t_min < t < t_max`.
+    pub fn occluded(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> bool {
+        let Some(ray) = WatertightRay::new(o, d) else { return false };
+        if !(t_min <= t_max) || t_max.is_nan() {
+            return false;
+        }
+        let node_ray = NodeRay::new(o, d, t_min, t_max);
+        let mut state = self.bvh.new_traversal(node_ray.direction);
+        let mut node;
+        let mut hit = false;
+        obvhs::traverse!(self.bvh, node, state, intersect_node(node, &node_ray, state.oct_inv4), {
+            if ray.intersect(&self.triangles[state.primitive_id as usize], t_min, t_max).is_some() {
+                hit = true;
+                break;
+            }
+        });
+        hit
+    }
+
+    /// The closest hit by testing every triangle, for tests: what [`Self::intersect`] must
+    /// return.
+    pub fn intersect_brute_force(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
+        let ray = WatertightRay::new(o, d)?;
+        let mut best: Option<Hit> = None;
+        for (position, triangle) in self.triangles.iter().enumerate() {
+            let t_limit = best.map_or(t_max, |hit| hit.t.next_up_f64());
+            if let Some((t, b1, b2)) = ray.intersect(triangle, t_min, t_limit) {
+                let prim = self.ids[position];
+                if best.is_none_or(|hit| t < hit.t || (t == hit.t && prim < hit.prim)) {
+                    best = Some(Hit { t, prim, b1: b1 as f32, b2: b2 as f32 });
+                }
+            }
+        }
+        best
+    }
+}
+
+fn build_params() -> BvhBuildParams {
+    // Pre-splitting would put a triangle in several leaves; the medium preset does not.
+    BvhBuildParams::medium_build()
+}
+
+fn is_hittable(triangle: &[Vec3; 3]) -> bool {
+    let finite = triangle.iter().all(|v| v.is_finite() && v.abs().max_element() < MAX_COORDINATE);
+    if !finite {
+        return false;
+    }
+    let [a, b, c] = triangle.map(Vec3::as_dvec3);
+    (b - a).cross(c - a) != DVec3::ZERO
+}
+
+/// `f64::next_up` without raising the crate's MSRV.
+trait NextUp {
+    fn next_up_f64(self) -> f64;
+}
+
+impl NextUp for f64 {
+    fn next_up_f64(self) -> f64 {
+        if self.is_nan() || self == f64::INFINITY {
+            return self;
+        }
+        if self == 0.0 {
+            return f64::from_bits(1);
+        }
+        let bits = self.to_bits();
+        if self > 0.0 { f64::from_bits(bits + 1) } else { f64::from_bits(bits - 1) }
+    }
+}
+
+/// `gamma(n) = n u / (1 - n u)` with `u` the f64 unit roundoff (Higham; pbrt-v4 §6.8).
+const fn gamma(n: f64) -> f64 {
+    let u = f64::EPSILON * 0.5;
+    n * u / (1.0 - n * u)
+}
+
+/// A ray prepared for the watertight test of Woop, Benthin and Wald, "Watertight
+/// Ray/Triangle Intersection" (JCGT 2013), in f64.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WatertightRay {
+    origin: DVec3,
+    /// Axis permutation: `kz` is the direction's largest component.
+    kx: usize,
+    ky: usize,
+    kz: usize,
+    /// Shear taking the direction to +z: `(-d_kx / d_kz, -d_ky / d_kz, 1 / d_kz)` as used.
+    shear_x: f64,
+    shear_y: f64,
+    shear_z: f64,
+}
+
+impl WatertightRay {
+    /// `None` for a zero or non-finite direction or a non-finite origin (such rays hit
+    /// nothing).
+    pub(crate) fn new(origin: DVec3, direction: DVec3) -> Option<Self> {
+        if !origin.is_finite() || !direction.is_finite() || direction == DVec3::ZERO {
+            return None;
+        }
+        let abs = direction.abs();
+        let kz = if abs.x >= abs.y && abs.x >= abs.z {
+            0
+        } else if abs.y >= abs.z {
+            1
+        } else {
+            2
+        };
+        let mut kx = (kz + 1) % 3;
+        let mut ky = (kx + 1) % 3;
+        // Swapping keeps the winding, so the sign of the edge functions means the same.
+        if direction[kz] < 0.0 {
+            std::mem::swap(&mut kx, &mut ky);
+        }
+        Some(Self {
+            origin,
+            kx,
+            ky,
+            kz,
+            shear_x: direction[kx] / direction[kz],
+            shear_y: direction[ky] / direction[kz],
+            shear_z: 1.0 / direction[kz],
+        })
+    }
+
+    /// `(t, b1, b2)` of the hit with `t_min < t < t_max` (both faces), or `None`.
+    #[inline]
+    pub(crate) fn intersect(&self, triangle: &[Vec3; 3], t_min: f64, t_max: f64) -> Option<(f64, f64, f64)> {
+        // Translate to the ray origin, permute, shear (in exact f32 -> f64 inputs; the same
+        // vertex gives bit-identical sheared coordinates in every triangle that shares it).
+        let [a, b, c] = triangle.map(|v| v.as_dvec3() - self.origin);
+        let (ax, ay, az) = (a[self.kx] - self.shear_x * a[self.kz], a[self.ky] - self.shear_y * a[self.kz], a[self.kz]);
+        let (bx, by, bz) = (b[self.kx] - self.shear_x * b[self.kz], b[self.ky] - self.shear_y * b[self.kz], b[self.kz]);
+        let (cx, cy, cz) = (c[self.kx] - self.shear_x * c[self.kz], c[self.ky] - self.shear_y * c[self.kz], c[self.kz]);
+
+        // Edge functions. A shared edge gives exactly negated values in its two triangles
+        // (IEEE products commute and rounding is symmetric), so a ray is never outside both.
+        let mut u = cx * by - cy * bx;
+        let mut v = ax * cy - ay * cx;
+        let mut w = bx * ay - by * ax;
+        // Exactly on an edge in f64: settle the sign exactly (Woop et al. fall back to
+        // double precision here; from f64 the exact residual comes from fused products).
+        if u == 0.0 {
+            u = exact_difference_of_products(cx, by, cy, bx);
+        }
+        if v == 0.0 {
+            v = exact_difference_of_products(ax, cy, ay, cx);
+        }
+        if w == 0.0 {
+            w = exact_difference_of_products(bx, ay, by, ax);
+        }
+        if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+            return None;
+        }
+        let det = u + v + w;
+        if det == 0.0 || !det.is_finite() {
+            return None;
+        }
+        let (az, bz, cz) = (self.shear_z * az, self.shear_z * bz, self.shear_z * cz);
+        let inv_det = 1.0 / det;
+        let t = (u * az + v * bz + w * cz) * inv_det;
+        if !(t < t_max) {
+            return None;
+        }
+        // Reject hits not provably beyond t_min (pbrt-v4's error bound on t, §6.8.4): a ray
+        // leaving a surface never finds that surface again, however it rounds.
+        let max_zt = az.abs().max(bz.abs()).max(cz.abs());
+        let max_xt = ax.abs().max(bx.abs()).max(cx.abs());
+        let max_yt = ay.abs().max(by.abs()).max(cy.abs());
+        let delta_z = gamma(3.0) * max_zt;
+        let delta_x = gamma(5.0) * (max_xt + max_zt);
+        let delta_y = gamma(5.0) * (max_yt + max_zt);
+        let delta_e = 2.0 * (gamma(2.0) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
+        let max_e = u.abs().max(v.abs()).max(w.abs());
+        let delta_t = 3.0 * (gamma(3.0) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * inv_det.abs();
+        if !(t - delta_t > t_min) {
+            return None;
+        }
+        Some((t, v * inv_det, w * inv_det))
+    }
+}
+
+/// `a b - c d` when its rounded value is zero: the exact residual of the two products
+/// (by fused multiply-add), whose sign is exact. Called only on the rare exact-edge path.
+#[cold]
+fn exact_difference_of_products(a: f64, b: f64, c: f64, d: f64) -> f64 {
+    let ab = a * b;
+    let cd = c * d;
+    let ab_error = a.mul_add(b, -ab);
+    let cd_error = c.mul_add(d, -cd);
+    (ab - cd) + (ab_error - cd_error)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quad() -> Vec<[Vec3; 3]> {
+        let (a, b, c, d) = (Vec3::new(-1.0, 0.0, -1.0), Vec3::new(1.0, 0.0, -1.0), Vec3::new(1.0, 0.0, 1.0), Vec3::new(-1.0, 0.0, 1.0));
+        vec![[a, b, c], [a, c, d]]
+    }
+
+    #[test]
+    fn hits_a_quad_from_both_sides() {
+        let bvh = TriangleBvh::build(quad());
+        let hit = bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, f64::INFINITY).expect("hit");
+        assert_eq!(hit.t, 2.0);
+        assert_eq!(hit.prim, 0);
+        let hit = bvh.intersect(DVec3::new(-0.5, -3.0, 0.25), DVec3::new(0.0, 2.0, 0.0), 0.0, f64::INFINITY).expect("hit");
+        assert_eq!(hit.t, 1.5);
+        assert_eq!(hit.prim, 1);
+        assert!(bvh.intersect(DVec3::new(0.5, 2.0, 0.0), DVec3::NEG_Y, 0.0, 1.9).is_none());
+        assert!(bvh.intersect(DVec3::new(1.5, 2.0, 0.0), DVec3::NEG_Y, 0.0, 10.0).is_none());
+    }
+
+    #[test]
+    fn diagonal_tie_goes_to_the_lower_id() {
+        let bvh = TriangleBvh::build(quad());
+        let hit = bvh.intersect(DVec3::new(0.25, 1.0, 0.25), DVec3::NEG_Y, 0.0, 5.0).expect("hit");
+        assert_eq!((hit.prim, hit.t), (0, 1.0));
+    }
+
+    #[test]
+    fn barycentrics_reconstruct_the_point() {
+        let bvh = TriangleBvh::build(quad());
+        let o = DVec3::new(0.3, 1.0, -0.6);
+        let hit = bvh.intersect(o, DVec3::NEG_Y, 0.0, 5.0).expect("hit");
+        let p = bvh.hit_point(&hit).expect("point");
+        assert!((p - DVec3::new(0.3, 0.0, -0.6)).length() < 1e-6, "{p}");
+    }
+
+    #[test]
+    fn degenerate_and_non_finite_triangles_are_skipped() {
+        let mut triangles = quad();
+        triangles.insert(0, [Vec3::ZERO, Vec3::X, Vec3::X * 2.0]);
+        triangles.insert(1, [Vec3::NAN, Vec3::X, Vec3::Y]);
+        let bvh = TriangleBvh::build(triangles);
+        assert_eq!((bvh.len(), bvh.hittable_len()), (4, 2));
+        assert!(bvh.triangle(0).is_none());
+        let hit = bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, 9.0).expect("hit");
+        assert_eq!(hit.prim, 2);
+        let empty = TriangleBvh::build(Vec::new());
+        assert!(empty.is_empty());
+        assert!(empty.intersect(DVec3::ZERO, DVec3::X, 0.0, 1.0).is_none());
+        assert!(!empty.occluded(DVec3::ZERO, DVec3::X, 0.0, 1.0));
+    }
+
+    #[test]
+    fn single_triangle_and_bad_rays() {
+        let bvh = TriangleBvh::build(vec![quad()[0]]);
+        assert!(bvh.occluded(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, 9.0));
+        assert!(bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::ZERO, 0.0, 9.0).is_none());
+        assert!(bvh.intersect(DVec3::new(0.5, f64::NAN, -0.25), DVec3::NEG_Y, 0.0, 9.0).is_none());
+        assert!(bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, f64::NAN, 9.0).is_none());
+        assert!(bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, f64::NAN).is_none());
+    }
+
+    #[test]
+    fn is_send_and_sync() {
+        fn check<T: Send + Sync>() {}
+        check::<TriangleBvh>();
+    }
+}

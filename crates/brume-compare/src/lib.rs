@@ -1,0 +1,10 @@
+//! Image comparison statistics for Brume: error metrics against a reference, and the
+//! per-pixel z-test (mean + variance-of-the-mean on each side, Sidak-corrected) that the
+//! golden tests and `brume compare` share.
+#![forbid(unsafe_code)]
+
+pub mod metrics;
+pub mod stats;
+
+pub use metrics::{ChannelMetrics, Comparison, compare_images};
+pub use stats::{ZTest, rel_mse, sidak_z, z_test};

@@ -1,0 +1,155 @@
+//! `raymarch`: the fixed-step ray marcher, single scattering only, for fast previews.
+//!
+//! The seed's method done properly. Along the camera ray, every majorant cell with a
+//! non-zero majorant is cut into equal steps of at most `step` voxels (of the finest
+//! medium the ray crosses; empty cells are skipped without stepping), and each step gets
+//! one uniformly jittered sample (stratified sampling of the ray, so the estimate
+//! converges as the step shrinks). With `sigma_t`, `Le` and the in-scattered radiance
+//! `L_s` read at the sample and taken as constant over the step of length `h`:
+//!
+//! - transmittance is Beer–Lambert per step: `T ← T · exp(−sigma_t h)`;
+//! - the step adds `T · (1 − exp(−sigma_t h)) / sigma_t · (sigma_s L_s + Le)`, the exact
+//!   integral of `T(t)` over a homogeneous step (so homogeneous media have no step bias);
+//! - `L_s` is the phase-weighted light of every delta light, with its transmittance
+//!   marched toward the light the same way, plus the environment along one
+//!   phase-sampled direction (marched too);
+//! - the background (the environment) is added times the final transmittance: the seed's
+//!   compositing rule `C = T·c_s + (1 − T)·c_v`.
+//!
+//! When the camera ray's transmittance falls below 1%, Russian roulette ends it with
+//! probability 1/2 (and doubles `T` otherwise), which keeps the marched estimator's
+//! expectation unchanged. The estimator is biased by the step (the Riemann sums inside
+//! the exponentials); its bias is measured in `tests/tests/raymarch_convergence.rs` and
+//! `benches/README.md`. `max_depth = 1` gives emission only; anything larger gives single
+//! scattering (as `max_depth = 2`).
+
+use std::ops::ControlFlow;
+
+use glam::{DVec3, Vec3};
+
+use super::{Integrator, PathSample, ThreadContext};
+use crate::Ray;
+use crate::ray_media::RayMedia;
+use crate::sampler::Sampler;
+use crate::scene::Scene;
+
+/// The ray marcher.
+#[derive(Clone, Debug)]
+pub struct RayMarch {
+    /// Step length in voxels (> 0).
+    pub step: f64,
+    /// 1: emission only; >= 2: single scattering.
+    pub max_depth: u32,
+}
+
+/// Below this camera-ray transmittance, Russian roulette may end the march.
+const RR_THRESHOLD: f64 = 0.01;
+
+/// Calls `visit(t, h)` for one jittered sample per step over the non-empty majorant
+/// segments of `media` (steps of at most `h_max`), until `visit` breaks.
+fn march(scene: &Scene, media: &RayMedia, h_max: f64, sampler: &mut Sampler, mut visit: impl FnMut(f64, f64, &mut Sampler) -> ControlFlow<()>) {
+    for seg in media.segments(scene) {
+        if !(seg.sigma_maj > 0.0) {
+            continue;
+        }
+        let len = seg.t_max - seg.t_min;
+        if !(len > 0.0) {
+            continue;
+        }
+        let n = (len / h_max).ceil().clamp(1.0, 1e7);
+        let h = len / n;
+        for k in 0..n as u64 {
+            let t = seg.t_min + (k as f64 + sampler.next_f64()) * h;
+            if visit(t, h, sampler).is_break() {
+                return;
+            }
+        }
+    }
+}
+
+impl RayMarch {
+    /// Marched transmittance along `ray` over `[0, t_max]` (no roulette: shadow rays are short).
+    fn transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> f32 {
+        ctx.stats.shadow_rays += 1;
+        let media = RayMedia::new(scene, ray, t_max);
+        if media.is_empty() {
+            return 1.0;
+        }
+        let h_max = media.voxel_step(self.step);
+        let mut tau = 0.0f64;
+        let acc = &mut ctx.accessors;
+        let stats = &mut ctx.stats;
+        march(scene, &media, h_max, sampler, |t, h, _| {
+            stats.shadow_collisions += 1;
+            tau += f64::from(media.sigma_t(scene, acc, t)) * h;
+            // exp(-40) is below f32's smallest normal: nothing more can change the result.
+            if tau > 40.0 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        });
+        (-tau).exp() as f32
+    }
+
+    /// Single-scattered radiance (before sigma_s) arriving at `p` for a ray along `d_in`.
+    fn in_scattered(&self, scene: &Scene, media: &RayMedia, t: f64, p: DVec3, d_in: DVec3, sigma_t: f32, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> Vec3 {
+        let scatter = media.scatter(scene, &mut ctx.accessors, t, sigma_t);
+        let mut ls = Vec3::ZERO;
+        for light in &scene.lights {
+            let Some(inc) = light.incident(p) else { continue };
+            let f = scatter.phase.eval(d_in, inc.wi).value;
+            if f == Vec3::ZERO {
+                continue;
+            }
+            ls += inc.irradiance * f * self.transmittance(scene, &Ray { o: p, d: inc.wi }, inc.distance, sampler, ctx);
+        }
+        if let Some(env) = scene.environment {
+            let (wi, weight, _) = scatter.phase.sample(d_in, sampler.next_f64(), sampler.next_f64(), sampler.next_f64());
+            ls += env * weight * self.transmittance(scene, &Ray { o: p, d: wi }, f64::INFINITY, sampler, ctx);
+        }
+        scatter.albedo * ls
+    }
+}
+
+impl Integrator for RayMarch {
+    fn radiance(&self, scene: &Scene, ray: Ray, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> PathSample {
+        let media = RayMedia::new(scene, &ray, f64::INFINITY);
+        let mut l = Vec3::ZERO;
+        let mut tr = 1.0f64;
+        if !media.is_empty() {
+            let h_max = media.voxel_step(self.step);
+            let emits = scene.has_emission();
+            march(scene, &media, h_max, sampler, |t, h, smp| {
+                let c = if emits {
+                    media.coefficients(scene, &mut ctx.accessors, t)
+                } else {
+                    crate::ray_media::PointCoefficients { sigma_t: media.sigma_t(scene, &mut ctx.accessors, t), emission: Vec3::ZERO }
+                };
+                ctx.stats.real_collisions += 1;
+                if c.sigma_t <= 0.0 && c.emission == Vec3::ZERO {
+                    return ControlFlow::Continue(());
+                }
+                let sigma_t = f64::from(c.sigma_t);
+                let step_tr = (-sigma_t * h).exp();
+                // ∫ T over the step, divided by T at its start.
+                let w = if sigma_t * h > 1e-6 { (1.0 - step_tr) / sigma_t } else { h };
+                let mut source = c.emission;
+                if self.max_depth >= 2 && c.sigma_t > 0.0 {
+                    let p = ray.o + ray.d * t;
+                    source += c.sigma_t * self.in_scattered(scene, &media, t, p, ray.d, c.sigma_t, smp, ctx);
+                }
+                l += source * (tr * w) as f32;
+                tr *= step_tr;
+                if tr < RR_THRESHOLD {
+                    if smp.next_f64() < 0.5 {
+                        tr = 0.0;
+                        return ControlFlow::Break(());
+                    }
+                    tr *= 2.0;
+                }
+                ControlFlow::Continue(())
+            });
+        }
+        if let Some(env) = scene.environment {
+            l += env * tr as f32;
+        }
+        PathSample { radiance: l, alpha: (1.0 - tr).clamp(0.0, 1.0) as f32 }
+    }
+}
