@@ -135,6 +135,8 @@ def add_volume(scene: bs.Scene, vol: dict, index: int, objects_boxes: list):
         if g["value_type"] != "float":
             raise bs.SceneError(f"{path}: grid '{grid}' holds {g['value_type']}, expected float")
         linear = np.array(g["index_to_world"])[:3, :3]
+        if not g.get("index_bbox"):
+            scene.warn(f"volume {index} ({path.name}): grid '{grid}' has no active voxels: it renders nothing")
         if g.get("index_bbox"):
             lo, hi = np.array(g["index_bbox"][0]) - 1.0, np.array(g["index_bbox"][1]) + 1.0
             i2w = np.array(g["index_to_world"])

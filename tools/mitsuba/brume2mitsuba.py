@@ -86,8 +86,11 @@ class DenseVolume:
             raise bs.SceneError(f"{self.path}: grid '{name}': {e}") from e
         if grid.valueTypeName != "float":
             raise bs.SceneError(f"{self.path}: grid '{name}' holds {grid.valueTypeName}, expected float")
-        if grid.empty() or grid.activeVoxelCount() == 0:
-            raise bs.SceneError(f"{self.path}: grid '{name}' has no active voxels")
+        self.index = index
+        self.empty = grid.empty() or grid.activeVoxelCount() == 0
+        if self.empty:
+            scene.warn(f"volume {index} ({self.path.name}): grid '{name}' has no active voxels: skipped")
+            return
         if not grid.transform.isLinear:
             raise bs.SceneError(f"{self.path}: grid '{name}' has a non-linear (frustum) transform")
         lo, hi = grid.evalActiveVoxelBoundingBox()
@@ -116,7 +119,6 @@ class DenseVolume:
         self.density_scale = float(vol["density_scale"])
         self.albedo = [float(a) for a in vol.get("albedo", [1.0, 1.0, 1.0])]
         self.g = float(vol.get("anisotropy", 0.0))
-        self.index = index
         if "emission_grid" in vol:
             scene.warn(f"volume {index} ({self.path.name}): emission_grid '{vol['emission_grid']}' ignored: "
                        "Mitsuba 3.9.1 has no volume emission")
@@ -141,7 +143,7 @@ def build_scene_dict(mi, scene: bs.Scene, spp: int, seed: int, max_depth: int, a
         "integrator": {"type": "volpath", "max_depth": int(max_depth)},
     }
 
-    volumes = [DenseVolume(scene, v, i) for i, v in enumerate(scene.volumes)]
+    volumes = [dv for dv in (DenseVolume(scene, v, i) for i, v in enumerate(scene.volumes)) if not dv.empty]
     for a in range(len(volumes)):
         for b in range(a + 1, len(volumes)):
             if bs.boxes_overlap(volumes[a].world_box, volumes[b].world_box):

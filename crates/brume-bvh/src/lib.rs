@@ -26,8 +26,8 @@
 //!   *vertex distance* — a 1 km ground triangle would be seen 0.1 mm away from where it
 //!   is, and no offset scaled to `|p|` could avoid self-intersection on it. With f64 the
 //!   offset can be 2^-32 of `|p|` (see [`offset_ray_origin`]), so contacts do not leak.
-//!   The cost is about 10-20% of traversal time against an f32 test (see
-//!   `benches/README.md`). Edge functions that round to exactly zero are settled by an
+//!   The cost is a scalar f64 leaf test (~30 flops) per candidate; traversal, in f32, is
+//!   unchanged (figures in `benches/README.md`). Edge functions that round to exactly zero are settled by an
 //!   exact residual (fused products), as Woop et al. fall back to double precision; hits
 //!   not provably beyond `t_min` are rejected with pbrt-v4's bound on `t`.
 //! * **Nodes** are tested in f32 (the CWBVH stores 8-bit quantised child boxes) with a

@@ -2,6 +2,9 @@
 //! triangles, traversed with the conservative node test of [`crate::traversal`] and the
 //! watertight ray/triangle test below.
 
+// `!(a < b)` is deliberate throughout: it is true for NaN, which must be rejected.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use std::time::Duration;
 
 use glam::{DVec3, UVec2, Vec3, Vec3A};

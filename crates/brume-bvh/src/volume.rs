@@ -2,6 +2,9 @@
 //! volume: an affine image of its index-space bounding box), answering "which boxes does
 //! this ray cross, over which parameter intervals".
 
+// `!(a < b)` is deliberate throughout: it is true for NaN, which must be rejected.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use std::time::Duration;
 
 use glam::{DMat4, DVec3, UVec2, Vec3A};

@@ -17,6 +17,7 @@
 pub mod build;
 pub mod desc;
 pub mod error;
+pub mod gltf;
 pub mod load;
 
 mod raw;

@@ -145,6 +145,30 @@ impl ValueRange {
     }
 }
 
+/// The range of the finite values of `values`, in eight independent lanes so that the
+/// loop vectorises (a single running min/max is a serial dependency chain).
+pub(crate) fn finite_range(values: &[f32]) -> ValueRange {
+    let mut lo = [f32::INFINITY; 8];
+    let mut hi = [f32::NEG_INFINITY; 8];
+    let mut chunks = values.chunks_exact(8);
+    for chunk in &mut chunks {
+        for lane in 0..8 {
+            let v = chunk[lane];
+            let finite = v.abs() < f32::INFINITY;
+            let for_min = if finite { v } else { f32::INFINITY };
+            let for_max = if finite { v } else { f32::NEG_INFINITY };
+            lo[lane] = if for_min < lo[lane] { for_min } else { lo[lane] };
+            hi[lane] = if for_max > hi[lane] { for_max } else { hi[lane] };
+        }
+    }
+    let mut range = ValueRange::EMPTY;
+    for lane in 0..8 {
+        range.union(ValueRange { min: lo[lane], max: hi[lane] });
+    }
+    chunks.remainder().iter().for_each(|&v| range.include(v));
+    range
+}
+
 /// Per-node value ranges of a float grid (all stored values, finite only).
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Ranges {

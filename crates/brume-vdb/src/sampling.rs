@@ -76,8 +76,9 @@ fn node_box(origin: IVec3, dim: i32) -> (IVec3, IVec3) {
 }
 
 impl FloatGrid {
-    /// Precomputes the internal-node ranges from the leaf ranges the reader gathered.
+    /// Precomputes the per-node ranges (called once by the reader).
     pub(crate) fn compute_ranges(&mut self) {
+        // Leaf ranges were gathered while the leaves were decoded (hot in cache).
         let leaf = std::mem::take(&mut self.ranges.leaf);
         let node_range = |table: &[u32], children: &[ValueRange], tiles: &[f32]| {
             let mut range = ValueRange::EMPTY;

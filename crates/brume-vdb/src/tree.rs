@@ -271,19 +271,9 @@ impl<T: GridValue> Builder<T> {
             }
             self.stats.extend_bbox(origin + lo, origin + hi);
         }
-        // One pass for the non-finite count and (scalar grids) the leaf's value range.
-        let mut range = ValueRange::EMPTY;
-        let mut n_nonfinite = 0u64;
-        for &value in values {
-            if !value.is_finite_value() {
-                n_nonfinite += 1;
-            } else if let Some(scalar) = value.as_scalar() {
-                range.min = range.min.min(scalar);
-                range.max = range.max.max(scalar);
-            }
-        }
-        self.stats.nonfinite_count += n_nonfinite;
-        self.leaf_ranges.push(range);
+        let n_nonfinite = values.iter().filter(|v| !v.is_finite_value()).count();
+        self.stats.nonfinite_count += n_nonfinite as u64;
+        self.leaf_ranges.push(T::leaf_range(values));
     }
 }
 

@@ -1,6 +1,7 @@
 //! Voxel value types and how they are stored in a file.
 
 use crate::cursor::{le_f16, le_f32, le_f64};
+use crate::grid::{ValueRange, finite_range};
 
 /// How one scalar component is stored in the file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,8 +54,9 @@ pub trait GridValue: sealed::Sealed + Copy + PartialEq + std::fmt::Debug + Send 
     fn is_finite_value(self) -> bool;
     /// Bitwise equality (NaN-safe), used to share identical tile values.
     fn same_bits(self, other: Self) -> bool;
-    /// The value as a scalar, for value ranges (`None` for vectors).
-    fn as_scalar(self) -> Option<f32>;
+    /// The range of the finite values of a leaf (empty for vectors).
+    #[doc(hidden)]
+    fn leaf_range(values: &[Self]) -> ValueRange;
 }
 
 impl GridValue for f32 {
@@ -71,8 +73,8 @@ impl GridValue for f32 {
     fn same_bits(self, other: Self) -> bool {
         self.to_bits() == other.to_bits()
     }
-    fn as_scalar(self) -> Option<f32> {
-        Some(self)
+    fn leaf_range(values: &[Self]) -> ValueRange {
+        finite_range(values)
     }
 }
 
@@ -91,8 +93,8 @@ impl GridValue for [f32; 3] {
     fn same_bits(self, other: Self) -> bool {
         self.iter().zip(other.iter()).all(|(a, b)| a.to_bits() == b.to_bits())
     }
-    fn as_scalar(self) -> Option<f32> {
-        None
+    fn leaf_range(_values: &[Self]) -> ValueRange {
+        ValueRange::EMPTY
     }
 }
 
