@@ -5,6 +5,10 @@ use brume_render::RenderOutput;
 use brume_tests::stats::{rel_mse, z_test};
 use brume_tests::{build_file, render_built, shared, write_failure};
 
+/// Samples per pixel of the renders compared with the references: enough for the z-test to
+/// see a 2% error in the density scale (the negative control below).
+const SPP: u32 = 512;
+
 struct Reference {
     mean: Vec<[f32; 3]>,
     var: Vec<[f32; 3]>,
@@ -16,17 +20,16 @@ fn reference(name: &str) -> Reference {
     Reference { mean, var }
 }
 
-/// Our per-pixel sample variance from a few dozen samples underestimates the variance
-/// where contributions are rare events (grazing rays, thin wisps); both renderers use
-/// delta tracking, so our per-sample variance is bounded below by the reference's:
-/// var(ours) >= var(ref) * spp_ref / spp_ours.
-fn compare(name: &str, out: &RenderOutput, r: &Reference, spp: u32, spp_ref: u32) -> (brume_tests::stats::ZTest, f64, f64) {
-    let floor_scale = f64::from(spp_ref) / f64::from(spp);
+/// Our per-pixel sample variance from a few hundred samples underestimates the variance
+/// where contributions are rare events (grazing rays, thin wisps): it is made robust by
+/// raising each value to its 3x3 neighbourhood mean (`brume_compare::robust_variance`).
+fn compare(name: &str, out: &RenderOutput, r: &Reference) -> (brume_tests::stats::ZTest, f64, f64) {
+    let robust = brume_compare::robust_variance(&out.variance, out.width as usize, out.height as usize);
     let (mut a, mut va, mut b, mut vb) = (vec![], vec![], vec![], vec![]);
     for i in 0..out.rgba.len() {
         for c in 0..3 {
             a.push(f64::from(out.rgba[i][c]));
-            va.push(f64::from(out.variance[i][c]).max(f64::from(r.var[i][c]) * floor_scale));
+            va.push(f64::from(robust[i][c]));
             b.push(f64::from(r.mean[i][c]));
             vb.push(f64::from(r.var[i][c]));
         }
@@ -49,8 +52,8 @@ fn compare(name: &str, out: &RenderOutput, r: &Reference, spp: u32, spp_ref: u32
 #[test]
 fn box_absorb_matches_mitsuba() {
     let built = build_file(&shared("scenes/box_absorb.toml"));
-    let out = render_built(&built, Some(64));
-    let (zt, ratio, _) = compare("box_absorb", &out, &reference("box_absorb"), 64, 8192);
+    let out = render_built(&built, Some(SPP));
+    let (zt, ratio, _) = compare("box_absorb", &out, &reference("box_absorb"));
     assert!(zt.pass(), "{zt:?}");
     assert!((ratio - 1.0).abs() < 0.002, "mean ratio {ratio}");
 }
@@ -58,8 +61,42 @@ fn box_absorb_matches_mitsuba() {
 #[test]
 fn cloud_sky_matches_mitsuba() {
     let built = build_file(&shared("scenes/cloud_sky.toml"));
-    let out = render_built(&built, Some(128));
-    let (zt, ratio, _) = compare("cloud_sky", &out, &reference("cloud_sky"), 128, 8192);
+    let out = render_built(&built, Some(SPP));
+    let (zt, ratio, _) = compare("cloud_sky", &out, &reference("cloud_sky"));
     assert!(zt.pass(), "{zt:?}");
     assert!((ratio - 1.0).abs() < 0.005, "mean ratio {ratio}");
+}
+
+#[test]
+fn cloud_sun_matches_mitsuba() {
+    let built = build_file(&shared("scenes/cloud_sun.toml"));
+    let out = render_built(&built, Some(SPP));
+    let (zt, ratio, _) = compare("cloud_sun", &out, &reference("cloud_sun"));
+    assert!(zt.pass(), "{zt:?}");
+    assert!((ratio - 1.0).abs() < 0.005, "mean ratio {ratio}");
+}
+
+#[test]
+fn cloud_sun_single_scattering_matches_mitsuba() {
+    let mut built = build_file(&shared("scenes/cloud_sun.toml"));
+    built.integrator.max_depth = 2;
+    let out = render_built(&built, Some(SPP));
+    let (zt, ratio, _) = compare("cloud_sun_ss", &out, &reference("cloud_sun_ss"));
+    assert!(zt.pass(), "{zt:?}");
+    assert!((ratio - 1.0).abs() < 0.005, "mean ratio {ratio}");
+}
+
+/// The negative control: the same comparison must reject a render whose density scale is
+/// off by 2% (so the tests above can fail). A pure absorber shows it plainly; on the
+/// bright, optically thick cloud_sky the same error changes the image by less than the
+/// noise of a 512-spp render (its relMSE against the reference moves from 2.94e-4 to
+/// 2.91e-4), so no test at this cost could see it there.
+#[test]
+fn density_scale_off_by_two_percent_fails_the_z_test() {
+    let text = std::fs::read_to_string(shared("scenes/box_absorb.toml")).expect("read scene");
+    let text = text.replace("density_scale = 2.0", "density_scale = 2.04").replace("../assets/box.vdb", &brume_tests::asset("box.vdb"));
+    let built = brume_tests::build_toml("box_absorb_off_by_2pc", &text);
+    let out = render_built(&built, Some(SPP));
+    let (zt, ratio, _) = compare("box_absorb_off_by_2pc", &out, &reference("box_absorb"));
+    assert!(!zt.pass(), "a 2% density error went unnoticed: mean ratio {ratio}, {zt:?}");
 }

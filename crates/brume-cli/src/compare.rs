@@ -34,6 +34,18 @@ pub struct CompareArgs {
     /// Exit with status 3 when the z-test fails.
     #[arg(long)]
     pub require_pass: bool,
+    /// Raise each test variance to at least its 3x3 neighbourhood mean (for renders of a
+    /// few hundred spp, whose rare events have no sample variance yet).
+    #[arg(long)]
+    pub robust_var: bool,
+}
+
+/// Prints a line to stdout; a closed pipe (`| head`) is not an error worth a panic.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
 }
 
 struct Loaded {
@@ -65,10 +77,13 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
         Some(p) => Some(load(p)?),
         None => None,
     };
-    let test_var = match &args.test_var {
+    let mut test_var = match &args.test_var {
         Some(p) => Some(load(p)?.rgb),
         None => test.variance.clone(),
     };
+    if args.robust_var {
+        test_var = test_var.map(|v| brume_compare::robust_variance(&v, test.size.0, test.size.1));
+    }
     let sizes = [Some(test.size), Some(reference.size), ref_var.as_ref().map(|v| v.size)];
     if sizes.iter().flatten().any(|s| *s != test.size) {
         eprintln!(
@@ -89,7 +104,7 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
     }
     let pass = cmp.z_test.as_ref().is_none_or(brume_compare::ZTest::pass);
     if args.json {
-        println!("{}", to_json(args, &cmp));
+        out!("{}", to_json(args, &cmp));
     } else {
         print_text(args, &cmp);
     }
@@ -102,7 +117,7 @@ fn to_json(args: &CompareArgs, cmp: &Comparison) -> serde_json::Value {
     let z = cmp.z_test.as_ref().map(|zt| {
         serde_json::json!({
             "alpha": args.alpha, "n": zt.n, "z_crit": zt.z_crit, "failures": zt.failures, "beyond_3_sigma": zt.beyond_3,
-            "mean_z2": zt.mean_z2, "pass": zt.pass(), "worst": worst_pixels(cmp, 5),
+            "mean_z2": zt.mean_z2, "mean_z": zt.mean_z, "pass": zt.pass(), "worst": worst_pixels(cmp, 5),
         })
     });
     serde_json::json!({
@@ -128,27 +143,29 @@ fn worst_pixels(cmp: &Comparison, n: usize) -> Vec<serde_json::Value> {
 }
 
 fn print_text(args: &CompareArgs, cmp: &Comparison) {
-    println!("{} vs {} ({}x{})", args.test.display(), args.reference.display(), cmp.size.0, cmp.size.1);
-    println!("{:<8} {:>12} {:>12} {:>12} {:>12}", "channel", "RMSE", "relMSE", "MAE", "mean ratio");
+    out!("{} vs {} ({}x{})", args.test.display(), args.reference.display(), cmp.size.0, cmp.size.1);
+    out!("{:<8} {:>12} {:>12} {:>12} {:>12}", "channel", "RMSE", "relMSE", "MAE", "mean ratio");
     for (name, m) in ["R", "G", "B", "all"].iter().zip(cmp.channels.iter().chain(std::iter::once(&cmp.overall))) {
-        println!("{name:<8} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.6}", m.rmse, m.rel_mse, m.mae, m.mean_ratio);
+        out!("{name:<8} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.6}", m.rmse, m.rel_mse, m.mae, m.mean_ratio);
     }
-    println!("non-finite pixels: test {}, reference {}", cmp.nonfinite_test, cmp.nonfinite_ref);
+    out!("non-finite pixels: test {}, reference {}", cmp.nonfinite_test, cmp.nonfinite_ref);
     match &cmp.z_test {
-        None => println!("z-test: not run (no --var)"),
+        None => out!("z-test: not run (no --var)"),
         Some(zt) => {
-            println!(
-                "z-test (Sidak, alpha {}): {} — {} of {} values beyond |z| {:.2}; {} beyond 3; mean z^2 {:.3}",
+            out!(
+                "z-test (Sidak, alpha {}): {} — {} of {} values beyond |z| {:.2}; {} beyond 3; mean z^2 {:.3}; image-mean z {:.2} (limit {})",
                 args.alpha,
                 if zt.pass() { "PASS" } else { "FAIL" },
                 zt.failures,
                 zt.n,
                 zt.z_crit,
                 zt.beyond_3,
-                zt.mean_z2
+                zt.mean_z2,
+                zt.mean_z,
+                brume_compare::stats::MEAN_Z_CRIT
             );
             for w in worst_pixels(cmp, 5) {
-                println!("  worst: {w}");
+                out!("  worst: {w}");
             }
         }
     }

@@ -7,4 +7,4 @@ pub mod metrics;
 pub mod stats;
 
 pub use metrics::{ChannelMetrics, Comparison, compare_images};
-pub use stats::{ZTest, rel_mse, sidak_z, z_test};
+pub use stats::{ZTest, rel_mse, robust_variance, sidak_z, z_test};

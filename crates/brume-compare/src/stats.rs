@@ -51,12 +51,19 @@ pub struct ZTest {
     pub worst: (f64, usize, f64, f64),
     /// Mean of z^2 (1 for two unbiased estimates with correct variances).
     pub mean_z2: f64,
+    /// z of the difference of the image means (the sum of all differences over the square
+    /// root of the summed variances): sees small shifts spread over many pixels that no
+    /// single pixel shows.
+    pub mean_z: f64,
 }
 
+/// Critical |z| of the image-mean test (two-sided p = 6.3e-5).
+pub const MEAN_Z_CRIT: f64 = 4.0;
+
 impl ZTest {
-    /// Whether no value exceeds the critical z.
+    /// Whether no value exceeds the critical z and the image means agree.
     pub fn pass(&self) -> bool {
-        self.failures == 0
+        self.failures == 0 && self.mean_z.abs() < MEAN_Z_CRIT
     }
 }
 
@@ -70,9 +77,12 @@ pub fn z_test(a: &[f64], va: &[f64], b: &[f64], vb: &[f64], alpha: f64, rel_floo
     let mut beyond_3 = 0;
     let mut worst = (0.0, 0, 0.0, 0.0);
     let mut sum_z2 = 0.0;
+    let (mut sum_d, mut sum_var) = (0.0, 0.0);
     for i in 0..n {
         let var = va[i] + vb[i] + (rel_floor * b[i].abs()).powi(2) + 1e-300;
         let z = (a[i] - b[i]) / var.sqrt();
+        sum_d += a[i] - b[i];
+        sum_var += var;
         let az = if z.is_finite() { z.abs() } else { f64::INFINITY };
         if az > z_crit {
             failures += 1;
@@ -85,7 +95,8 @@ pub fn z_test(a: &[f64], va: &[f64], b: &[f64], vb: &[f64], alpha: f64, rel_floo
         }
         sum_z2 += az.min(1e6).powi(2);
     }
-    ZTest { n, z_crit, failures, beyond_3, worst, mean_z2: sum_z2 / n.max(1) as f64 }
+    let mean_z = if sum_var > 0.0 { sum_d / sum_var.sqrt() } else { 0.0 };
+    ZTest { n, z_crit, failures, beyond_3, worst, mean_z2: sum_z2 / n.max(1) as f64, mean_z }
 }
 
 /// relMSE as the references define it: mean over pixels and channels of
@@ -107,4 +118,30 @@ mod tests {
         let z = sidak_z(57_600, 0.01);
         assert!(z > 4.9 && z < 5.2, "{z}");
     }
+}
+
+/// A robust per-pixel variance: each value raised to at least the mean of its 3x3
+/// neighbourhood (same channel). A few dozen samples estimate the variance of rare
+/// events (a grazing ray, a thin wisp) as zero when no sample saw them; the
+/// neighbourhood restores a plausible value. It only ever makes a z-test more lenient.
+pub fn robust_variance(var: &[[f32; 3]], width: usize, height: usize) -> Vec<[f32; 3]> {
+    let mut out = var.to_vec();
+    for y in 0..height {
+        for x in 0..width {
+            let mut sum = [0.0f64; 3];
+            let mut n = 0.0;
+            for yy in y.saturating_sub(1)..(y + 2).min(height) {
+                for xx in x.saturating_sub(1)..(x + 2).min(width) {
+                    for c in 0..3 {
+                        sum[c] += f64::from(var[yy * width + xx][c]);
+                    }
+                    n += 1.0;
+                }
+            }
+            for c in 0..3 {
+                out[y * width + x][c] = out[y * width + x][c].max((sum[c] / n) as f32);
+            }
+        }
+    }
+    out
 }

@@ -19,6 +19,7 @@ pub mod sampler;
 pub mod scene;
 pub mod stats;
 pub mod surface;
+pub mod surfaces;
 pub mod tracking;
 
 use glam::DVec3;

@@ -5,6 +5,7 @@ use glam::Vec3;
 use crate::camera::Camera;
 use crate::lights::Light;
 use crate::medium::GridMedium;
+use crate::surfaces::Surfaces;
 
 /// A scene ready to render. Built by `brume-scene`; the render crate does no I/O.
 #[derive(Debug)]
@@ -17,12 +18,15 @@ pub struct Scene {
     pub environment: Option<Vec3>,
     /// The participating media (their coefficients add where they overlap).
     pub media: Vec<GridMedium>,
+    /// Triangle meshes; `None` when the scene has none (then no triangle work is done).
+    pub surfaces: Option<Surfaces>,
 }
 
 impl Scene {
-    /// Number of light-sampling choices for next-event estimation (delta lights + environment).
-    pub fn light_choices(&self) -> usize {
-        self.lights.len() + usize::from(self.environment.is_some())
+    /// Whether a surface blocks the segment from `o` along unit `d` over `(0, t_max)`.
+    #[inline]
+    pub fn occluded(&self, o: glam::DVec3, d: glam::DVec3, t_max: f64) -> bool {
+        self.surfaces.as_ref().is_some_and(|s| s.occluded(o, d, t_max))
     }
 
     /// Whether any medium emits.

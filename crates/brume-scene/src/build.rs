@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use brume_render::surfaces::Surfaces;
 use brume_render::{Camera, Emission, GridMedium, Light, MediumParams, RenderSettings, Scene};
 use brume_vdb::{FloatGrid, GridClass, VdbError, VdbFile};
 use glam::{DVec3, Vec3};
@@ -37,6 +38,14 @@ pub enum BuildError {
         /// What is wrong.
         reason: String,
     },
+    /// A glTF file could not be loaded.
+    #[error("{scene}: {source}")]
+    Gltf {
+        /// The scene file.
+        scene: PathBuf,
+        /// The loader's error (names the glTF file, the scene key and the mesh/material).
+        source: crate::gltf::GltfError,
+    },
     /// A feature the renderer does not support yet.
     #[error("{scene}: {key}: {reason}")]
     Unsupported {
@@ -67,14 +76,8 @@ pub struct BuiltScene {
 /// Loads every grid `desc` references and assembles the render scene.
 pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
     let scene_path = desc.source.clone();
-    if !desc.meshes.is_empty() {
-        return Err(BuildError::Unsupported {
-            scene: scene_path,
-            key: "meshes".into(),
-            reason: "meshes are not supported yet (surfaces land with the glTF/BVH work); remove the [[meshes]] tables to render the volumes".into(),
-        });
-    }
     let mut warnings = Vec::new();
+    let surfaces = build_surfaces(desc, &mut warnings)?;
     let mut files: BTreeMap<PathBuf, VdbFile> = BTreeMap::new();
     let mut media = Vec::new();
     for vol in &desc.volumes {
@@ -104,7 +107,7 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
     let environment = desc.environment.as_ref().map(|e| Vec3::from(e.radiance)).filter(|e| *e != Vec3::ZERO);
     let settings = RenderSettings { width: desc.film.width, height: desc.film.height, spp: desc.film.spp, seed: desc.film.seed };
     Ok(BuiltScene {
-        scene: Scene { camera, lights, environment, media },
+        scene: Scene { camera, lights, environment, media, surfaces },
         settings,
         integrator: desc.integrator.clone(),
         output: desc.film.output.clone(),
@@ -176,4 +179,29 @@ fn build_medium(scene: &Path, vol: &VolumeDesc, files: &mut BTreeMap<PathBuf, Vd
     };
     let params = MediumParams { density_scale: vol.density_scale as f32, albedo: Vec3::from(vol.albedo), anisotropy: f64::from(vol.anisotropy) };
     Ok(GridMedium::new(Arc::new(density), object_to_world, &params, emission))
+}
+
+/// Loads every `[[meshes]]` file and builds the surface BVH; `None` without meshes.
+fn build_surfaces(desc: &SceneDesc, warnings: &mut Vec<String>) -> Result<Option<Surfaces>, BuildError> {
+    if desc.meshes.is_empty() {
+        return Ok(None);
+    }
+    let mut meshes = Vec::new();
+    let mut materials = Vec::new();
+    for m in &desc.meshes {
+        let loaded = crate::gltf::load_gltf(&m.file, m.transform.to_matrix(), m.base_color_override, &m.key)
+            .map_err(|source| BuildError::Gltf { scene: desc.source.clone(), source })?;
+        let offset = materials.len() as u32;
+        warnings.extend(loaded.warnings);
+        materials.extend(loaded.materials);
+        meshes.extend(loaded.meshes.into_iter().map(|mut mesh| {
+            mesh.material += offset;
+            mesh
+        }));
+    }
+    if meshes.iter().all(|m| m.indices.is_empty()) {
+        warnings.push(format!("{}: the [[meshes]] hold no triangles", desc.source.display()));
+        return Ok(None);
+    }
+    Ok(Some(Surfaces::new(meshes, materials)))
 }

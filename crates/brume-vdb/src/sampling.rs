@@ -41,9 +41,14 @@ fn trilinear(c: [f32; 8], f: Vec3) -> f32 {
 /// Splits an index-space point into its lower corner voxel and the fractions.
 #[inline]
 fn split_point(p: Vec3) -> (IVec3, Vec3) {
-    let base = p.floor();
-    // `as` saturates (and maps NaN to 0): never panics.
-    (IVec3::new(base.x as i32, base.y as i32, base.z as i32), p - base)
+    // An integer floor (libm's `floorf` is a call on baseline x86-64); `as` saturates and
+    // maps NaN to 0, so this never panics.
+    let floor = |x: f32| {
+        let t = x as i32;
+        if (t as f32) > x { t - 1 } else { t }
+    };
+    let base = IVec3::new(floor(p.x), floor(p.y), floor(p.z));
+    (base, p - base.as_vec3())
 }
 
 /// The 8 corner offsets in the order `trilinear` expects.
@@ -314,7 +319,28 @@ impl FloatAccessor<'_> {
                 }
             }
         }
-        let corners = CORNERS.map(|d| self.value(base.saturating_add(d)));
+        // The corners straddle 8³ blocks: resolve each distinct block once.
+        let mut seen = [(IVec3::ZERO, Resolved::Const(0.0f32)); 8];
+        let mut n_seen = 0;
+        let mut corners = [0.0f32; 8];
+        for (corner, d) in corners.iter_mut().zip(CORNERS) {
+            let ijk = base.saturating_add(d);
+            let key = ijk & IVec3::splat(!(LEAF_DIM - 1));
+            let block = match seen[..n_seen].iter().find(|(k, _)| *k == key) {
+                Some(&(_, block)) => block,
+                None => {
+                    let block = if key == self.key { self.cached } else { self.grid.resolve(ijk) };
+                    seen[n_seen] = (key, block);
+                    n_seen += 1;
+                    block
+                }
+            };
+            *corner = match block {
+                Resolved::Leaf(leaf_idx) => self.grid.leaf_value(leaf_idx, leaf_offset(ijk)),
+                Resolved::Const(value) => value,
+            };
+        }
+        (self.key, self.cached) = seen[0];
         trilinear(corners, f)
     }
 

@@ -2,6 +2,7 @@
 //! no I/O; all randomness comes from the [`Sampler`](crate::Sampler) it is handed.
 
 pub mod raymarch;
+pub mod scattering;
 pub mod volpath;
 
 use glam::Vec3;

@@ -11,10 +11,11 @@
 //! - the step adds `T · (1 − exp(−sigma_t h)) / sigma_t · (sigma_s L_s + Le)`, the exact
 //!   integral of `T(t)` over a homogeneous step (so homogeneous media have no step bias);
 //! - `L_s` is the phase-weighted light of every delta light, with its transmittance
-//!   marched toward the light the same way, plus the environment along one
-//!   phase-sampled direction (marched too);
-//! - the background (the environment) is added times the final transmittance: the seed's
-//!   compositing rule `C = T·c_s + (1 − T)·c_v`.
+//!   marched toward the light the same way (and surfaces tested for occlusion), plus the
+//!   environment along one phase-sampled direction and one area-light sample;
+//! - what lies behind — the environment, or the closest surface's emission plus its
+//!   direct lighting (the same light estimate with its Lambertian BSDF) — is added times
+//!   the final transmittance: the seed's compositing rule `C = T·c_s + (1 − T)·c_v`.
 //!
 //! When the camera ray's transmittance falls below 1%, Russian roulette ends it with
 //! probability 1/2 (and doubles `T` otherwise), which keeps the marched estimator's
@@ -27,7 +28,9 @@ use std::ops::ControlFlow;
 
 use glam::{DVec3, Vec3};
 
+use super::scattering::{Scattering, ShadowTransmittance};
 use super::{Integrator, PathSample, ThreadContext};
+use crate::surfaces::Surfaces;
 use crate::Ray;
 use crate::ray_media::RayMedia;
 use crate::sampler::Sampler;
@@ -67,9 +70,9 @@ fn march(scene: &Scene, media: &RayMedia, h_max: f64, sampler: &mut Sampler, mut
     }
 }
 
-impl RayMarch {
-    /// Marched transmittance along `ray` over `[0, t_max]` (no roulette: shadow rays are short).
-    fn transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> f32 {
+impl ShadowTransmittance for RayMarch {
+    /// Marched transmittance (no roulette: shadow rays are short).
+    fn media_transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> f32 {
         ctx.stats.shadow_rays += 1;
         let media = RayMedia::new(scene, ray, t_max);
         if media.is_empty() {
@@ -87,30 +90,53 @@ impl RayMarch {
         });
         (-tau).exp() as f32
     }
+}
 
-    /// Single-scattered radiance (before sigma_s) arriving at `p` for a ray along `d_in`.
-    fn in_scattered(&self, scene: &Scene, media: &RayMedia, t: f64, p: DVec3, d_in: DVec3, sigma_t: f32, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> Vec3 {
-        let scatter = media.scatter(scene, &mut ctx.accessors, t, sigma_t);
+impl RayMarch {
+    /// Direct light leaving `p` toward `-d_in` through `scat`: every delta light (shadow
+    /// ray marched), the environment along one direction sampled from `scat`, and one
+    /// area-light sample.
+    fn direct(&self, scene: &Scene, p: DVec3, d_in: DVec3, scat: &Scattering<'_>, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> Vec3 {
         let mut ls = Vec3::ZERO;
         for light in &scene.lights {
             let Some(inc) = light.incident(p) else { continue };
-            let f = scatter.phase.eval(d_in, inc.wi).value;
+            let f = scat.eval(d_in, inc.wi).value;
             if f == Vec3::ZERO {
                 continue;
             }
-            ls += inc.irradiance * f * self.transmittance(scene, &Ray { o: p, d: inc.wi }, inc.distance, sampler, ctx);
+            let o = scat.origin(p, inc.wi);
+            ls += inc.irradiance * f * self.shadow(scene, &Ray { o, d: inc.wi }, inc.distance, sampler, ctx);
         }
         if let Some(env) = scene.environment {
-            let (wi, weight, _) = scatter.phase.sample(d_in, sampler.next_f64(), sampler.next_f64(), sampler.next_f64());
-            ls += env * weight * self.transmittance(scene, &Ray { o: p, d: wi }, f64::INFINITY, sampler, ctx);
+            if let Some(smp) = scat.sample(d_in, sampler) {
+                ls += env * smp.weight * self.shadow(scene, &Ray { o: scat.origin(p, smp.wi), d: smp.wi }, f64::INFINITY, sampler, ctx);
+            }
         }
-        scatter.albedo * ls
+        if let Some(surfaces) = scene.surfaces.as_ref().filter(|s| s.has_emitters()) {
+            if let Some(es) = surfaces.sample_emitter(p, sampler.next_f64(), sampler.next_f64(), sampler.next_f64()) {
+                let to = es.p - p;
+                let dist2 = to.length_squared();
+                let wi = to / dist2.sqrt();
+                let cos_light = es.n.dot(-wi).abs();
+                let f = scat.eval(d_in, wi).value;
+                if es.le != Vec3::ZERO && f != Vec3::ZERO && cos_light > 0.0 && dist2 > 0.0 {
+                    let o = scat.origin(p, wi);
+                    let q = Surfaces::offset(es.p, es.n, o - es.p);
+                    let seg = q - o;
+                    let len = seg.length();
+                    let tr = self.shadow(scene, &Ray { o, d: seg / len }, len, sampler, ctx);
+                    ls += es.le * f * (tr * (cos_light / (dist2 * es.pdf_area)) as f32);
+                }
+            }
+        }
+        ls
     }
 }
 
 impl Integrator for RayMarch {
     fn radiance(&self, scene: &Scene, ray: Ray, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> PathSample {
-        let media = RayMedia::new(scene, &ray, f64::INFINITY);
+        let hit = scene.surfaces.as_ref().and_then(|s| s.intersect(&ray, f64::INFINITY));
+        let media = RayMedia::new(scene, &ray, hit.map_or(f64::INFINITY, |h| h.t));
         let mut l = Vec3::ZERO;
         let mut tr = 1.0f64;
         if !media.is_empty() {
@@ -133,7 +159,9 @@ impl Integrator for RayMarch {
                 let mut source = c.emission;
                 if self.max_depth >= 2 && c.sigma_t > 0.0 {
                     let p = ray.o + ray.d * t;
-                    source += c.sigma_t * self.in_scattered(scene, &media, t, p, ray.d, c.sigma_t, smp, ctx);
+                    let scatter = media.scatter(scene, &mut ctx.accessors, t, c.sigma_t);
+                    let ls = self.direct(scene, p, ray.d, &Scattering::Phase(&scatter.phase), smp, ctx);
+                    source += c.sigma_t * scatter.albedo * ls;
                 }
                 l += source * (tr * w) as f32;
                 tr *= step_tr;
@@ -147,9 +175,31 @@ impl Integrator for RayMarch {
                 ControlFlow::Continue(())
             });
         }
-        if let Some(env) = scene.environment {
-            l += env * tr as f32;
+        // What lies behind the medium, composited: C = T·c_s + (1 − T)·c_v.
+        let alpha;
+        match (hit, &scene.surfaces) {
+            (Some(h), Some(surfaces)) => {
+                alpha = 1.0;
+                if tr > 0.0 {
+                    let wo = -ray.d;
+                    let mut c_s = surfaces.emitted(&h, wo);
+                    let material = surfaces.material(&h);
+                    let front = h.n_geo.dot(wo) > 0.0;
+                    if self.max_depth >= 2 && (front || material.double_sided) {
+                        let flip = if front { 1.0 } else { -1.0 };
+                        let scat = Scattering::Lambert { albedo: material.albedo(h.uv), n_shade: h.n_shade * flip, n_geo: h.n_geo * flip };
+                        c_s += self.direct(scene, h.p, ray.d, &scat, sampler, ctx);
+                    }
+                    l += c_s * tr as f32;
+                }
+            }
+            _ => {
+                alpha = (1.0 - tr).clamp(0.0, 1.0) as f32;
+                if let Some(env) = scene.environment {
+                    l += env * tr as f32;
+                }
+            }
         }
-        PathSample { radiance: l, alpha: (1.0 - tr).clamp(0.0, 1.0) as f32 }
+        PathSample { radiance: l, alpha }
     }
 }

@@ -12,11 +12,17 @@
 //!   `beta * Le / sigma_maj`, an unbiased estimate of `∫ T(t) Le(t) dt`.
 //! - Shadow rays by **ratio tracking**: `T ≈ Π (1 - sigma_t / sigma_maj)`, with Russian
 //!   roulette once the running estimate is small (pbrt-v4 §14.2.2); unbiased.
-//! - **Next-event estimation**: one light chosen among the delta lights and the
-//!   environment with probability proportional to its unshadowed contribution at the
-//!   vertex (Mitsuba chooses uniformly; this halves the variance on a sun-and-sky cloud);
-//!   the environment is sampled uniformly over the sphere and combined with
-//!   phase-function sampling by the power heuristic. The MIS weights
+//! - **Next-event estimation** (`scattering::sample_light`): one light chosen among the
+//!   delta lights, the environment and the emissive surfaces with probability
+//!   proportional to an estimate of its unshadowed contribution at the vertex (Mitsuba
+//!   chooses uniformly; this lowers the variance on a sun-and-sky cloud by ~30%); the
+//!   environment is sampled uniformly over the sphere, area lights by area × radiance,
+//!   both combined with phase/BSDF sampling by the power heuristic; shadow rays test
+//!   surfaces for occlusion before any medium work.
+//! - **Surfaces**: Lambertian (cosine-sampled), one- or two-sided; emitters hit by
+//!   BSDF/phase sampling count with their MIS weight. The medium walk of every segment
+//!   stops at the closest surface, so media in front of, behind and around surfaces
+//!   attenuate everything that crosses them. The MIS weights
 //!   depend on directions only; both techniques estimate transmittance without bias
 //!   (delta vs. ratio tracking), so the combination is unbiased.
 //! - `max_depth` counts like Mitsuba 3: 1 = emission seen directly, 2 = single scattering.
@@ -24,12 +30,13 @@
 
 use std::ops::ControlFlow;
 
-use glam::{DVec3, Vec3};
+use glam::Vec3;
 
+use super::scattering::{LightSelection, Scattering, ShadowTransmittance, sample_light};
 use super::{Integrator, PathSample, ThreadContext};
 use crate::Ray;
-use crate::lights::{UNIFORM_SPHERE_PDF, power_heuristic, uniform_sphere};
-use crate::ray_media::{PhaseMix, RayMedia};
+use crate::lights::{UNIFORM_SPHERE_PDF, power_heuristic};
+use crate::ray_media::RayMedia;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::tracking::sample_t_maj;
@@ -56,16 +63,20 @@ impl Integrator for VolPath {
         let mut beta = Vec3::ONE;
         let mut alpha = 0.0f32;
         let mut depth = 0u32;
-        // Solid-angle density of the direction of the current ray, for MIS against
-        // environment sampling; `None` for the camera ray.
+        // Solid-angle density of the current ray's direction, for MIS against light
+        // sampling; `None` for the camera ray.
         let mut dir_pdf: Option<f64> = None;
-        // Probability that light sampling at the previous vertex chose the environment.
-        let mut env_select = 0.0f64;
+        // Light-selection probabilities at the previous vertex.
+        let mut selection = LightSelection::default();
         let mut ray = camera_ray;
         let emits = scene.has_emission();
         loop {
-            // Sample the next real collision along the ray (delta tracking).
-            let media = RayMedia::new(scene, &ray, f64::INFINITY);
+            // The closest surface bounds the medium walk.
+            let hit = scene.surfaces.as_ref().and_then(|s| s.intersect(&ray, f64::INFINITY));
+            let t_surface = hit.map_or(f64::INFINITY, |h| h.t);
+
+            // Sample the next real collision before it (delta tracking).
+            let media = RayMedia::new(scene, &ray, t_surface);
             let mut collision: Option<(f64, f32)> = None;
             if !media.is_empty() {
                 let stats = &mut ctx.stats;
@@ -92,43 +103,65 @@ impl Integrator for VolPath {
                 });
             }
 
-            let Some((t, sigma_t)) = collision else {
-                // The ray escaped: the environment, MIS-weighted against light sampling.
-                if let Some(env) = scene.environment {
-                    let w = match dir_pdf {
-                        None => 1.0,
-                        Some(pdf) => power_heuristic(pdf, UNIFORM_SPHERE_PDF * env_select),
-                    };
-                    l += beta * env * w as f32;
+            // What the ray reached: a medium collision, a surface, or nothing.
+            let (p, scatter_medium, surface) = match (collision, hit) {
+                (Some((t, sigma_t)), _) => (ray.o + ray.d * t, Some(media.scatter(scene, &mut ctx.accessors, t, sigma_t)), None),
+                (None, Some(h)) => (h.p, None, Some(h)),
+                (None, None) => {
+                    // Escaped: the environment, MIS-weighted against light sampling.
+                    if let Some(env) = scene.environment {
+                        let w = dir_pdf.map_or(1.0, |pdf| power_heuristic(pdf, UNIFORM_SPHERE_PDF * selection.env));
+                        l += beta * env * w as f32;
+                    }
+                    break;
                 }
-                break;
             };
-
-            // A real collision: scattering with probability albedo (folded into beta).
             if depth == 0 {
                 alpha = 1.0;
             }
+
+            let scattering = if let Some(scatter) = &scatter_medium {
+                beta *= scatter.albedo;
+                Scattering::Phase(&scatter.phase)
+            } else {
+                let Some(h) = surface else { break };
+                let Some(surfaces) = &scene.surfaces else { break };
+                let wo = -ray.d;
+                // Light emitted by the surface, MIS-weighted against area-light sampling.
+                let le = surfaces.emitted(&h, wo);
+                if le != Vec3::ZERO {
+                    let w = dir_pdf.map_or(1.0, |pdf| {
+                        let cos = h.n_geo.dot(wo).abs();
+                        let pdf_light = selection.area * surfaces.emitter_pdf_area(&h) * h.t * h.t / cos.max(1e-12);
+                        power_heuristic(pdf, pdf_light)
+                    });
+                    l += beta * le * w as f32;
+                }
+                let material = surfaces.material(&h);
+                let front = h.n_geo.dot(wo) > 0.0;
+                if !front && !material.double_sided {
+                    // One-sided surfaces are black from behind.
+                    break;
+                }
+                let flip = if front { 1.0 } else { -1.0 };
+                Scattering::Lambert { albedo: material.albedo(h.uv), n_shade: h.n_shade * flip, n_geo: h.n_geo * flip }
+            };
+
             depth += 1;
-            if depth >= self.max_depth {
-                break;
-            }
-            let p = ray.o + ray.d * t;
-            let scatter = media.scatter(scene, &mut ctx.accessors, t, sigma_t);
-            beta *= scatter.albedo;
-            if beta == Vec3::ZERO {
+            if depth >= self.max_depth || beta == Vec3::ZERO {
                 break;
             }
 
             // Next-event estimation.
-            let (direct, p_env) = self.sample_light(scene, p, ray.d, &scatter.phase, sampler, ctx);
+            let (direct, sel) = sample_light(self, scene, p, ray.d, &scattering, sampler, ctx);
             l += beta * direct;
-            env_select = p_env;
+            selection = sel;
 
-            // Phase-function sampling for the next direction.
-            let (d_out, weight, pdf) = scatter.phase.sample(ray.d, sampler.next_f64(), sampler.next_f64(), sampler.next_f64());
-            beta *= weight;
-            dir_pdf = Some(pdf);
-            ray = Ray { o: p, d: d_out };
+            // Sample the continuation (phase function or BSDF).
+            let Some(next) = scattering.sample(ray.d, sampler) else { break };
+            beta *= next.weight;
+            dir_pdf = Some(next.pdf);
+            ray = Ray { o: scattering.origin(p, next.wi), d: next.wi };
 
             // Russian roulette.
             if depth >= self.rr_depth {
@@ -143,63 +176,9 @@ impl Integrator for VolPath {
     }
 }
 
-impl VolPath {
-    /// Next-event estimation at medium point `p` for a path travelling along `d_in`.
-    ///
-    /// One light is chosen with probability proportional to its unshadowed contribution
-    /// at `p`: `E · p(d_in, wi)` for a delta light, `L_env` for the environment (the phase
-    /// function integrates to one). Every light that could contribute has a non-zero
-    /// probability, so the estimate is unbiased. Returns the contribution and the
-    /// probability with which the environment was eligible (for MIS on escape).
-    fn sample_light(&self, scene: &Scene, p: DVec3, d_in: DVec3, phase: &PhaseMix, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> (Vec3, f64) {
-        const MAX_LIGHTS: usize = 16;
-        let mut weights = [0.0f64; MAX_LIGHTS + 1];
-        let n_delta = scene.lights.len().min(MAX_LIGHTS);
-        let mut total = 0.0;
-        for (i, light) in scene.lights.iter().take(n_delta).enumerate() {
-            if let Some(inc) = light.incident(p) {
-                let f = phase.eval(d_in, inc.wi).value;
-                weights[i] = f64::from((inc.irradiance * f).element_sum());
-                total += weights[i];
-            }
-        }
-        if let Some(env) = scene.environment {
-            weights[n_delta] = f64::from(env.element_sum());
-            total += weights[n_delta];
-        }
-        if !(total > 0.0) {
-            return (Vec3::ZERO, 0.0);
-        }
-        let p_env = weights[n_delta] / total;
-        let u = sampler.next_f64() * total;
-        let mut acc = 0.0;
-        let mut chosen = n_delta;
-        for (i, w) in weights.iter().take(n_delta).enumerate() {
-            acc += w;
-            if u < acc && *w > 0.0 {
-                chosen = i;
-                break;
-            }
-        }
-        if chosen < n_delta {
-            let light = &scene.lights[chosen];
-            let p_light = weights[chosen] / total;
-            let Some(inc) = light.incident(p) else { return (Vec3::ZERO, p_env) };
-            let f = phase.eval(d_in, inc.wi).value;
-            let tr = transmittance(scene, &Ray { o: p, d: inc.wi }, inc.distance, sampler, ctx);
-            return (inc.irradiance * f * (tr / p_light as f32), p_env);
-        }
-        // The environment: a uniform direction, MIS with phase sampling.
-        let Some(env) = scene.environment else { return (Vec3::ZERO, p_env) };
-        let wi = uniform_sphere(sampler.next_f64(), sampler.next_f64());
-        let pdf_light = UNIFORM_SPHERE_PDF * p_env;
-        let e = phase.eval(d_in, wi);
-        if e.value == Vec3::ZERO {
-            return (Vec3::ZERO, p_env);
-        }
-        let tr = transmittance(scene, &Ray { o: p, d: wi }, f64::INFINITY, sampler, ctx);
-        let w = power_heuristic(pdf_light, e.pdf);
-        (env * e.value * (tr * (w / pdf_light) as f32), p_env)
+impl ShadowTransmittance for VolPath {
+    fn media_transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> f32 {
+        transmittance(scene, ray, t_max, sampler, ctx)
     }
 }
 

@@ -1,0 +1,228 @@
+//! What scatters at a path vertex, for both integrators: a medium's phase function or a
+//! surface's Lambertian BSDF, and next-event estimation toward every kind of light.
+
+use std::f64::consts::{FRAC_1_PI, PI};
+
+use glam::{DVec3, Vec3};
+
+use crate::Ray;
+use crate::frame::Frame;
+use crate::lights::{UNIFORM_SPHERE_PDF, power_heuristic, uniform_sphere};
+use crate::ray_media::PhaseMix;
+use crate::sampler::Sampler;
+use crate::scene::Scene;
+use crate::surfaces::Surfaces;
+
+/// The scattering function at a vertex.
+#[derive(Clone, Debug)]
+pub enum Scattering<'a> {
+    /// A medium point.
+    Phase(&'a PhaseMix),
+    /// A Lambertian surface point, normals oriented toward the side the path came from.
+    Lambert {
+        /// Diffuse albedo.
+        albedo: Vec3,
+        /// Shading normal.
+        n_shade: DVec3,
+        /// Geometric normal.
+        n_geo: DVec3,
+    },
+}
+
+/// A scattering function's value (cosine included for surfaces) and sampling density.
+#[derive(Clone, Copy, Debug)]
+pub struct ScatterEval {
+    /// `f(d_in, wi)` (times |cos| at surfaces), per channel.
+    pub value: Vec3,
+    /// Solid-angle density with which `sample` draws `wi`.
+    pub pdf: f64,
+}
+
+/// A sampled continuation.
+#[derive(Clone, Copy, Debug)]
+pub struct ScatterSample {
+    /// New direction.
+    pub wi: DVec3,
+    /// value / pdf.
+    pub weight: Vec3,
+    /// Solid-angle density.
+    pub pdf: f64,
+}
+
+impl Scattering<'_> {
+    /// Evaluates the function for a path travelling along `d_in` leaving along `wi`.
+    pub fn eval(&self, d_in: DVec3, wi: DVec3) -> ScatterEval {
+        match self {
+            Scattering::Phase(phase) => {
+                let e = phase.eval(d_in, wi);
+                ScatterEval { value: e.value, pdf: e.pdf }
+            }
+            Scattering::Lambert { albedo, n_shade, n_geo } => {
+                if wi.dot(*n_geo) <= 0.0 {
+                    return ScatterEval { value: Vec3::ZERO, pdf: 0.0 };
+                }
+                let cos = wi.dot(*n_shade).max(0.0);
+                ScatterEval { value: *albedo * (cos * FRAC_1_PI) as f32, pdf: cos * FRAC_1_PI }
+            }
+        }
+    }
+
+    /// Samples a continuation direction.
+    pub fn sample(&self, d_in: DVec3, sampler: &mut Sampler) -> Option<ScatterSample> {
+        match self {
+            Scattering::Phase(phase) => {
+                let (wi, weight, pdf) = phase.sample(d_in, sampler.next_f64(), sampler.next_f64(), sampler.next_f64());
+                Some(ScatterSample { wi, weight, pdf })
+            }
+            Scattering::Lambert { albedo, n_shade, n_geo } => {
+                // Cosine-weighted hemisphere around the shading normal.
+                let (u1, u2) = (sampler.next_f64(), sampler.next_f64());
+                let r = u1.sqrt();
+                let phi = 2.0 * PI * u2;
+                let local = DVec3::new(r * phi.cos(), r * phi.sin(), (1.0 - u1).max(0.0).sqrt());
+                let wi = Frame::from_z(*n_shade).to_world(local).normalize();
+                // Directions below the geometric surface would leak light through it.
+                if wi.dot(*n_geo) <= 0.0 || local.z <= 0.0 {
+                    return None;
+                }
+                Some(ScatterSample { wi, weight: *albedo, pdf: local.z * FRAC_1_PI })
+            }
+        }
+    }
+
+    /// Where shadow and continuation rays start: the point itself in a medium, just off
+    /// the surface (on the side of `wi`) at a surface.
+    pub fn origin(&self, p: DVec3, wi: DVec3) -> DVec3 {
+        match self {
+            Scattering::Phase(_) => p,
+            Scattering::Lambert { n_geo, .. } => Surfaces::offset(p, *n_geo, wi),
+        }
+    }
+}
+
+/// What light sampling at a vertex leaves behind for MIS on the next hit.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LightSelection {
+    /// Probability that the environment was the light chosen.
+    pub env: f64,
+    /// Probability that the emissive surfaces were the light chosen.
+    pub area: f64,
+}
+
+/// Transmittance estimator along shadow rays (the integrators plug in ratio tracking or
+/// marching); surfaces block before any medium work is done.
+pub trait ShadowTransmittance {
+    /// Transmittance along `ray` over `(0, t_max)`, media only.
+    fn media_transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut super::ThreadContext<'_>) -> f32;
+
+    /// Surface occlusion, then media transmittance.
+    fn shadow(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut super::ThreadContext<'_>) -> f32 {
+        if scene.occluded(ray.o, ray.d, t_max) {
+            return 0.0;
+        }
+        self.media_transmittance(scene, ray, t_max, sampler, ctx)
+    }
+}
+
+/// Next-event estimation at `p` for a path travelling along `d_in`: one light chosen with
+/// probability proportional to an estimate of its unshadowed contribution (delta lights:
+/// `E · f`; environment: `L_env`; emissive surfaces: their power over squared distance),
+/// so every light that can contribute has a non-zero probability and the estimate is
+/// unbiased. The environment and area lights are combined with BSDF/phase sampling by the
+/// power heuristic. Returns the contribution (not yet multiplied by the throughput).
+pub fn sample_light<T: ShadowTransmittance + ?Sized>(
+    tracker: &T,
+    scene: &Scene,
+    p: DVec3,
+    d_in: DVec3,
+    scat: &Scattering<'_>,
+    sampler: &mut Sampler,
+    ctx: &mut super::ThreadContext<'_>,
+) -> (Vec3, LightSelection) {
+    const MAX_LIGHTS: usize = 16;
+    let n_delta = scene.lights.len().min(MAX_LIGHTS);
+    let mut weights = [0.0f64; MAX_LIGHTS + 2];
+    let mut total = 0.0;
+    for (i, light) in scene.lights.iter().take(n_delta).enumerate() {
+        if let Some(inc) = light.incident(p) {
+            weights[i] = f64::from((inc.irradiance * scat.eval(d_in, inc.wi).value).element_sum());
+            total += weights[i];
+        }
+    }
+    if let Some(env) = scene.environment {
+        weights[n_delta] = f64::from(env.element_sum());
+        total += weights[n_delta];
+    }
+    if let Some(s) = &scene.surfaces {
+        weights[n_delta + 1] = s.emitter_weight(p) * UNIFORM_SPHERE_PDF;
+        total += weights[n_delta + 1];
+    }
+    if !(total > 0.0 && total.is_finite()) {
+        return (Vec3::ZERO, LightSelection::default());
+    }
+    let sel = LightSelection { env: weights[n_delta] / total, area: weights[n_delta + 1] / total };
+    let u = sampler.next_f64() * total;
+    let mut acc = 0.0;
+    let mut chosen = n_delta + 2;
+    for (i, w) in weights.iter().take(n_delta + 2).enumerate() {
+        acc += w;
+        if u < acc && *w > 0.0 {
+            chosen = i;
+            break;
+        }
+    }
+    if chosen == n_delta + 2 {
+        // Rounding left u beyond the last positive weight: take the last positive one.
+        chosen = weights.iter().take(n_delta + 2).rposition(|w| *w > 0.0).unwrap_or(0);
+    }
+    let p_choice = weights[chosen] / total;
+    let contribution = if chosen < n_delta {
+        let Some(inc) = scene.lights[chosen].incident(p) else { return (Vec3::ZERO, sel) };
+        let f = scat.eval(d_in, inc.wi).value;
+        if f == Vec3::ZERO {
+            return (Vec3::ZERO, sel);
+        }
+        let o = scat.origin(p, inc.wi);
+        let t_max = if inc.distance.is_finite() { (inc.distance - (o - p).length()).max(0.0) } else { f64::INFINITY };
+        let tr = tracker.shadow(scene, &Ray { o, d: inc.wi }, t_max, sampler, ctx);
+        inc.irradiance * f * (tr / p_choice as f32)
+    } else if chosen == n_delta {
+        let Some(env) = scene.environment else { return (Vec3::ZERO, sel) };
+        let wi = uniform_sphere(sampler.next_f64(), sampler.next_f64());
+        let pdf_light = UNIFORM_SPHERE_PDF * p_choice;
+        let e = scat.eval(d_in, wi);
+        if e.value == Vec3::ZERO {
+            return (Vec3::ZERO, sel);
+        }
+        let tr = tracker.shadow(scene, &Ray { o: scat.origin(p, wi), d: wi }, f64::INFINITY, sampler, ctx);
+        env * e.value * (tr * (power_heuristic(pdf_light, e.pdf) / pdf_light) as f32)
+    } else {
+        let Some(surfaces) = &scene.surfaces else { return (Vec3::ZERO, sel) };
+        let Some(es) = surfaces.sample_emitter(p, sampler.next_f64(), sampler.next_f64(), sampler.next_f64()) else { return (Vec3::ZERO, sel) };
+        if es.le == Vec3::ZERO {
+            return (Vec3::ZERO, sel);
+        }
+        let to = es.p - p;
+        let dist2 = to.length_squared();
+        if !(dist2 > 0.0) {
+            return (Vec3::ZERO, sel);
+        }
+        let wi = to / dist2.sqrt();
+        let cos_light = es.n.dot(-wi).abs();
+        if !(cos_light > 0.0) {
+            return (Vec3::ZERO, sel);
+        }
+        let e = scat.eval(d_in, wi);
+        if e.value == Vec3::ZERO {
+            return (Vec3::ZERO, sel);
+        }
+        let pdf_light = p_choice * es.pdf_area * dist2 / cos_light;
+        let o = scat.origin(p, wi);
+        let q = Surfaces::offset(es.p, es.n, o - es.p);
+        let seg = q - o;
+        let len = seg.length();
+        let tr = tracker.shadow(scene, &Ray { o, d: seg / len }, len, sampler, ctx);
+        es.le * e.value * (tr * (power_heuristic(pdf_light, e.pdf) / pdf_light) as f32)
+    };
+    (contribution, sel)
+}

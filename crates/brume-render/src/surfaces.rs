@@ -1,0 +1,222 @@
+//! The scene's surfaces: one triangle BVH over every mesh, surface hits with their
+//! shading frame, and area-light sampling over the emissive triangles.
+
+use brume_bvh::{TriangleBvh, offset_ray_origin};
+use glam::{DVec3, Vec2, Vec3};
+
+use crate::Ray;
+use crate::surface::{Material, Mesh};
+
+/// A surface hit, with what shading needs.
+#[derive(Clone, Copy, Debug)]
+pub struct SurfaceHit {
+    /// Ray parameter of the hit.
+    pub t: f64,
+    /// Hit point (world, f64).
+    pub p: DVec3,
+    /// Unit geometric normal from the triangle's winding (front side).
+    pub n_geo: DVec3,
+    /// Unit shading normal (interpolated vertex normals, or the geometric normal), on the
+    /// same side as `n_geo`.
+    pub n_shade: DVec3,
+    /// Texture coordinate.
+    pub uv: Vec2,
+    /// Material index.
+    pub material: u32,
+}
+
+/// A point sampled on an emissive triangle.
+#[derive(Clone, Copy, Debug)]
+pub struct EmitterSample {
+    /// The point.
+    pub p: DVec3,
+    /// Unit geometric normal (front side).
+    pub n: DVec3,
+    /// Emitted radiance toward the shading point (zero from the back of one-sided emitters).
+    pub le: Vec3,
+    /// Density with respect to area, selection of the triangle included.
+    pub pdf_area: f64,
+}
+
+/// Meshes, materials, the BVH and the emitter distribution.
+#[derive(Debug)]
+pub struct Surfaces {
+    meshes: Vec<Mesh>,
+    materials: Vec<Material>,
+    bvh: TriangleBvh,
+    /// BVH primitive id → (mesh, triangle).
+    prims: Vec<(u32, u32)>,
+    /// Emissive primitives and the CDF of area × mean emitted radiance over them.
+    emitters: Vec<u32>,
+    emitter_cdf: Vec<f64>,
+    emitter_total: f64,
+    /// Bounding sphere of the emitters (for light-selection weights).
+    emitter_centre: DVec3,
+    emitter_radius: f64,
+}
+
+fn triangle_area(v: &[Vec3; 3]) -> f64 {
+    let (a, b, c) = (v[0].as_dvec3(), v[1].as_dvec3(), v[2].as_dvec3());
+    0.5 * (b - a).cross(c - a).length()
+}
+
+impl Surfaces {
+    /// Builds the BVH over `meshes` (whose `material` fields index `materials`).
+    pub fn new(meshes: Vec<Mesh>, materials: Vec<Material>) -> Self {
+        let mut tris = Vec::new();
+        let mut prims = Vec::new();
+        for (mi, mesh) in meshes.iter().enumerate() {
+            for (ti, idx) in mesh.indices.iter().enumerate() {
+                let v = idx.map(|i| mesh.positions.get(i as usize).copied().unwrap_or(Vec3::NAN));
+                tris.push(v);
+                prims.push((mi as u32, ti as u32));
+            }
+        }
+        let mut emitters = Vec::new();
+        let mut emitter_cdf = Vec::new();
+        let mut total = 0.0;
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        for (prim, v) in tris.iter().enumerate() {
+            let (mi, _) = prims[prim];
+            let Some(mat) = materials.get(meshes[mi as usize].material as usize) else { continue };
+            if !mat.is_emissive() {
+                continue;
+            }
+            let area = triangle_area(v);
+            let power = area * f64::from(mat.emission.element_sum()) / 3.0;
+            if !(power > 0.0 && power.is_finite()) {
+                continue;
+            }
+            total += power;
+            emitters.push(prim as u32);
+            emitter_cdf.push(total);
+            for p in v {
+                lo = lo.min(p.as_dvec3());
+                hi = hi.max(p.as_dvec3());
+            }
+        }
+        let bvh = TriangleBvh::build(tris);
+        let emitter_centre = if emitters.is_empty() { DVec3::ZERO } else { 0.5 * (lo + hi) };
+        let emitter_radius = if emitters.is_empty() { 0.0 } else { 0.5 * (hi - lo).length() };
+        Surfaces { meshes, materials, bvh, prims, emitters, emitter_cdf, emitter_total: total, emitter_centre, emitter_radius }
+    }
+
+    /// Number of triangles.
+    pub fn triangle_count(&self) -> usize {
+        self.prims.len()
+    }
+
+    /// The materials.
+    pub fn materials(&self) -> &[Material] {
+        &self.materials
+    }
+
+    /// Whether any triangle emits.
+    pub fn has_emitters(&self) -> bool {
+        !self.emitters.is_empty()
+    }
+
+    /// Closest hit along `ray` in `(0, t_max)`.
+    pub fn intersect(&self, ray: &Ray, t_max: f64) -> Option<SurfaceHit> {
+        let hit = self.bvh.intersect(ray.o, ray.d, 0.0, t_max)?;
+        let (mi, ti) = *self.prims.get(hit.prim as usize)?;
+        let mesh = self.meshes.get(mi as usize)?;
+        let idx = *mesh.indices.get(ti as usize)?;
+        let v = idx.map(|i| mesh.positions[i as usize].as_dvec3());
+        let n_geo = (v[1] - v[0]).cross(v[2] - v[0]).normalize_or_zero();
+        let (b1, b2) = (hit.b1, hit.b2);
+        let b0 = 1.0 - b1 - b2;
+        let mut n_shade = match &mesh.normals {
+            Some(ns) => (ns[idx[0] as usize] * b0 + ns[idx[1] as usize] * b1 + ns[idx[2] as usize] * b2).as_dvec3().normalize_or_zero(),
+            None => n_geo,
+        };
+        if n_shade == DVec3::ZERO {
+            n_shade = n_geo;
+        }
+        if n_shade.dot(n_geo) < 0.0 {
+            n_shade = -n_shade;
+        }
+        let uv = match &mesh.uvs {
+            Some(uvs) => uvs[idx[0] as usize] * b0 + uvs[idx[1] as usize] * b1 + uvs[idx[2] as usize] * b2,
+            None => Vec2::ZERO,
+        };
+        let p = self.bvh.hit_point(&hit).unwrap_or(ray.o + ray.d * hit.t);
+        Some(SurfaceHit { t: hit.t, p, n_geo, n_shade, uv, material: mesh.material })
+    }
+
+    /// Whether a surface blocks the segment from `o` along unit `d` over `(0, t_max)`.
+    pub fn occluded(&self, o: DVec3, d: DVec3, t_max: f64) -> bool {
+        self.bvh.occluded(o, d, 0.0, t_max)
+    }
+
+    /// The material of a hit.
+    pub fn material(&self, hit: &SurfaceHit) -> &Material {
+        &self.materials[hit.material as usize]
+    }
+
+    /// Emitted radiance of a hit toward direction `wo` (unit, pointing away from the surface).
+    pub fn emitted(&self, hit: &SurfaceHit, wo: DVec3) -> Vec3 {
+        let m = self.material(hit);
+        if !m.is_emissive() || (!m.double_sided && hit.n_geo.dot(wo) <= 0.0) {
+            return Vec3::ZERO;
+        }
+        m.emitted(hit.uv)
+    }
+
+    /// A selection weight for the emitters as a whole seen from `p`: their power over
+    /// the squared distance to their bounding sphere (any positive value keeps NEE unbiased).
+    pub fn emitter_weight(&self, p: DVec3) -> f64 {
+        if self.emitters.is_empty() {
+            return 0.0;
+        }
+        let d = ((p - self.emitter_centre).length() - self.emitter_radius).max(self.emitter_radius.max(1e-3));
+        self.emitter_total / (d * d)
+    }
+
+    /// Samples a point on the emitters by area × emitted radiance, as seen from `from`.
+    pub fn sample_emitter(&self, from: DVec3, u0: f64, u1: f64, u2: f64) -> Option<EmitterSample> {
+        let target = u0 * self.emitter_total;
+        let k = self.emitter_cdf.partition_point(|c| *c <= target).min(self.emitters.len().checked_sub(1)?);
+        let prim = self.emitters[k];
+        let prev = if k == 0 { 0.0 } else { self.emitter_cdf[k - 1] };
+        let p_select = (self.emitter_cdf[k] - prev) / self.emitter_total;
+        let (mi, ti) = self.prims[prim as usize];
+        let mesh = &self.meshes[mi as usize];
+        let idx = mesh.indices[ti as usize];
+        let v = idx.map(|i| mesh.positions[i as usize].as_dvec3());
+        // Uniform point on the triangle.
+        let su = u1.sqrt();
+        let (b1, b2) = (su * (1.0 - u2), su * u2);
+        let b0 = 1.0 - b1 - b2;
+        let p = v[0] * b0 + v[1] * b1 + v[2] * b2;
+        let cross = (v[1] - v[0]).cross(v[2] - v[0]);
+        let area = 0.5 * cross.length();
+        if !(area > 0.0) {
+            return None;
+        }
+        let n = cross / (2.0 * area);
+        let uv = match &mesh.uvs {
+            Some(uvs) => uvs[idx[0] as usize] * b0 as f32 + uvs[idx[1] as usize] * b1 as f32 + uvs[idx[2] as usize] * b2 as f32,
+            None => Vec2::ZERO,
+        };
+        let m = &self.materials[mesh.material as usize];
+        let facing = n.dot(from - p) > 0.0;
+        let le = if facing || m.double_sided { m.emitted(uv) } else { Vec3::ZERO };
+        Some(EmitterSample { p, n, le, pdf_area: p_select / area })
+    }
+
+    /// Area density with which [`Surfaces::sample_emitter`] picks the point of `hit`.
+    pub fn emitter_pdf_area(&self, hit: &SurfaceHit) -> f64 {
+        let m = self.material(hit);
+        if !m.is_emissive() || self.emitter_total <= 0.0 {
+            return 0.0;
+        }
+        // power_tri / total / area_tri = mean(Le) / total.
+        f64::from(m.emission.element_sum()) / 3.0 / self.emitter_total
+    }
+
+    /// A ray origin just off a surface point on the side `towards` points to.
+    pub fn offset(p: DVec3, n_geo: DVec3, towards: DVec3) -> DVec3 {
+        offset_ray_origin(p, n_geo, towards)
+    }
+}
