@@ -113,3 +113,68 @@ pub fn density_integral(medium: &brume_render::GridMedium, ray: &brume_render::R
         })
         .sum()
 }
+
+/// A Mitsuba reference: the mean of K chunks and the per-pixel variance of that mean.
+pub struct Reference {
+    /// Mean RGB, row-major.
+    pub mean: Vec<[f32; 3]>,
+    /// Variance of the mean, RGB.
+    pub var: Vec<[f32; 3]>,
+    /// Width and height.
+    pub size: (usize, usize),
+}
+
+/// Reads `PREFIX.exr` and `PREFIX.var.exr` (e.g. `tests/golden/NAME`), panicking with the
+/// path on any error.
+pub fn read_reference(prefix: &Path) -> Reference {
+    let read = |suffix: &str| {
+        let path = PathBuf::from(format!("{}{suffix}", prefix.display()));
+        let img = brume_exr::read_exr(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let rgb = img.rgb().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        (rgb, (img.width, img.height))
+    };
+    let (mean, size) = read(".exr");
+    let (var, var_size) = read(".var.exr");
+    assert_eq!(size, var_size, "{}: mean and variance sizes differ", prefix.display());
+    Reference { mean, var, size }
+}
+
+/// The outcome of [`compare_with_reference`].
+#[derive(Debug)]
+pub struct RefComparison {
+    /// Sidak-corrected per-pixel z-test and the image-mean z (`ZTest::pass()` checks both).
+    pub z_test: stats::ZTest,
+    /// mean(render) / mean(reference) over all pixel-channels.
+    pub mean_ratio: f64,
+    /// relMSE of the render against the reference.
+    pub rel_mse: f64,
+}
+
+/// Compares a render with a reference as `tests/render_reference.rs` does: the render's
+/// variance made robust (each value raised to its 3x3 neighbourhood mean), plus the
+/// reference's variance, per-pixel z-test at family-wise level 1% with a relative floor of
+/// 1e-5, and the image-mean z-test. Prints one summary line; on failure writes the render and
+/// a difference image under `target/golden-failures/` ([`write_failure`]).
+pub fn compare_with_reference(name: &str, out: &RenderOutput, r: &Reference) -> RefComparison {
+    assert_eq!((out.width as usize, out.height as usize), r.size, "{name}: render and reference sizes differ");
+    let robust = brume_compare::robust_variance(&out.variance, out.width as usize, out.height as usize);
+    let n = out.rgba.len() * 3;
+    let (mut a, mut va, mut b, mut vb) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    for i in 0..out.rgba.len() {
+        for c in 0..3 {
+            a.push(f64::from(out.rgba[i][c]));
+            va.push(f64::from(robust[i][c]));
+            b.push(f64::from(r.mean[i][c]));
+            vb.push(f64::from(r.var[i][c]));
+        }
+    }
+    let z_test = stats::z_test(&a, &va, &b, &vb, 0.01, 1e-5);
+    let mean_ratio = a.iter().sum::<f64>() / b.iter().sum::<f64>();
+    let rel_mse = stats::rel_mse(&a, &b);
+    eprintln!("{name}: mean ratio {mean_ratio:.5}, relMSE {rel_mse:.3e}, {z_test:?}");
+    if !z_test.pass() {
+        let dir = write_failure(name, out, &r.mean);
+        eprintln!("{name}: failure images in {}", dir.display());
+    }
+    RefComparison { z_test, mean_ratio, rel_mse }
+}

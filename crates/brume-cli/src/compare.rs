@@ -14,11 +14,14 @@ pub struct CompareArgs {
     pub test: PathBuf,
     /// The reference image (mean).
     pub reference: PathBuf,
-    /// Per-pixel variance of the reference's mean (e.g. NAME.var.exr): enables the z-test.
+    /// Per-pixel variance of the reference's mean: enables the z-test. Read from the file's
+    /// variance.R/G/B channels if it has them (a `brume render --variance` output), else
+    /// from its RGB (e.g. a Mitsuba reference's NAME.var.exr).
     #[arg(long = "var")]
     pub ref_var: Option<PathBuf>,
-    /// Per-pixel variance of the test's mean. Default: the test file's variance.R/G/B
-    /// channels (written by `brume render --variance`) if present, else zero.
+    /// Per-pixel variance of the test's mean (variance.R/G/B channels if present, else RGB).
+    /// Default: the test file's variance.R/G/B channels (written by `brume render
+    /// --variance`) if present, else zero.
     #[arg(long)]
     pub test_var: Option<PathBuf>,
     /// Family-wise significance level of the Sidak-corrected z-test.
@@ -64,6 +67,16 @@ fn load(path: &Path) -> Result<Loaded> {
     Ok(Loaded { size: (img.width, img.height), rgb, variance })
 }
 
+/// Loads a variance image: its `variance.R/G/B` channels when it has them (a render written by
+/// `brume render --variance`), else its RGB (a Mitsuba reference's `NAME.var.exr`).
+fn load_variance(path: &Path) -> Result<Loaded> {
+    let mut img = load(path)?;
+    if let Some(v) = img.variance.take() {
+        img.rgb = v;
+    }
+    Ok(img)
+}
+
 fn metrics_json(m: &ChannelMetrics) -> serde_json::Value {
     serde_json::json!({"rmse": m.rmse, "rel_mse": m.rel_mse, "mae": m.mae, "mean_ratio": m.mean_ratio, "mean_test": m.mean_test, "mean_ref": m.mean_ref})
 }
@@ -74,11 +87,11 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
     let test = load(&args.test)?;
     let reference = load(&args.reference)?;
     let ref_var = match &args.ref_var {
-        Some(p) => Some(load(p)?),
+        Some(p) => Some(load_variance(p)?),
         None => None,
     };
     let mut test_var = match &args.test_var {
-        Some(p) => Some(load(p)?.rgb),
+        Some(p) => Some(load_variance(p)?.rgb),
         None => test.variance.clone(),
     };
     if args.robust_var {

@@ -45,7 +45,8 @@ fn split_point(p: Vec3) -> (IVec3, Vec3) {
     // maps NaN to 0, so this never panics.
     let floor = |x: f32| {
         let t = x as i32;
-        if (t as f32) > x { t - 1 } else { t }
+        // Branch-free: a data-dependent branch here mispredicts on random points.
+        t - i32::from((t as f32) > x)
     };
     let base = IVec3::new(floor(p.x), floor(p.y), floor(p.z));
     (base, p - base.as_vec3())

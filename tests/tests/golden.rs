@@ -1,0 +1,106 @@
+//! Golden tests: every scene in `scenes/golden/` rendered by Brume and z-tested against its
+//! Mitsuba 3 reference in `tests/golden/NAME.{exr,var.exr,json}` (made by
+//! `tools/golden/regenerate.sh`), as `render_reference.rs` does for the shared scenes:
+//! robust variance of our render + the reference's variance of the mean, Sidak-corrected
+//! per-pixel z-test at family-wise 1% and the image-mean z-test (`ZTest::pass()`). A
+//! failing render and its difference image are written to `target/golden-failures/`.
+
+use std::path::PathBuf;
+
+use brume_tests::{Reference, build_file, build_toml, compare_with_reference, read_reference, render_built, workspace_root};
+
+/// Every golden scene and the spp of its Brume render (each ≲ 3 s on two cores; the
+/// references have 16 × 1024 spp, 32–64 × more).
+const SCENES: &[(&str, u32)] = &[("cloud_floor_small", 256), ("suzanne_fog", 256), ("box_absorb_small", 512), ("affine_backscatter", 512)];
+
+/// Tolerance of the image mean ratio (the z-test of the mean is the sharper check; this one
+/// gives a readable message).
+const MAX_RATIO_ERROR: f64 = 0.005;
+
+fn scene(name: &str) -> PathBuf {
+    workspace_root().join("scenes").join("golden").join(format!("{name}.toml"))
+}
+
+fn reference(name: &str) -> Reference {
+    read_reference(&workspace_root().join("tests").join("golden").join(name))
+}
+
+fn spp(name: &str) -> u32 {
+    SCENES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s).expect("a scene of SCENES")
+}
+
+fn golden(name: &str) {
+    let t = std::time::Instant::now();
+    let built = build_file(&scene(name));
+    let out = render_built(&built, Some(spp(name)));
+    let cmp = compare_with_reference(name, &out, &reference(name));
+    eprintln!("{name}: {} spp in {:.2} s", spp(name), t.elapsed().as_secs_f64());
+    assert!(cmp.z_test.pass(), "{name}: z-test failed (images in target/golden-failures/): {:?}", cmp.z_test);
+    assert!((cmp.mean_ratio - 1.0).abs() < MAX_RATIO_ERROR, "{name}: mean ratio {}", cmp.mean_ratio);
+}
+
+#[test]
+fn cloud_floor_small_matches_mitsuba() {
+    golden("cloud_floor_small");
+}
+
+#[test]
+fn suzanne_fog_matches_mitsuba() {
+    golden("suzanne_fog");
+}
+
+#[test]
+fn box_absorb_small_matches_mitsuba() {
+    golden("box_absorb_small");
+}
+
+#[test]
+fn affine_backscatter_matches_mitsuba() {
+    golden("affine_backscatter");
+}
+
+/// A scene added to `scenes/golden/` must get a reference and a test here.
+#[test]
+fn every_golden_scene_has_a_reference_and_a_test() {
+    let dir = workspace_root().join("scenes").join("golden");
+    let mut found: Vec<String> = std::fs::read_dir(&dir)
+        .expect("scenes/golden")
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter_map(|f| f.strip_suffix(".toml").map(str::to_owned))
+        .collect();
+    found.sort();
+    let mut listed: Vec<String> = SCENES.iter().map(|(n, _)| (*n).to_owned()).collect();
+    listed.sort();
+    assert_eq!(found, listed, "scenes/golden/*.toml and golden.rs's SCENES differ");
+    for name in &found {
+        for ext in ["exr", "var.exr", "json"] {
+            let p = workspace_root().join("tests").join("golden").join(format!("{name}.{ext}"));
+            assert!(p.is_file(), "{} missing: run tools/golden/regenerate.sh {name}", p.display());
+        }
+    }
+}
+
+/// Loads a golden scene with one line replaced (asset paths made absolute, since the
+/// modified copy is written elsewhere).
+fn modified(name: &str, from: &str, to: &str) -> brume_scene::build::BuiltScene {
+    let text = std::fs::read_to_string(scene(name)).expect("read scene");
+    assert!(text.contains(from), "{name}: no `{from}`");
+    let assets = workspace_root().join("scenes").join("assets");
+    let text = text.replace(from, to).replace("../assets/", &format!("{}/", assets.display()));
+    build_toml(&format!("{name}_modified"), &text)
+}
+
+/// Negative controls: the same comparison must reject a 2% error in the density scale of
+/// the small absorber, and the wrong sign of the phase function's asymmetry.
+#[test]
+fn golden_comparison_rejects_wrong_renders() {
+    let built = modified("box_absorb_small", "density_scale = 3.0", "density_scale = 3.06");
+    let out = render_built(&built, Some(spp("box_absorb_small")));
+    let cmp = compare_with_reference("box_absorb_small_off_by_2pc", &out, &reference("box_absorb_small"));
+    assert!(!cmp.z_test.pass(), "a 2% density error went unnoticed: {cmp:?}");
+
+    let built = modified("affine_backscatter", "anisotropy    = -0.5", "anisotropy    = 0.5");
+    let out = render_built(&built, Some(spp("affine_backscatter")));
+    let cmp = compare_with_reference("affine_backscatter_g_flipped", &out, &reference("affine_backscatter"));
+    assert!(!cmp.z_test.pass(), "g = +0.5 instead of -0.5 went unnoticed: {cmp:?}");
+}
