@@ -9,9 +9,10 @@ use std::path::PathBuf;
 
 use brume_tests::{Reference, build_file, build_toml, compare_with_reference, read_reference, render_built, workspace_root};
 
-/// Every golden scene and the spp of its Brume render (each ≲ 3 s on two cores; the
+/// Every golden scene and the spp of its Brume render (each ≲ 5 s on two cores; the
 /// references have 16 × 1024 spp, 32–64 × more).
-const SCENES: &[(&str, u32)] = &[("cloud_floor_small", 256), ("suzanne_fog", 256), ("box_absorb_small", 512), ("affine_backscatter", 512)];
+const SCENES: &[(&str, u32)] =
+    &[("cloud_floor_small", 256), ("suzanne_fog", 256), ("suzanne_smooth", 256), ("box_absorb_small", 512), ("affine_backscatter", 512)];
 
 /// Tolerance of the image mean ratio (the z-test of the mean is the sharper check; this one
 /// gives a readable message).
@@ -47,6 +48,17 @@ fn cloud_floor_small_matches_mitsuba() {
 #[test]
 fn suzanne_fog_matches_mitsuba() {
     golden("suzanne_fog");
+}
+
+/// Suzanne with her smooth vertex normals. Brume orients a surface by its geometric normal and
+/// shades with the shading normal; Mitsuba's `twosided` + `diffuse` use the shading frame for
+/// both, so where the view is above the geometric but below the shading hemisphere (Suzanne's
+/// eyes) the two differ: Brume is 10–40% brighter on ~10 pixels (4,096 spp: 10 failures,
+/// max z 17, image-mean z 5.5). With flat normals (`suzanne_fog`) they agree.
+#[test]
+#[ignore = "known Brume/Mitsuba difference in shading-normal handling (docs/comparison.md)"]
+fn suzanne_smooth_matches_mitsuba() {
+    golden("suzanne_smooth");
 }
 
 #[test]

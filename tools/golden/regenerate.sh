@@ -7,7 +7,7 @@
 #
 # Environment: CHUNKS (default 16), SPP_PER_CHUNK (default 1024), SEED_BASE (default 1000),
 # VARIANT (default llvm_ad_rgb). 16 x 1024 = 16,384 spp per pixel: 32-64x the samples of the
-# test's Brume renders, so the reference's noise adds 2-3% to the comparison's variance.
+# test's Brume renders, so the reference's noise is 3-7% of the comparison's (tests/golden/*.json: noise_relmse).
 # The built brume binary (cargo build --release -p brume-cli) is used to validate the VDBs.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"

@@ -40,11 +40,9 @@ fn run(args: &[&str]) -> Output {
     out
 }
 
-fn render(scene: &Path, out: &Path, seed: u32, extra: &[&str]) {
+fn render(scene: &Path, out: &Path, seed: u32, spp: &str) {
     let seed = seed.to_string();
-    let mut args = vec!["render", scene.to_str().unwrap(), "-o", out.to_str().unwrap(), "--spp", SPP, "--seed", &seed, "--variance"];
-    args.extend_from_slice(extra);
-    let o = run(&args);
+    let o = run(&["render", s(scene), "-o", s(out), "--spp", spp, "--seed", &seed, "--variance"]);
     assert!(o.status.success(), "brume render failed");
 }
 
@@ -61,10 +59,10 @@ fn renders() -> &'static (PathBuf, PathBuf, PathBuf, PathBuf) {
         let off = scene("cli_box_off_2pc", "density_scale = 3.0", "density_scale = 3.06");
         let small = scene("cli_box_small", "width  = 64", "width  = 32");
         let (a, b, c, d) = (scratch("a.exr"), scratch("b.exr"), scratch("off.exr"), scratch("small.exr"));
-        render(&good, &a, 11, &[]);
-        render(&good, &b, 22, &[]);
-        render(&off, &c, 33, &[]);
-        render(&small, &d, 44, &["--spp", "16"]);
+        render(&good, &a, 11, SPP);
+        render(&good, &b, 22, SPP);
+        render(&off, &c, 33, SPP);
+        render(&small, &d, 44, "16");
         (a, b, c, d)
     })
 }
@@ -77,10 +75,11 @@ fn two_seeds_of_one_scene_pass() {
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
     assert_eq!(j["z_test"]["pass"], true);
     assert_eq!(j["width"], 64);
-    // The variance came from b's variance.R/G/B channels, not from its RGB (the image):
-    // with the image as the variance every z would be tiny.
-    let mean_z2 = j["z_test"]["mean_z2"].as_f64().unwrap();
-    assert!(mean_z2 > 0.3 && mean_z2 < 3.0, "mean z^2 {mean_z2}");
+    // The variance came from b's variance.R/G/B channels, not from its RGB (the image, ~0.6
+    // here, which would make every z ~1e-2 and mean z^2 ~1e-4). Most pixels are the bare
+    // environment, whose z is 0, so mean z^2 is well below 1 (0.23 measured).
+    let mean_z2 = j["z_test"]["mean_z2"].as_f64().expect("mean_z2");
+    assert!(mean_z2 > 0.05 && mean_z2 < 2.0, "mean z^2 {mean_z2}");
 }
 
 #[test]

@@ -114,9 +114,9 @@ mod tests {
     fn normal_quantiles() {
         assert!((z_for_two_sided_p(0.05) - 1.959_964).abs() < 1e-5);
         assert!((z_for_two_sided_p(0.0027) - 3.0).abs() < 1e-3);
-        // 57600 values at family-wise 1%: about 5.0.
+        // 57600 values at family-wise 1%: 5.22.
         let z = sidak_z(57_600, 0.01);
-        assert!(z > 4.9 && z < 5.2, "{z}");
+        assert!(z > 5.1 && z < 5.35, "{z}");
     }
 }
 

@@ -100,15 +100,31 @@ impl MajorantGrid {
     }
 
     /// The majorant segments of the index-space ray `o + t d` over `[t_min, t_max]`.
-    pub fn segments(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Dda<'_> {
-        Dda::new(self, o, d, t_min, t_max)
+    /// With `refine` (the density grid and its scale), optically thick cells are walked
+    /// voxel cell by voxel cell with exact per-cell majorants (see [`Dda`]).
+    pub fn segments<'a>(&'a self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, refine: Option<(&'a FloatGrid, f32)>) -> Dda<'a> {
+        Dda::new(self, o, d, t_min, t_max, refine)
     }
 }
 
-/// A 3D DDA (Amanatides & Woo 1987) over a [`MajorantGrid`], yielding one segment per cell.
+/// Expected number of tentative collisions in a coarse segment above which the DDA
+/// descends to voxel cells.
+const REFINE_TAU: f64 = 4.0;
+
+/// A hierarchical 3D DDA (Amanatides & Woo 1987) over a [`MajorantGrid`], yielding one
+/// segment per coarse cell — or, where a coarse segment is optically thick
+/// (`sigma_maj · length > REFINE_TAU`), one segment per lattice cell (the unit cube
+/// between eight voxel centres, over which the trilinear reconstruction is bounded by
+/// the largest of its eight corner values). The fine level keeps huge densities cheap:
+/// the empty part of a boundary cell is skipped analytically instead of being crossed by
+/// millions of null collisions.
 #[derive(Clone, Debug)]
 pub struct Dda<'a> {
     grid: &'a MajorantGrid,
+    refine: Option<(&'a FloatGrid, f32)>,
+    o: DVec3,
+    d: DVec3,
+    fine: Option<FineDda>,
     cell: [i32; 3],
     step: [i32; 3],
     t_next: [f64; 3],
@@ -119,7 +135,7 @@ pub struct Dda<'a> {
 }
 
 impl<'a> Dda<'a> {
-    fn new(grid: &'a MajorantGrid, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Self {
+    fn new(grid: &'a MajorantGrid, o: DVec3, d: DVec3, t_min: f64, t_max: f64, refine: Option<(&'a FloatGrid, f32)>) -> Self {
         let scale = 1.0 / f64::from(grid.cell);
         // Ray in cell units, relative to the grid origin (a local frame keeps precision).
         let oc = (o - grid.origin.as_dvec3()) * scale;
@@ -142,15 +158,12 @@ impl<'a> Dda<'a> {
                 t_delta[a] = -1.0 / dc[a];
             }
         }
-        Dda { grid, cell, step, t_next, t_delta, t: t_min, t_max, done: !(t_min < t_max) }
+        Dda { grid, refine, o, d, fine: None, cell, step, t_next, t_delta, t: t_min, t_max, done: !(t_min < t_max) }
     }
-}
 
-impl Iterator for Dda<'_> {
-    type Item = MajorantSegment;
-
+    /// The next coarse segment.
     #[inline]
-    fn next(&mut self) -> Option<MajorantSegment> {
+    fn next_coarse(&mut self) -> Option<MajorantSegment> {
         if self.done {
             return None;
         }
@@ -171,5 +184,158 @@ impl Iterator for Dda<'_> {
             self.done = true;
         }
         Some(segment)
+    }
+}
+
+/// The voxel-cell level of the DDA over one thick coarse segment.
+///
+/// Inside a lattice cell the trilinear reconstruction is multilinear, so its maximum over
+/// any axis-aligned box in the cell is attained at one of the box's corners. A piece of
+/// the ray whose majorant is still thick is bisected, each half bounded by the maximum
+/// over the corners of its own bounding box, until `sigma_maj · length <= REFINE_TAU`
+/// (or 30 levels): a density ramp from 0 to a huge value costs a handful of pieces, not
+/// a million null collisions.
+#[derive(Clone, Debug)]
+struct FineDda {
+    cell: [i32; 3],
+    step: [i32; 3],
+    t_next: [f64; 3],
+    t_delta: [f64; 3],
+    t: f64,
+    t_max: f64,
+    /// The lattice cell the pieces on the stack belong to, and its eight corner values
+    /// (non-finite as 0), x slowest.
+    piece_cell: IVec3,
+    corners: [f32; 8],
+    /// Pieces of the current cell still to emit, last one first:
+    /// (t0, t1, sigma_maj, sigma_min, depth).
+    stack: Vec<(f64, f64, f64, f64, u8)>,
+}
+
+impl FineDda {
+    fn new(o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Self {
+        // The cell the ray is in just after t_min.
+        let p = o + d * (t_min + (t_max - t_min) * 1e-6);
+        let mut cell = [0i32; 3];
+        let mut step = [0i32; 3];
+        let mut t_next = [f64::INFINITY; 3];
+        let mut t_delta = [f64::INFINITY; 3];
+        for a in 0..3 {
+            let c = p[a].floor();
+            cell[a] = c.clamp(-2.0e9, 2.0e9) as i32;
+            if d[a] > 0.0 {
+                step[a] = 1;
+                t_next[a] = (c + 1.0 - o[a]) / d[a];
+                t_delta[a] = 1.0 / d[a];
+            } else if d[a] < 0.0 {
+                step[a] = -1;
+                t_next[a] = (c - o[a]) / d[a];
+                t_delta[a] = -1.0 / d[a];
+            }
+        }
+        FineDda { cell, step, t_next, t_delta, t: t_min, t_max, piece_cell: IVec3::ZERO, corners: [0.0; 8], stack: Vec::new() }
+    }
+
+    /// Smallest and largest trilinear value over the cell-local box spanned by `a` and `b`.
+    fn box_min_max(&self, a: DVec3, b: DVec3) -> (f64, f64) {
+        let lo = a.min(b).clamp(DVec3::ZERO, DVec3::ONE);
+        let hi = a.max(b).clamp(DVec3::ZERO, DVec3::ONE);
+        let c = &self.corners;
+        let mut m = f64::NEG_INFINITY;
+        let mut n = f64::INFINITY;
+        for k in 0..8 {
+            let x = if k & 4 == 0 { lo.x } else { hi.x };
+            let y = if k & 2 == 0 { lo.y } else { hi.y };
+            let z = if k & 1 == 0 { lo.z } else { hi.z };
+            let lerp = |v0: f32, v1: f32, t: f64| f64::from(v0) + (f64::from(v1) - f64::from(v0)) * t;
+            let x00 = lerp(c[0], c[4], x);
+            let x01 = lerp(c[1], c[5], x);
+            let x10 = lerp(c[2], c[6], x);
+            let x11 = lerp(c[3], c[7], x);
+            let v = (x00 + (x10 - x00) * y) + ((x01 + (x11 - x01) * y) - (x00 + (x10 - x00) * y)) * z;
+            m = m.max(v);
+            n = n.min(v);
+        }
+        (n, m)
+    }
+
+    fn next(&mut self, density: &FloatGrid, scale: f32, o: DVec3, d: DVec3) -> Option<MajorantSegment> {
+        loop {
+            if let Some((t0, t1, sigma, sigma_min, depth)) = self.stack.pop() {
+                // Bisect only where it pays: a thick piece whose null-collision fraction
+                // (at most 1 - min/max) is still large.
+                if sigma * (t1 - t0) > REFINE_TAU && sigma_min < 0.9 * sigma && depth < 30 {
+                    let tm = 0.5 * (t0 + t1);
+                    let origin = self.piece_cell.as_dvec3();
+                    let local = |t: f64| o + d * t - origin;
+                    // Padded for the renderer's f32 evaluation: the f32 index point lies up
+                    // to |p|·2^-24 voxels off the exact one, and the trilinear's slope is
+                    // at most the largest corner value per voxel; plus 1e-5 relative for
+                    // the f32 arithmetic of the interpolation itself.
+                    let corner_max = self.corners.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                    let reach = (origin.abs().max_element() + 2.0) * 4.0 * f64::from(f32::EPSILON);
+                    let pad = f64::from(corner_max) * reach;
+                    let (lo_l, hi_l) = self.box_min_max(local(t0), local(tm));
+                    let (lo_r, hi_r) = self.box_min_max(local(tm), local(t1));
+                    let bound = |hi: f64| f64::from(scale) * ((hi + pad).max(0.0) * (1.0 + 1e-5));
+                    let floor = |lo: f64| f64::from(scale) * lo.max(0.0);
+                    self.stack.push((tm, t1, bound(hi_r), floor(lo_r), depth + 1));
+                    self.stack.push((t0, tm, bound(hi_l), floor(lo_l), depth + 1));
+                    continue;
+                }
+                return Some(MajorantSegment { t_min: t0, t_max: t1, sigma_maj: sigma });
+            }
+            if !(self.t < self.t_max) {
+                return None;
+            }
+            let axis = if self.t_next[0] < self.t_next[1] {
+                if self.t_next[0] < self.t_next[2] { 0 } else { 2 }
+            } else if self.t_next[1] < self.t_next[2] {
+                1
+            } else {
+                2
+            };
+            let t_end = self.t_next[axis].min(self.t_max).max(self.t);
+            let lo = IVec3::from(self.cell);
+            let mut max = 0.0f32;
+            let mut min = f32::INFINITY;
+            for k in 0..8 {
+                let v = density.value(lo + IVec3::new((k >> 2) & 1, (k >> 1) & 1, k & 1));
+                let v = if v.is_finite() { v } else { 0.0 };
+                self.corners[k as usize] = v;
+                max = max.max(v);
+                min = min.min(v);
+            }
+            let sigma = f64::from(scale * max);
+            self.piece_cell = lo;
+            self.stack.push((self.t, t_end, sigma, f64::from(scale * min.max(0.0)), 0));
+            self.t = t_end;
+            self.cell[axis] += self.step[axis];
+            self.t_next[axis] += self.t_delta[axis];
+        }
+    }
+}
+
+impl Iterator for Dda<'_> {
+    type Item = MajorantSegment;
+
+    #[inline]
+    fn next(&mut self) -> Option<MajorantSegment> {
+        if let (Some(fine), Some((density, scale))) = (&mut self.fine, self.refine) {
+            if let Some(seg) = fine.next(density, scale, self.o, self.d) {
+                return Some(seg);
+            }
+            self.fine = None;
+        }
+        let seg = self.next_coarse()?;
+        if let Some((density, scale)) = self.refine {
+            if seg.sigma_maj * (seg.t_max - seg.t_min) > REFINE_TAU {
+                let mut fine = FineDda::new(self.o, self.d, seg.t_min, seg.t_max);
+                let first = fine.next(density, scale, self.o, self.d);
+                self.fine = Some(fine);
+                return first;
+            }
+        }
+        Some(seg)
     }
 }

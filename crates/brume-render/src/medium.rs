@@ -210,7 +210,7 @@ impl GridMedium {
 
     /// The majorant segments along a local ray.
     pub fn segments(&self, lr: &LocalRay) -> Dda<'_> {
-        self.majorant.segments(lr.o, lr.d, lr.t_min, lr.t_max)
+        self.majorant.segments(lr.o, lr.d, lr.t_min, lr.t_max, if self.emission.is_none() { Some((&self.density, self.density_scale)) } else { None })
     }
 
     /// Extinction at index-space point `p`. Non-finite reconstructions count as zero.

@@ -390,6 +390,15 @@ impl<T: GridValue> SparseGrid<T> {
     /// Resolves the 8³ block containing `ijk`.
     #[inline]
     pub(crate) fn resolve(&self, ijk: IVec3) -> Resolved<T> {
+        match self.resolve_lower(ijk) {
+            Resolved::Leaf(lower_idx) => self.resolve_in_lower(lower_idx, ijk),
+            constant => constant,
+        }
+    }
+
+    /// Resolves the 128³ block containing `ijk`: `Leaf(i)` here means lower node `i`.
+    #[inline]
+    pub(crate) fn resolve_lower(&self, ijk: IVec3) -> Resolved<T> {
         let Some(entry) = self.root_entry(ijk) else {
             return Resolved::Const(self.background);
         };
@@ -401,7 +410,13 @@ impl<T: GridValue> SparseGrid<T> {
         if slot & TILE_BIT != 0 {
             return Resolved::Const(self.tile_value(slot & !TILE_BIT));
         }
-        let slot = self.lower_table.get(slot as usize * LOWER_SLOTS + lower_offset(ijk)).copied().unwrap_or(MISSING_SLOT);
+        Resolved::Leaf(slot as usize)
+    }
+
+    /// Resolves the 8³ block containing `ijk` inside lower node `lower_idx`.
+    #[inline]
+    pub(crate) fn resolve_in_lower(&self, lower_idx: usize, ijk: IVec3) -> Resolved<T> {
+        let slot = self.lower_table.get(lower_idx * LOWER_SLOTS + lower_offset(ijk)).copied().unwrap_or(MISSING_SLOT);
         if slot & TILE_BIT != 0 {
             return Resolved::Const(self.tile_value(slot & !TILE_BIT));
         }

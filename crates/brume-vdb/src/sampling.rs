@@ -108,7 +108,13 @@ impl FloatGrid {
 
     /// A caching accessor for many nearby lookups.
     pub fn accessor(&self) -> FloatAccessor<'_> {
-        FloatAccessor { grid: self, key: IVec3::splat(i32::MIN), cached: Resolved::Const(self.background) }
+        FloatAccessor {
+            grid: self,
+            key: IVec3::splat(i32::MIN),
+            cached: Resolved::Const(self.background),
+            lower_key: IVec3::splat(i32::MIN),
+            lower: Resolved::Const(self.background),
+        }
     }
 
     /// Trilinear interpolation at an index-space point (voxel centres at integer
@@ -274,11 +280,14 @@ impl FloatGrid {
 }
 
 /// A lookup cursor over a [`FloatGrid`] that remembers the last 8³ block it resolved (a leaf,
-/// or the constant of a tile or background region).
+/// or the constant of a tile or background region) and the last 128³ block (a lower node or
+/// a constant), so neighbouring blocks resolve without going through the root.
 pub struct FloatAccessor<'a> {
     grid: &'a FloatGrid,
     key: IVec3,
     cached: Resolved<f32>,
+    lower_key: IVec3,
+    lower: Resolved<f32>,
 }
 
 impl FloatAccessor<'_> {
@@ -288,9 +297,23 @@ impl FloatAccessor<'_> {
         let key = ijk & IVec3::splat(!(LEAF_DIM - 1));
         if key != self.key {
             self.key = key;
-            self.cached = self.grid.resolve(ijk);
+            self.cached = self.resolve_via_lower(ijk);
         }
         self.cached
+    }
+
+    /// Resolves the 8³ block containing `ijk` through the cached 128³ block.
+    #[inline]
+    fn resolve_via_lower(&mut self, ijk: IVec3) -> Resolved<f32> {
+        let lower_key = ijk & IVec3::splat(!(LOWER_DIM - 1));
+        if lower_key != self.lower_key {
+            self.lower_key = lower_key;
+            self.lower = self.grid.resolve_lower(ijk);
+        }
+        match self.lower {
+            Resolved::Leaf(lower_idx) => self.grid.resolve_in_lower(lower_idx, ijk),
+            constant => constant,
+        }
     }
 
     /// The stored value at `ijk` (as [`SparseGrid::value`]).
@@ -330,7 +353,7 @@ impl FloatAccessor<'_> {
             let block = match seen[..n_seen].iter().find(|(k, _)| *k == key) {
                 Some(&(_, block)) => block,
                 None => {
-                    let block = if key == self.key { self.cached } else { self.grid.resolve(ijk) };
+                    let block = if key == self.key { self.cached } else { self.resolve_via_lower(ijk) };
                     seen[n_seen] = (key, block);
                     n_seen += 1;
                     block

@@ -1,0 +1,77 @@
+//! The majorants are conservative: along random rays, the extinction at random points of
+//! every majorant segment never exceeds that segment's majorant (delta and ratio tracking
+//! are unbiased only then). Checked on a plain grid, an affine-mapped one under a scene
+//! transform, and the tile/leaf box.
+
+use brume_render::ray_media::RayMedia;
+use brume_render::{Ray, Sampler};
+use brume_tests::{asset, build_toml};
+use glam::DVec3;
+
+fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
+    let text = format!(
+        "[film]\nwidth = 8\nheight = 8\nspp = 1\n[camera]\nposition = [0.0, 1.0, 4.0]\nlook_at = [0.0, 1.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 40.0\n[[volumes]]\nfile = \"{}\"\ndensity_scale = {density_scale}\nalbedo = [0.5, 0.5, 0.5]\n{transform}\n",
+        asset(file),
+    );
+    let built = build_toml(name, &text);
+    let scene = &built.scene;
+    let medium = &scene.media[0];
+    let (lo, hi) = medium.world_bounds();
+    let mut acc = medium.accessor();
+    let mut s = Sampler::new(2024, 0, 0);
+    let (mut points, mut segments, mut max_ratio) = (0u64, 0u64, 0.0f64);
+    let n_rays = if density_scale > 100.0 { 3_000 } else { 20_000 };
+    for _ in 0..n_rays {
+        // A ray between two random points of the (slightly enlarged) bounds.
+        let pick = |s: &mut Sampler| {
+            let u = DVec3::new(s.next_f64(), s.next_f64(), s.next_f64()) * 1.2 - 0.1;
+            lo + (hi - lo) * u
+        };
+        let (a, b) = (pick(&mut s), pick(&mut s));
+        let d = (b - a).normalize();
+        let ray = Ray { o: a - d * 0.5, d };
+        let media = RayMedia::new(scene, &ray, f64::INFINITY);
+        let Some(lr) = medium.intersect(&ray, f64::INFINITY) else { continue };
+        if media.is_empty() {
+            continue;
+        }
+        for seg in media.segments(scene) {
+            segments += 1;
+            for _ in 0..8 {
+                let t = seg.t_min + (seg.t_max - seg.t_min) * s.next_f64();
+                let sigma = f64::from(medium.sigma_t(&mut acc, lr.at(t)));
+                points += 1;
+                assert!(sigma <= seg.sigma_maj * (1.0 + 1e-6) + 1e-9, "{name}: sigma_t {sigma} > majorant {} at t = {t}", seg.sigma_maj);
+                if seg.sigma_maj > 0.0 {
+                    max_ratio = max_ratio.max(sigma / seg.sigma_maj);
+                }
+            }
+        }
+    }
+    eprintln!("{name}: {points} points on {segments} segments; max sigma_t / majorant = {max_ratio:.4}");
+    assert!(points > 20_000, "{name}: too few points ({points})");
+    assert!(max_ratio > 0.9, "{name}: the majorant is loose everywhere ({max_ratio})");
+}
+
+#[test]
+fn cloud_majorant_is_conservative() {
+    check("maj_cloud", "cloud.vdb", "", 7.0);
+}
+
+#[test]
+fn affine_majorant_is_conservative() {
+    check("maj_affine", "affine_dev.vdb", "transform = { translate = [0.1, -0.2, 0.3], rotate_y = 33.0, scale = 1.3 }", 7.0);
+}
+
+#[test]
+fn box_tiles_majorant_is_conservative() {
+    check("maj_box", "box.vdb", "transform = { rotate_y = 10.0 }", 7.0);
+}
+
+/// At huge densities the DDA descends to lattice cells and bisects them: those majorants
+/// must stay conservative too.
+#[test]
+fn refined_majorants_are_conservative() {
+    check("maj_cloud_dense", "cloud.vdb", "", 5000.0);
+    check("maj_box_dense", "box.vdb", "transform = { rotate_y = 10.0 }", 1e6);
+}
