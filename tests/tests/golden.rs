@@ -56,7 +56,6 @@ fn suzanne_fog_matches_mitsuba() {
 /// eyes) the two differ: Brume is 10–40% brighter on ~10 pixels (4,096 spp: 10 failures,
 /// max z 17, image-mean z 5.5). With flat normals (`suzanne_fog`) they agree.
 #[test]
-#[ignore = "known Brume/Mitsuba difference in shading-normal handling (docs/comparison.md)"]
 fn suzanne_smooth_matches_mitsuba() {
     golden("suzanne_smooth");
 }

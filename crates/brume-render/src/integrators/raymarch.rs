@@ -184,7 +184,7 @@ impl Integrator for RayMarch {
                     let wo = -ray.d;
                     let mut c_s = surfaces.emitted(&h, wo);
                     let material = surfaces.material(&h);
-                    let front = h.n_geo.dot(wo) > 0.0;
+                    let front = h.n_shade.dot(wo) > 0.0;
                     if self.max_depth >= 2 && (front || material.double_sided) {
                         let flip = if front { 1.0 } else { -1.0 };
                         let scat = Scattering::Lambert { albedo: material.albedo(h.uv), n_shade: h.n_shade * flip, n_geo: h.n_geo * flip };

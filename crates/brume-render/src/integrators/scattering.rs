@@ -18,7 +18,10 @@ use crate::surfaces::Surfaces;
 pub enum Scattering<'a> {
     /// A medium point.
     Phase(&'a PhaseMix),
-    /// A Lambertian surface point, normals oriented toward the side the path came from.
+    /// A Lambertian surface point, the shading normal oriented toward the side the path
+    /// came from. As in Mitsuba 3, the BSDF lives in the shading frame: it is non-zero
+    /// where both directions lie above the shading normal's hemisphere, and the geometric
+    /// normal only places ray origins (so images agree with Mitsuba's on smooth meshes).
     Lambert {
         /// Diffuse albedo.
         albedo: Vec3,
@@ -57,10 +60,7 @@ impl Scattering<'_> {
                 let e = phase.eval(d_in, wi);
                 ScatterEval { value: e.value, pdf: e.pdf }
             }
-            Scattering::Lambert { albedo, n_shade, n_geo } => {
-                if wi.dot(*n_geo) <= 0.0 {
-                    return ScatterEval { value: Vec3::ZERO, pdf: 0.0 };
-                }
+            Scattering::Lambert { albedo, n_shade, .. } => {
                 let cos = wi.dot(*n_shade).max(0.0);
                 ScatterEval { value: *albedo * (cos * FRAC_1_PI) as f32, pdf: cos * FRAC_1_PI }
             }
@@ -74,15 +74,14 @@ impl Scattering<'_> {
                 let (wi, weight, pdf) = phase.sample(d_in, sampler.next_f64(), sampler.next_f64(), sampler.next_f64());
                 Some(ScatterSample { wi, weight, pdf })
             }
-            Scattering::Lambert { albedo, n_shade, n_geo } => {
+            Scattering::Lambert { albedo, n_shade, .. } => {
                 // Cosine-weighted hemisphere around the shading normal.
                 let (u1, u2) = (sampler.next_f64(), sampler.next_f64());
                 let r = u1.sqrt();
                 let phi = 2.0 * PI * u2;
                 let local = DVec3::new(r * phi.cos(), r * phi.sin(), (1.0 - u1).max(0.0).sqrt());
                 let wi = Frame::from_z(*n_shade).to_world(local).normalize();
-                // Directions below the geometric surface would leak light through it.
-                if wi.dot(*n_geo) <= 0.0 || local.z <= 0.0 {
+                if local.z <= 0.0 {
                     return None;
                 }
                 Some(ScatterSample { wi, weight: *albedo, pdf: local.z * FRAC_1_PI })

@@ -138,7 +138,8 @@ impl Integrator for VolPath {
                     l += beta * le * w as f32;
                 }
                 let material = surfaces.material(&h);
-                let front = h.n_geo.dot(wo) > 0.0;
+                // The side is the shading normal's (Mitsuba's convention).
+                let front = h.n_shade.dot(wo) > 0.0;
                 if !front && !material.double_sided {
                     // One-sided surfaces are black from behind.
                     break;
