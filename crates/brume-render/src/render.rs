@@ -9,7 +9,7 @@ use crate::scene::Scene;
 use crate::stats::RenderStats;
 
 /// Tile edge in pixels.
-const TILE: u32 = 16;
+const TILE: u32 = 8;
 
 /// Film and sampling settings.
 #[derive(Clone, Copy, Debug)]
