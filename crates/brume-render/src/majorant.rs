@@ -124,7 +124,7 @@ pub struct Dda<'a> {
     refine: Option<(&'a FloatGrid, f32)>,
     o: DVec3,
     d: DVec3,
-    fine: Option<FineDda>,
+    fine: Option<Box<FineDda>>,
     cell: [i32; 3],
     step: [i32; 3],
     t_next: [f64; 3],
@@ -330,7 +330,7 @@ impl Iterator for Dda<'_> {
         let seg = self.next_coarse()?;
         if let Some((density, scale)) = self.refine {
             if seg.sigma_maj * (seg.t_max - seg.t_min) > REFINE_TAU {
-                let mut fine = FineDda::new(self.o, self.d, seg.t_min, seg.t_max);
+                let mut fine = Box::new(FineDda::new(self.o, self.d, seg.t_min, seg.t_max));
                 let first = fine.next(density, scale, self.o, self.d);
                 self.fine = Some(fine);
                 return first;
