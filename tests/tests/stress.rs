@@ -135,12 +135,12 @@ fn robust(v: &[f64], w: usize, h: usize) -> Vec<f64> {
 }
 
 /// The camera inside a volume, a point light inside it, and a point light exactly on a
-/// voxel face (index-space integer plane).
+/// voxel face (x = 0.5 is the box's face, a half-integer plane of its index space).
 #[test]
 fn camera_and_lights_inside_the_volume() {
     survive(
         "camera_inside",
-        "[camera]\nposition = [0.1, 0.5, 0.2]\nlook_at = [0.0, 0.5, -1.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 90.0\n[integrator]\nmax_depth = 16\n[environment]\nradiance = [0.5, 0.5, 0.5]\n[[lights]]\nkind = \"point\"\nposition = [0.0, 0.5, 0.0]\nintensity = [1.0, 1.0, 1.0]\n[[lights]]\nkind = \"point\"\nposition = [0.25, 0.25, 0.25]\nintensity = [1.0, 1.0, 1.0]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = 2.0\nalbedo = [0.9, 0.9, 0.9]\n",
+        "[camera]\nposition = [0.1, 0.5, 0.2]\nlook_at = [0.0, 0.5, -1.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 90.0\n[integrator]\nmax_depth = 16\n[environment]\nradiance = [0.5, 0.5, 0.5]\n[[lights]]\nkind = \"point\"\nposition = [0.0, 0.5, 0.0]\nintensity = [1.0, 1.0, 1.0]\n[[lights]]\nkind = \"point\"\nposition = [0.5, 0.5, 0.0]\nintensity = [1.0, 1.0, 1.0]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = 2.0\nalbedo = [0.9, 0.9, 0.9]\n",
     );
 }
 
@@ -220,4 +220,73 @@ fn mesh_coplanar_with_a_volume_face() {
         "[camera]\nposition = [0.0, 2.0, 2.5]\nlook_at = [0.0, 0.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 50.0\n[integrator]\nmax_depth = 8\n[[lights]]\nkind = \"directional\"\ndirection = [0.0, -1.0, 0.0]\nirradiance = [2.0, 2.0, 2.0]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = 0.5\nalbedo = [0.5, 0.5, 0.5]\n[[meshes]]\nfile = \"FLOOR\"\n",
     );
     assert!(out.rgba.iter().any(|p| p[0] > 0.1));
+}
+
+/// A glTF written here: a 4 x 4 m quad at y = 0 (two triangles) plus a zero-area triangle
+/// (three collinear vertices) and a triangle with a repeated vertex; `nan` puts a NaN in
+/// one position.
+fn degenerate_gltf(name: &str, nan: bool) -> std::path::PathBuf {
+    let mut positions: Vec<[f32; 3]> = vec![[-2.0, 0.0, -2.0], [2.0, 0.0, -2.0], [2.0, 0.0, 2.0], [-2.0, 0.0, 2.0], [0.0, 0.5, 0.0], [0.5, 0.5, 0.0], [1.0, 0.5, 0.0]];
+    if nan {
+        positions[5][1] = f32::NAN;
+    }
+    let indices: [u16; 12] = [0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 4, 5];
+    let mut bytes: Vec<u8> = positions.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
+    let pos_len = bytes.len();
+    bytes.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
+    let b64 = {
+        const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+        let mut out = String::new();
+        for chunk in bytes.chunks(3) {
+            let n = (u32::from(chunk[0]) << 16) | (u32::from(*chunk.get(1).unwrap_or(&0)) << 8) | u32::from(*chunk.get(2).unwrap_or(&0));
+            for k in 0..4 {
+                if k <= chunk.len() {
+                    out.push(T[((n >> (18 - 6 * k)) & 63) as usize] as char);
+                } else {
+                    out.push('=');
+                }
+            }
+        }
+        out
+    };
+    let (min_y, max_y) = (0.0, 0.5);
+    let json = format!(
+        r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],
+"meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1,"material":0}}]}}],
+"materials":[{{"pbrMetallicRoughness":{{"baseColorFactor":[0.5,0.5,0.5,1]}},"doubleSided":true}}],
+"buffers":[{{"byteLength":{total},"uri":"data:application/octet-stream;base64,{b64}"}}],
+"bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{pos_len}}},{{"buffer":0,"byteOffset":{pos_len},"byteLength":24}}],
+"accessors":[{{"bufferView":0,"componentType":5126,"count":7,"type":"VEC3","min":[-2,{min_y},-2],"max":[2,{max_y},2]}},
+{{"bufferView":1,"componentType":5123,"count":12,"type":"SCALAR"}}]}}"#,
+        total = bytes.len()
+    );
+    let path = brume_tests::scratch_dir("stress").join(format!("{name}.gltf"));
+    std::fs::write(&path, json).expect("write gltf");
+    path
+}
+
+/// Degenerate meshes: zero-area triangles render (they never hit), and NaN vertices are a
+/// clear error naming the file and the mesh, never a panic or a NaN pixel.
+#[test]
+fn degenerate_meshes() {
+    let ok = degenerate_gltf("degenerate", false);
+    let (_, out) = survive(
+        "degenerate_mesh",
+        &format!("[camera]\nposition = [0.0, 2.0, 2.0]\nlook_at = [0.0, 0.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 40.0\n[integrator]\nmax_depth = 4\n[[lights]]\nkind = \"directional\"\ndirection = [0.0, -1.0, 0.0]\nirradiance = [1.0, 1.0, 1.0]\n[[meshes]]\nfile = \"{}\"\n", ok.display()),
+    );
+    let expect = 0.5 / std::f32::consts::PI;
+    // Pixels on the quad show rho E / pi; those at its far edge are partly covered.
+    assert!(out.rgba.iter().all(|p| p[0] <= expect * (1.0 + 1e-4)), "nothing brighter than the lit quad");
+    let on_quad = out.rgba.iter().filter(|p| (p[0] - expect).abs() < 1e-4 * expect).count();
+    assert!(on_quad > out.rgba.len() / 2, "{on_quad} of {} pixels show the quad", out.rgba.len());
+    let centre = out.rgba[out.rgba.len() / 2 + out.width as usize / 2][0];
+    assert!((centre - expect).abs() < 1e-4 * expect, "centre {centre} vs {expect}");
+    let bad = degenerate_gltf("nan_vertex", true);
+    let text = format!("{}\n{CAMERA}\n[[meshes]]\nfile = \"{}\"\n", film(), bad.display());
+    let path = brume_tests::scratch_dir("scenes").join("nan_vertex.toml");
+    std::fs::write(&path, text).expect("write scene");
+    let desc = brume_scene::load_scene(&path).expect("scene parses");
+    let err = brume_scene::build::build_scene(&desc).expect_err("NaN vertex must be rejected").to_string();
+    eprintln!("stress nan_vertex: {err}");
+    assert!(err.contains("nan_vertex.gltf") && err.contains("meshes[0]"), "{err}");
 }
