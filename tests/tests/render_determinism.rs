@@ -40,3 +40,31 @@ fn toml_and_json_render_identically() {
     let b = render_with_threads(&json_path, 2);
     assert_eq!(bits(&a), bits(&b));
 }
+
+/// With many volumes the media a ray crosses come from the volume BVH: the image must be
+/// bit-identical to testing every medium's box directly.
+#[test]
+fn volume_bvh_matches_direct_box_tests() {
+    let mut toml = String::from(
+        "[film]\nwidth = 48\nheight = 36\nspp = 4\nseed = 3\n[camera]\nposition = [0.0, 1.0, 6.0]\nlook_at = [0.0, 1.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 50.0\n[integrator]\nmax_depth = 16\n[environment]\nradiance = [0.5, 0.5, 0.5]\n[[lights]]\nkind = \"directional\"\ndirection = [-0.3, -1.0, -0.2]\nirradiance = [2.0, 2.0, 2.0]\n",
+    );
+    for i in 0..12 {
+        let (x, z) = (f64::from(i % 4) - 1.5, f64::from(i / 4) - 1.0);
+        toml += &format!(
+            "[[volumes]]\nfile = \"{}\"\ndensity_scale = {}\nalbedo = [0.8, 0.8, 0.8]\ntransform = {{ translate = [{x}, {}, {z}], rotate_y = {}, scale = 0.8 }}\n",
+            brume_tests::asset("box.vdb"),
+            1.0 + f64::from(i),
+            0.2 * f64::from(i % 3),
+            15.0 * f64::from(i)
+        );
+    }
+    let mut built = brume_tests::build_toml("many_volumes", &toml);
+    assert!(built.scene.volume_bvh.is_some(), "12 media should get a volume BVH");
+    let integrator = VolPath::new(16);
+    let with_bvh = render(&built.scene, &integrator, &built.settings, &|_| {});
+    built.scene.volume_bvh = None;
+    let direct = render(&built.scene, &integrator, &built.settings, &|_| {});
+    assert!(with_bvh.stats.real_collisions > 0);
+    assert_eq!(bits(&with_bvh.rgba), bits(&direct.rgba));
+    assert_eq!(with_bvh.stats, direct.stats);
+}

@@ -185,6 +185,11 @@ impl GridMedium {
         transform_box(&self.index_to_world, self.bounds_lo, self.bounds_hi)
     }
 
+    /// The medium's bounds as an oriented box (index-space box, world-to-index map).
+    pub fn oriented_box(&self) -> brume_bvh::OrientedBox {
+        brume_bvh::OrientedBox { world_to_box: self.world_to_index, lo: self.bounds_lo, hi: self.bounds_hi }
+    }
+
     /// The part of `ray` (over `[0, t_max]`) inside the medium's bounds, in index space.
     pub fn intersect(&self, ray: &Ray, t_max: f64) -> Option<LocalRay> {
         let o = self.world_to_index.transform_point3(ray.o);

@@ -27,6 +27,11 @@ impl<'s> MediaAccessors<'s> {
     }
 }
 
+thread_local! {
+    /// Reused buffer for volume-BVH candidates (no allocation per ray).
+    static CANDIDATES: std::cell::RefCell<Vec<(u32, f64, f64)>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// The crossings of one ray with the scene's media, sorted by medium index.
 pub struct RayMedia {
     hits: SmallVec<[(usize, LocalRay); 2]>,
@@ -142,6 +147,21 @@ impl RayMedia {
     #[inline]
     pub fn new(scene: &Scene, ray: &Ray, t_max: f64) -> Self {
         let mut hits = SmallVec::new();
+        if let Some(bvh) = &scene.volume_bvh {
+            // Candidates from the BVH, then each medium's own exact interval, in medium order.
+            CANDIDATES.with(|cell| {
+                let mut candidates = cell.borrow_mut();
+                candidates.clear();
+                bvh.intervals(ray.o, ray.d, t_max, &mut candidates);
+                candidates.sort_by_key(|c| c.0);
+                for &(id, _, _) in candidates.iter() {
+                    if let Some(lr) = scene.media.get(id as usize).and_then(|m| m.intersect(ray, t_max)) {
+                        hits.push((id as usize, lr));
+                    }
+                }
+            });
+            return RayMedia { hits };
+        }
         for (i, m) in scene.media.iter().enumerate() {
             if let Some(lr) = m.intersect(ray, t_max) {
                 hits.push((i, lr));

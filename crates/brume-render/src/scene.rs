@@ -20,9 +20,30 @@ pub struct Scene {
     pub media: Vec<GridMedium>,
     /// Triangle meshes; `None` when the scene has none (then no triangle work is done).
     pub surfaces: Option<Surfaces>,
+    /// A BVH over the media's oriented bounds, for scenes with many volumes (with a few,
+    /// testing each medium's box directly is faster).
+    pub volume_bvh: Option<brume_bvh::VolumeBvh>,
 }
 
+/// From this many media on, [`Scene::new`] builds a volume BVH.
+pub const VOLUME_BVH_MIN_MEDIA: usize = 8;
+
 impl Scene {
+    /// A scene; builds the volume BVH when there are many media.
+    pub fn new(camera: Camera, lights: Vec<Light>, environment: Option<Vec3>, media: Vec<GridMedium>, surfaces: Option<Surfaces>) -> Self {
+        let mut scene = Scene { camera, lights, environment, media, surfaces, volume_bvh: None };
+        if scene.media.len() >= VOLUME_BVH_MIN_MEDIA {
+            scene.build_volume_bvh();
+        }
+        scene
+    }
+
+    /// Builds (or rebuilds) the BVH over the media's oriented bounds.
+    pub fn build_volume_bvh(&mut self) {
+        let boxes = self.media.iter().map(|m| m.oriented_box()).collect();
+        self.volume_bvh = Some(brume_bvh::VolumeBvh::build(boxes));
+    }
+
     /// Whether a surface blocks the segment from `o` along unit `d` over `(0, t_max)`.
     #[inline]
     pub fn occluded(&self, o: glam::DVec3, d: glam::DVec3, t_max: f64) -> bool {

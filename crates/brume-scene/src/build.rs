@@ -107,7 +107,7 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
     let environment = desc.environment.as_ref().map(|e| Vec3::from(e.radiance)).filter(|e| *e != Vec3::ZERO);
     let settings = RenderSettings { width: desc.film.width, height: desc.film.height, spp: desc.film.spp, seed: desc.film.seed };
     Ok(BuiltScene {
-        scene: Scene { camera, lights, environment, media, surfaces },
+        scene: Scene::new(camera, lights, environment, media, surfaces),
         settings,
         integrator: desc.integrator.clone(),
         output: desc.film.output.clone(),

@@ -141,11 +141,15 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
     const MAX_LIGHTS: usize = 16;
     let n_delta = scene.lights.len().min(MAX_LIGHTS);
     let mut weights = [0.0f64; MAX_LIGHTS + 2];
+    // Each delta light's incident light and scattering value, kept for the chosen one.
+    let mut delta: [Option<(crate::lights::IncidentLight, Vec3)>; MAX_LIGHTS] = [None; MAX_LIGHTS];
     let mut total = 0.0;
     for (i, light) in scene.lights.iter().take(n_delta).enumerate() {
         if let Some(inc) = light.incident(p) {
-            weights[i] = f64::from((inc.irradiance * scat.eval(d_in, inc.wi).value).element_sum());
+            let f = scat.eval(d_in, inc.wi).value;
+            weights[i] = f64::from((inc.irradiance * f).element_sum());
             total += weights[i];
+            delta[i] = Some((inc, f));
         }
     }
     if let Some(env) = scene.environment {
@@ -176,8 +180,7 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
     }
     let p_choice = weights[chosen] / total;
     let contribution = if chosen < n_delta {
-        let Some(inc) = scene.lights[chosen].incident(p) else { return (Vec3::ZERO, sel) };
-        let f = scat.eval(d_in, inc.wi).value;
+        let Some((inc, f)) = delta[chosen] else { return (Vec3::ZERO, sel) };
         if f == Vec3::ZERO {
             return (Vec3::ZERO, sel);
         }
