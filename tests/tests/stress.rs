@@ -290,3 +290,91 @@ fn degenerate_meshes() {
     eprintln!("stress nan_vertex: {err}");
     assert!(err.contains("nan_vertex.gltf") && err.contains("meshes[0]"), "{err}");
 }
+
+/// Writes a minimal uncompressed OpenVDB file (version 224) holding one float grid with a
+/// single active voxel of value `value` at index (0, 0, 0), voxel size `voxel` metres: the
+/// layout OpenVDB writes (root → 32³ upper → 16³ lower → 8³ leaf).
+fn one_voxel_vdb(path: &std::path::Path, value: f32, voxel: f64) {
+    fn string(out: &mut Vec<u8>, s: &str) {
+        out.extend((s.len() as u32).to_le_bytes());
+        out.extend(s.as_bytes());
+    }
+    let mut f = Vec::new();
+    f.extend(0x5644_4220_i64.to_le_bytes());
+    f.extend(224u32.to_le_bytes());
+    f.extend(10u32.to_le_bytes());
+    f.extend(0u32.to_le_bytes());
+    f.push(1); // has grid offsets
+    f.extend(b"01234567-89ab-cdef-0123-456789abcdef");
+    f.extend(0u32.to_le_bytes()); // no file metadata
+    f.extend(1i32.to_le_bytes()); // one grid
+    string(&mut f, "density");
+    string(&mut f, "Tree_float_5_4_3");
+    string(&mut f, "");
+    let offsets_at = f.len();
+    f.extend([0u8; 24]); // grid, block, end positions, patched below
+    let grid_pos = f.len() as i64;
+    f.extend(0u32.to_le_bytes()); // no compression
+    f.extend(1u32.to_le_bytes()); // grid metadata: the class
+    string(&mut f, "class");
+    string(&mut f, "string");
+    string(&mut f, "fog volume");
+    string(&mut f, "UniformScaleMap");
+    // scale, voxel size, inverse scale, inverse scale squared, inverse twice scale.
+    for v in [voxel, voxel, 1.0 / voxel, 1.0 / (voxel * voxel), 0.5 / voxel] {
+        for _ in 0..3 {
+            f.extend(v.to_le_bytes());
+        }
+    }
+    f.extend(1i32.to_le_bytes()); // buffer count
+    f.extend(0.0f32.to_le_bytes()); // background
+    f.extend(0u32.to_le_bytes()); // root tiles
+    f.extend(1u32.to_le_bytes()); // root children
+    f.extend([0u8; 12]); // child origin (0, 0, 0)
+    for (mask_bytes, n_values) in [(4096usize, 32768usize), (512, 4096)] {
+        let mut child_mask = vec![0u8; mask_bytes];
+        child_mask[0] = 1;
+        f.extend(child_mask);
+        f.extend(vec![0u8; mask_bytes]); // value mask
+        f.push(6); // all values stored
+        f.extend(vec![0u8; 4 * n_values]);
+    }
+    let mut leaf_mask = [0u8; 64];
+    leaf_mask[0] = 1;
+    f.extend(leaf_mask); // leaf topology
+    let block_pos = f.len() as i64;
+    f.extend(leaf_mask); // leaf buffers: mask again, then the values
+    f.push(6);
+    f.extend(value.to_le_bytes());
+    f.extend(vec![0u8; 4 * 511]);
+    let end_pos = f.len() as i64;
+    f[offsets_at..offsets_at + 8].copy_from_slice(&grid_pos.to_le_bytes());
+    f[offsets_at + 8..offsets_at + 16].copy_from_slice(&block_pos.to_le_bytes());
+    f[offsets_at + 16..offsets_at + 24].copy_from_slice(&end_pos.to_le_bytes());
+    std::fs::write(path, f).expect("write vdb");
+}
+
+/// A one-voxel grid: it loads (one active voxel, the right bbox), its trilinear footprint
+/// is a 2-voxel-wide tent, and a ray through its centre along an axis sees the exact
+/// optical depth k · voxel (the tent integrates to one voxel length).
+#[test]
+fn one_voxel_grid() {
+    let path = brume_tests::scratch_dir("stress").join("one_voxel.vdb");
+    let voxel = 0.1;
+    one_voxel_vdb(&path, 1.0, voxel);
+    let grid = brume_vdb::VdbFile::open(&path).and_then(|f| f.read_float_grid("density")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(grid.active_voxel_count(), 1);
+    assert_eq!(grid.active_index_bbox(), Some((glam::IVec3::ZERO, glam::IVec3::ZERO)));
+    let k = 5.0;
+    let (built, out) = survive(
+        "one_voxel",
+        &format!(
+            "[camera]\nposition = [0.0, 0.0, 2.0]\nlook_at = [0.0, 0.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 10.0\n[integrator]\nmax_depth = 16\n[environment]\nradiance = [1.0, 1.0, 1.0]\n[[volumes]]\nfile = \"{}\"\ndensity_scale = {k}\nalbedo = [0.0, 0.0, 0.0]\n",
+            path.display()
+        ),
+    );
+    let ray = brume_render::Ray { o: glam::DVec3::new(0.0, 0.0, 2.0), d: glam::DVec3::new(0.0, 0.0, -1.0) };
+    let tau = k * density_integral(&built.scene.media[0], &ray, 0.0, f64::INFINITY);
+    assert!((tau - k * voxel).abs() < 1e-6, "optical depth {tau} vs {}", k * voxel);
+    assert!(out.rgba.iter().all(|p| p[0] <= 1.0 && p[0] >= 0.0));
+}
