@@ -24,10 +24,14 @@ fn end_to_end(c: &mut Criterion) {
     settings.spp = 16;
     let mut group = c.benchmark_group("cloud_sky 160x120");
     group.sample_size(10);
-    group.bench_function("volpath 16 spp", |bench| bench.iter(|| black_box(render(&b.scene, &VolPath::new(64), &settings, &|_| {}))));
+    group.bench_function("volpath 16 spp", |bench| {
+        bench.iter(|| black_box(render(&b.scene, &VolPath::new(64), &settings, &|_| {})))
+    });
     let mut s1 = settings;
     s1.spp = 1;
-    group.bench_function("raymarch step 2, 1 spp", |bench| bench.iter(|| black_box(render(&b.scene, &RayMarch { step: 2.0, max_depth: 2 }, &s1, &|_| {}))));
+    group.bench_function("raymarch step 2, 1 spp", |bench| {
+        bench.iter(|| black_box(render(&b.scene, &RayMarch { step: 2.0, max_depth: 2 }, &s1, &|_| {})))
+    });
     group.finish();
 }
 
@@ -35,7 +39,9 @@ fn per_ray(c: &mut Criterion) {
     let b = built("scenes/cloud_sky.toml");
     let scene = &b.scene;
     // Camera rays through the cloud's image region.
-    let rays: Vec<_> = (0..4096u32).map(|i| scene.camera.generate_ray(40 + i % 80, 20 + (i / 80) % 80, 0.5, 0.5)).collect();
+    let rays: Vec<_> = (0..4096u32)
+        .map(|i| scene.camera.generate_ray(40 + i % 80, 20 + (i / 80) % 80, 0.5, 0.5))
+        .collect();
     let mut group = c.benchmark_group("per ray");
     group.bench_function("majorant DDA segments (4096 rays)", |bench| {
         bench.iter(|| {

@@ -6,7 +6,7 @@ use std::hint::black_box;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
-use brume_vdb::{Vec3, VdbFile};
+use brume_vdb::{VdbFile, Vec3};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
 fn cloud() -> PathBuf {

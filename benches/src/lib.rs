@@ -51,7 +51,10 @@ pub fn plot_error_vs_time(path: &Path, title: &str, records: &[ErrorRecord]) -> 
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| "font registration failed")?;
     let root = BitMapBackend::new(path, (900, 620)).into_drawing_area();
     root.fill(&WHITE)?;
-    let finite: Vec<&ErrorRecord> = records.iter().filter(|r| r.render_s > 0.0 && r.rel_mse > 0.0 && r.rel_mse.is_finite()).collect();
+    let finite: Vec<&ErrorRecord> = records
+        .iter()
+        .filter(|r| r.render_s > 0.0 && r.rel_mse > 0.0 && r.rel_mse.is_finite())
+        .collect();
     if finite.is_empty() {
         return Err("nothing to plot".into());
     }
@@ -92,7 +95,12 @@ pub fn plot_error_vs_time(path: &Path, title: &str, records: &[ErrorRecord]) -> 
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
         chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, color.filled())))?;
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 14)).draw()?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()?;
     root.present()?;
     Ok(())
 }

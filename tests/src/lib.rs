@@ -11,7 +11,10 @@ use brume_scene::build::{BuiltScene, build_scene};
 
 /// The workspace root.
 pub fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(".."))
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from(".."))
 }
 
 /// The shared assets, scenes and references (`../shared` beside the checkout).
@@ -156,10 +159,19 @@ pub struct RefComparison {
 /// 1e-5, and the image-mean z-test. Prints one summary line; on failure writes the render and
 /// a difference image under `target/golden-failures/` ([`write_failure`]).
 pub fn compare_with_reference(name: &str, out: &RenderOutput, r: &Reference) -> RefComparison {
-    assert_eq!((out.width as usize, out.height as usize), r.size, "{name}: render and reference sizes differ");
+    assert_eq!(
+        (out.width as usize, out.height as usize),
+        r.size,
+        "{name}: render and reference sizes differ"
+    );
     let robust = brume_compare::robust_variance(&out.variance, out.width as usize, out.height as usize);
     let n = out.rgba.len() * 3;
-    let (mut a, mut va, mut b, mut vb) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    let (mut a, mut va, mut b, mut vb) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
     for i in 0..out.rgba.len() {
         for c in 0..3 {
             a.push(f64::from(out.rgba[i][c]));
@@ -176,5 +188,9 @@ pub fn compare_with_reference(name: &str, out: &RenderOutput, r: &Reference) -> 
         let dir = write_failure(name, out, &r.mean);
         eprintln!("{name}: failure images in {}", dir.display());
     }
-    RefComparison { z_test, mean_ratio, rel_mse }
+    RefComparison {
+        z_test,
+        mean_ratio,
+        rel_mse,
+    }
 }

@@ -96,31 +96,64 @@ fn closest_hit_equals_brute_force_and_reference() {
                 checked_against_reference += 1;
             } else {
                 // Another triangle is closer, legitimately (or the reference skipped it as near an edge).
-                assert!(hit.t <= t_ref * (1.0 + 1e-9), "ray {ray}: bvh {} farther than reference {t_ref}", hit.t);
+                assert!(
+                    hit.t <= t_ref * (1.0 + 1e-9),
+                    "ray {ray}: bvh {} farther than reference {t_ref}",
+                    hit.t
+                );
             }
         } else if let Some((t_ref, _)) = reference {
             panic!("ray {ray}: bvh missed a reference hit at t = {t_ref}");
         }
         hits += usize::from(hit.is_some());
     }
-    assert!(hits > 5000 && checked_against_reference > 5000, "{hits} hits, {checked_against_reference} checked");
+    assert!(
+        hits > 5000 && checked_against_reference > 5000,
+        "{hits} hits, {checked_against_reference} checked"
+    );
 }
 
 /// An icosphere of unit radius subdivided `levels` times, vertices shared by index.
 fn icosphere(levels: u32) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     let t = (1.0 + 5.0f32.sqrt()) / 2.0;
     let mut vertices: Vec<Vec3> = [
-        [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
-        [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
-        [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
+        [-1.0, t, 0.0],
+        [1.0, t, 0.0],
+        [-1.0, -t, 0.0],
+        [1.0, -t, 0.0],
+        [0.0, -1.0, t],
+        [0.0, 1.0, t],
+        [0.0, -1.0, -t],
+        [0.0, 1.0, -t],
+        [t, 0.0, -1.0],
+        [t, 0.0, 1.0],
+        [-t, 0.0, -1.0],
+        [-t, 0.0, 1.0],
     ]
     .iter()
     .map(|&v| Vec3::from(v).normalize())
     .collect();
     let mut faces: Vec<[u32; 3]> = vec![
-        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-        [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-        [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
     ];
     for _ in 0..levels {
         let mut midpoints: HashMap<(u32, u32), u32> = HashMap::new();
@@ -207,7 +240,13 @@ fn closed_meshes_have_no_holes() {
     // Near the origin, and far from it (where f32 vertices are coarse).
     for (name, vertices, faces, offset, scale) in [
         ("icosphere", &sphere_vertices, &sphere_faces, Vec3::ZERO, 1.0f32),
-        ("icosphere far", &sphere_vertices, &sphere_faces, Vec3::new(1000.0, -3000.0, 500.0), 2.5),
+        (
+            "icosphere far",
+            &sphere_vertices,
+            &sphere_faces,
+            Vec3::new(1000.0, -3000.0, 500.0),
+            2.5,
+        ),
         ("grid cube", &cube_vertices, &cube_faces, Vec3::ZERO, 1.0),
         ("grid cube far", &cube_vertices, &cube_faces, Vec3::new(-700.0, 250.0, 4000.0), 3.0),
     ] {
@@ -283,7 +322,10 @@ fn zero_direction_components() {
     let bvh = TriangleBvh::build(triangles);
     for x in [-2.0, -1.0, -1e-12, -0.0, 0.0, 1e-12, 0.5, 1.0, 2.0] {
         for z in [-2.0, -1e-9, 0.0, 1e-9, 1.25, 2.0] {
-            for (o, d) in [(DVec3::new(x, 1.0, z), DVec3::NEG_Y), (DVec3::new(x, -1.0, z), DVec3::new(-0.0, 3.0, 0.0))] {
+            for (o, d) in [
+                (DVec3::new(x, 1.0, z), DVec3::NEG_Y),
+                (DVec3::new(x, -1.0, z), DVec3::new(-0.0, 3.0, 0.0)),
+            ] {
                 let hit = bvh.intersect(o, d, 0.0, f64::INFINITY);
                 let hit = hit.unwrap_or_else(|| panic!("missed at x {x} z {z} d {d}"));
                 assert!((hit.t * d.length() - 1.0).abs() < 1e-12);
@@ -301,7 +343,11 @@ fn zero_direction_components() {
 #[test]
 fn offset_origins_neither_self_intersect_nor_leak() {
     let mut rng = Rng(11);
-    for (centre, half_size) in [(DVec3::ZERO, 1.0), (DVec3::new(0.0, 0.0, 0.0), 2000.0), (DVec3::new(300.0, 40.0, -250.0), 5.0)] {
+    for (centre, half_size) in [
+        (DVec3::ZERO, 1.0),
+        (DVec3::new(0.0, 0.0, 0.0), 2000.0),
+        (DVec3::new(300.0, 40.0, -250.0), 5.0),
+    ] {
         // Surface A: a large two-triangle square at y = c.y. Surface B: the same square
         // tilted by a random tiny angle, lying `gap` above A over the test region.
         for gap_relative in [1e-6, 1e-8] {
@@ -324,7 +370,9 @@ fn offset_origins_neither_self_intersect_nor_leak() {
                 // A point on A (from a hit, as the integrator gets it), leaving upwards.
                 let target = centre + DVec3::new(rng.range(-0.9, 0.9) * half_size, 0.0, rng.range(-0.9, 0.9) * half_size);
                 let camera = target + rng.unit_vector().abs().with_y(-1.0) * rng.range(0.1, 10.0) * half_size;
-                let Some(first) = bvh.intersect(camera, target - camera, 0.0, f64::INFINITY) else { continue };
+                let Some(first) = bvh.intersect(camera, target - camera, 0.0, f64::INFINITY) else {
+                    continue;
+                };
                 let p = bvh.hit_point(&first).expect("hit point");
                 let on_a = first.prim < 2;
                 let mut d = rng.unit_vector();
@@ -379,7 +427,10 @@ fn offset_origins_on_a_curved_mesh() {
             let inside = inside.expect("an inward ray hits the sphere again");
             assert!(inside.prim != hit.prim || inside.t > 1e-3, "self-hit {inside:?}");
             let out = bvh.intersect(offset_ray_origin(p, n, -d), -d, 0.0, f64::INFINITY);
-            assert!(out.is_none() || out.is_some_and(|h| h.prim != hit.prim && h.t > 1e-6), "outward ray hit {out:?}");
+            assert!(
+                out.is_none() || out.is_some_and(|h| h.prim != hit.prim && h.t > 1e-6),
+                "outward ray hit {out:?}"
+            );
         }
     }
 }

@@ -52,12 +52,20 @@ fn random_boxes(rng: &mut Rng, count: usize, rotated: bool) -> Vec<OrientedBox> 
     (0..count)
         .map(|_| {
             let axis = rng.vector(1.0).normalize_or(DVec3::Y);
-            let rotation = if rotated { DQuat::from_axis_angle(axis, rng.range(0.0, 6.3)) } else { DQuat::IDENTITY };
+            let rotation = if rotated {
+                DQuat::from_axis_angle(axis, rng.range(0.0, 6.3))
+            } else {
+                DQuat::IDENTITY
+            };
             let voxel = DVec3::new(rng.range(0.005, 0.05), rng.range(0.005, 0.05), rng.range(0.005, 0.05));
             let index_to_world = DMat4::from_scale_rotation_translation(voxel, rotation, rng.vector(10.0));
             let lo = rng.vector(40.0).floor();
             let hi = lo + DVec3::new(rng.range(1.0, 120.0), rng.range(1.0, 120.0), rng.range(1.0, 120.0)).floor();
-            OrientedBox { world_to_box: index_to_world.inverse(), lo, hi }
+            OrientedBox {
+                world_to_box: index_to_world.inverse(),
+                lo,
+                hi,
+            }
         })
         .collect()
 }
@@ -88,7 +96,11 @@ fn zero_direction_components_and_aligned_boxes() {
     let mut boxes = random_boxes(&mut rng, 200, false);
     // Boxes sharing faces: rays along those faces (zero components, origin on a plane).
     for i in 0..4 {
-        boxes.push(OrientedBox { world_to_box: DMat4::IDENTITY, lo: DVec3::new(f64::from(i), 0.0, 0.0), hi: DVec3::new(f64::from(i) + 1.0, 1.0, 1.0) });
+        boxes.push(OrientedBox {
+            world_to_box: DMat4::IDENTITY,
+            lo: DVec3::new(f64::from(i), 0.0, 0.0),
+            hi: DVec3::new(f64::from(i) + 1.0, 1.0, 1.0),
+        });
     }
     let bvh = VolumeBvh::build(boxes.clone());
     let mut out = Vec::new();

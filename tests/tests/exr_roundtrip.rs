@@ -8,8 +8,7 @@ use std::path::{Path, PathBuf};
 
 use brume_exr::{Channel, ExrError, Image, read_exr, write_exr, write_png_preview};
 use exr::prelude::{
-    AnyChannel, AnyChannels, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes,
-    SmallVec, Text, WritableImage as _, f16,
+    AnyChannel, AnyChannels, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes, SmallVec, Text, WritableImage as _, f16,
 };
 
 /// A small deterministic generator (xorshift64*), so the tests need no `rand`.
@@ -65,14 +64,7 @@ fn write_random(path: &Path, seed: u64) -> (Vec<[f32; 4]>, Vec<f32>, Vec<f32>) {
         .collect();
     let variance: Vec<f32> = (0..width * height).map(|_| rng.sample()).collect();
     let depth: Vec<f32> = (0..width * height).map(|_| rng.sample()).collect();
-    write_exr(
-        path,
-        width,
-        height,
-        &rgba,
-        &[("variance.R", &variance), ("aux.depth", &depth)],
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    write_exr(path, width, height, &rgba, &[("variance.R", &variance), ("aux.depth", &depth)]).unwrap_or_else(|e| panic!("{e}"));
     (rgba, variance, depth)
 }
 
@@ -85,34 +77,21 @@ fn round_trip_is_bit_exact_with_extra_channels() {
     let image = read_exr(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((image.width, image.height), (37, 23));
     assert_eq!(image.source, path);
-    assert_eq!(
-        image.channel_names(),
-        ["A", "B", "G", "R", "aux.depth", "variance.R"]
-    );
+    assert_eq!(image.channel_names(), ["A", "B", "G", "R", "aux.depth", "variance.R"]);
     for (component, name) in ["R", "G", "B", "A"].into_iter().enumerate() {
         let written: Vec<f32> = rgba.iter().map(|p| p[component]).collect();
         let read = image.channel(name).unwrap_or_else(|| panic!("no {name}"));
         assert_eq!(bits(read), bits(&written), "channel {name}");
     }
-    assert_eq!(
-        bits(image.channel("variance.R").unwrap_or_default()),
-        bits(&variance)
-    );
-    assert_eq!(
-        bits(image.channel("aux.depth").unwrap_or_default()),
-        bits(&depth)
-    );
+    assert_eq!(bits(image.channel("variance.R").unwrap_or_default()), bits(&variance));
+    assert_eq!(bits(image.channel("aux.depth").unwrap_or_default()), bits(&depth));
     assert!(image.channel("variance").is_none());
 
     let rgb = image.rgb().unwrap_or_else(|e| panic!("{e}"));
     for (read, written) in rgb.iter().zip(&rgba) {
         assert_eq!(bits(read), bits(&written[..3]));
     }
-    assert_eq!(
-        listing(dir.path()),
-        ["round.exr"],
-        "no temporary file is left behind"
-    );
+    assert_eq!(listing(dir.path()), ["round.exr"], "no temporary file is left behind");
 }
 
 #[test]
@@ -120,13 +99,10 @@ fn pixel_zero_is_top_left_and_rows_are_contiguous() {
     let dir = temp_dir();
     let path = dir.path().join("order.exr");
     let (width, height) = (4, 3);
-    let rgba: Vec<[f32; 4]> = (0..width * height)
-        .map(|i| [i as f32, 0.0, 0.0, 1.0])
-        .collect();
+    let rgba: Vec<[f32; 4]> = (0..width * height).map(|i| [i as f32, 0.0, 0.0, 1.0]).collect();
     write_exr(&path, width, height, &rgba, &[]).unwrap_or_else(|e| panic!("{e}"));
     // Read back with the exr crate's own pixel API, independent of brume-exr's reader.
-    let image =
-        exr::prelude::read_first_flat_layer_from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    let image = exr::prelude::read_first_flat_layer_from_file(&path).unwrap_or_else(|e| panic!("{e}"));
     let red = image
         .layer_data
         .channel_data
@@ -135,10 +111,7 @@ fn pixel_zero_is_top_left_and_rows_are_contiguous() {
         .find(|c| c.name.eq("R"))
         .map(|c| c.sample_data.value_by_flat_index(width + 2).to_f32());
     assert_eq!(red, Some((width + 2) as f32), "pixel (x 2, y 1)");
-    assert_eq!(
-        image.layer_data.encoding.compression,
-        exr::prelude::Compression::ZIP16
-    );
+    assert_eq!(image.layer_data.encoding.compression, exr::prelude::Compression::ZIP16);
 }
 
 /// Writes an EXR with the exr crate directly: f16, f32 and u32 channels, or two parts.
@@ -155,33 +128,20 @@ fn write_with_exr_crate(path: &Path, layers: Vec<Layer<AnyChannels<FlatSamples>>
     .unwrap_or_else(|e| panic!("{e}"));
 }
 
-fn layer(
-    name: Option<&str>,
-    channels: Vec<(&str, FlatSamples)>,
-) -> Layer<AnyChannels<FlatSamples>> {
-    let list = channels
-        .into_iter()
-        .map(|(n, s)| AnyChannel::new(Text::from(n), s))
-        .collect();
+fn layer(name: Option<&str>, channels: Vec<(&str, FlatSamples)>) -> Layer<AnyChannels<FlatSamples>> {
+    let list = channels.into_iter().map(|(n, s)| AnyChannel::new(Text::from(n), s)).collect();
     let attributes = match name {
         Some(name) => LayerAttributes::named(Text::from(name)),
         None => LayerAttributes::default(),
     };
-    Layer::new(
-        (3, 2),
-        attributes,
-        Encoding::UNCOMPRESSED,
-        AnyChannels::sort(list),
-    )
+    Layer::new((3, 2), attributes, Encoding::UNCOMPRESSED, AnyChannels::sort(list))
 }
 
 #[test]
 fn f16_and_u32_channels_convert_to_f32() {
     let dir = temp_dir();
     let path = dir.path().join("types.exr");
-    let halves = [0.5, -2.0, 65504.0, 0.0, 1.0 / 1024.0, 3.0]
-        .map(f16::from_f32)
-        .to_vec();
+    let halves = [0.5, -2.0, 65504.0, 0.0, 1.0 / 1024.0, 3.0].map(f16::from_f32).to_vec();
     let counts = vec![0u32, 1, 2, 16_777_216, 7, u32::MAX];
     let floats = vec![1.5f32, 2.5, 3.5, 4.5, 5.5, 6.5];
     write_with_exr_crate(
@@ -198,15 +158,9 @@ fn f16_and_u32_channels_convert_to_f32() {
     let image = read_exr(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((image.width, image.height), (3, 2));
     assert_eq!(image.channel_names(), ["Y", "Z", "id"]);
-    assert_eq!(
-        image.channel("Y"),
-        Some(&[0.5, -2.0, 65504.0, 0.0, 1.0 / 1024.0, 3.0][..])
-    );
+    assert_eq!(image.channel("Y"), Some(&[0.5, -2.0, 65504.0, 0.0, 1.0 / 1024.0, 3.0][..]));
     assert_eq!(image.channel("Z"), Some(&floats[..]));
-    assert_eq!(
-        image.channel("id"),
-        Some(&[0.0, 1.0, 2.0, 16_777_216.0, 7.0, u32::MAX as f32][..])
-    );
+    assert_eq!(image.channel("id"), Some(&[0.0, 1.0, 2.0, 16_777_216.0, 7.0, u32::MAX as f32][..]));
     // No R, G, B: rgb() falls back to luminance.
     let rgb = image.rgb().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(rgb[1], [-2.0; 3]);
@@ -221,18 +175,12 @@ fn multi_part_files_prefix_channels_with_the_part_name() {
     write_with_exr_crate(
         &path,
         vec![
-            layer(
-                Some("beauty"),
-                vec![("R", ones()), ("G", ones()), ("B", ones())],
-            ),
+            layer(Some("beauty"), vec![("R", ones()), ("G", ones()), ("B", ones())]),
             layer(Some("normal"), vec![("X", twos())]),
         ],
     );
     let image = read_exr(&path).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(
-        image.channel_names(),
-        ["beauty.B", "beauty.G", "beauty.R", "normal.X"]
-    );
+    assert_eq!(image.channel_names(), ["beauty.B", "beauty.G", "beauty.R", "normal.X"]);
     // The one layer with R, G and B is the colour.
     let rgb = image.rgb().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(rgb, vec![[1.0; 3]; 6]);
@@ -250,10 +198,7 @@ fn rgb_without_colour_channels_names_the_file() {
         }],
     };
     let error = image.rgb().err().map(|e| e.to_string()).unwrap_or_default();
-    assert!(
-        error.contains("renders/normals.exr") && error.contains("N.X"),
-        "{error}"
-    );
+    assert!(error.contains("renders/normals.exr") && error.contains("N.X"), "{error}");
     assert!(matches!(image.rgb(), Err(ExrError::MissingChannels { .. })));
 
     // Two layers that both have R, G, B: ambiguous, so no colour either.
@@ -262,9 +207,7 @@ fn rgb_without_colour_channels_names_the_file() {
         data: vec![0.0],
     };
     let ambiguous = Image {
-        channels: ["a.B", "a.G", "a.R", "b.B", "b.G", "b.R"]
-            .map(plane)
-            .to_vec(),
+        channels: ["a.B", "a.G", "a.R", "b.B", "b.G", "b.R"].map(plane).to_vec(),
         ..image
     };
     assert!(ambiguous.rgb().is_err());
@@ -281,32 +224,14 @@ fn a_failed_write_leaves_the_old_file_intact() {
 
     let attempts: Vec<(&str, Result<(), ExrError>)> = vec![
         ("rgba too short", write_exr(&path, 3, 2, &good[..5], &[])),
-        (
-            "extra too short",
-            write_exr(&path, 3, 2, &good, &[("v.R", &short)]),
-        ),
-        (
-            "extra named R",
-            write_exr(&path, 3, 2, &good, &[("R", &[0.0; 6])]),
-        ),
+        ("extra too short", write_exr(&path, 3, 2, &good, &[("v.R", &short)])),
+        ("extra named R", write_exr(&path, 3, 2, &good, &[("R", &[0.0; 6])])),
         (
             "duplicate extra",
-            write_exr(
-                &path,
-                3,
-                2,
-                &good,
-                &[("v.R", &[0.0; 6]), ("v.R", &[0.0; 6])],
-            ),
+            write_exr(&path, 3, 2, &good, &[("v.R", &[0.0; 6]), ("v.R", &[0.0; 6])]),
         ),
-        (
-            "empty extra name",
-            write_exr(&path, 3, 2, &good, &[("", &[0.0; 6])]),
-        ),
-        (
-            "non-Latin-1 name",
-            write_exr(&path, 3, 2, &good, &[("dichte.\u{3c3}", &[0.0; 6])]),
-        ),
+        ("empty extra name", write_exr(&path, 3, 2, &good, &[("", &[0.0; 6])])),
+        ("non-Latin-1 name", write_exr(&path, 3, 2, &good, &[("dichte.\u{3c3}", &[0.0; 6])])),
         ("zero width", write_exr(&path, 0, 2, &[], &[])),
     ];
     for (what, result) in attempts {
@@ -315,17 +240,9 @@ fn a_failed_write_leaves_the_old_file_intact() {
             Err(error) => error.to_string(),
         };
         assert!(message.contains("keep.exr"), "{what}: {message}");
-        assert_eq!(
-            std::fs::read(&path).unwrap_or_default(),
-            before,
-            "{what}: file changed"
-        );
+        assert_eq!(std::fs::read(&path).unwrap_or_default(), before, "{what}: file changed");
     }
-    assert_eq!(
-        listing(dir.path()),
-        ["keep.exr"],
-        "no temporary file is left behind"
-    );
+    assert_eq!(listing(dir.path()), ["keep.exr"], "no temporary file is left behind");
 }
 
 #[test]
@@ -388,10 +305,7 @@ fn unreadable_and_truncated_files_are_errors_naming_them() {
         let truncated = dir.path().join(format!("truncated_{keep}.exr"));
         std::fs::write(&truncated, &bytes[..keep]).unwrap_or_else(|e| panic!("{e}"));
         let message = read_error(&truncated);
-        assert!(
-            message.contains(&format!("truncated_{keep}.exr")),
-            "{message}"
-        );
+        assert!(message.contains(&format!("truncated_{keep}.exr")), "{message}");
     }
 
     let png = dir.path().join("really_a_png.exr");
@@ -430,13 +344,8 @@ fn decode_png(path: &Path) -> (u32, u32, Vec<u8>) {
     let decoder = png::Decoder::new(std::io::BufReader::new(file));
     let mut reader = decoder.read_info().unwrap_or_else(|e| panic!("{e}"));
     let mut pixels = vec![0; reader.output_buffer_size().unwrap_or(0)];
-    let info = reader
-        .next_frame(&mut pixels)
-        .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(
-        (info.color_type, info.bit_depth),
-        (png::ColorType::Rgb, png::BitDepth::Eight)
-    );
+    let info = reader.next_frame(&mut pixels).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((info.color_type, info.bit_depth), (png::ColorType::Rgb, png::BitDepth::Eight));
     pixels.truncate(info.buffer_size());
     (info.width, info.height, pixels)
 }
@@ -445,12 +354,7 @@ fn decode_png(path: &Path) -> (u32, u32, Vec<u8>) {
 fn png_preview_tone_maps_and_marks_non_finite_pixels() {
     let dir = temp_dir();
     let path = dir.path().join("preview.png");
-    let rgb = [
-        [0.0, 0.18, 1.0],
-        [0.09, 4.0, -1.0],
-        [f32::NAN, 0.0, 0.0],
-        [0.0, f32::INFINITY, 0.0],
-    ];
+    let rgb = [[0.0, 0.18, 1.0], [0.09, 4.0, -1.0], [f32::NAN, 0.0, 0.0], [0.0, f32::INFINITY, 0.0]];
     // Exposure +1 doubles: 0.09 -> 0.18 (sRGB 118), 0.18 -> 0.36 (sRGB 162), 1 and 4 clip.
     write_png_preview(&path, 2, 2, &rgb, 1.0).unwrap_or_else(|e| panic!("{e}"));
     let (width, height, pixels) = decode_png(&path);

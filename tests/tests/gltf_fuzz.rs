@@ -53,7 +53,10 @@ fn survives(path: &Path) -> Result<(), String> {
     match catch_unwind(AssertUnwindSafe(|| load_gltf(path, DMat4::IDENTITY, None, "meshes[0]"))) {
         Ok(_) => Ok(()),
         Err(panic) => {
-            let message = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()));
+            let message = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()));
             Err(message.unwrap_or_default())
         }
     }
@@ -90,5 +93,10 @@ fn mutated_assets_never_panic() {
             panics.push(format!("{}: {message}", kept.display()));
         }
     }
-    assert!(panics.is_empty(), "{} of {runs} mutations panicked:\n{}", panics.len(), panics.join("\n"));
+    assert!(
+        panics.is_empty(),
+        "{} of {runs} mutations panicked:\n{}",
+        panics.len(),
+        panics.join("\n")
+    );
 }

@@ -26,10 +26,12 @@ fn face_normals(loaded: &LoadedMeshes) -> Vec<Vec3> {
     loaded
         .meshes
         .iter()
-        .flat_map(|m| m.indices.iter().map(|t| {
-            let [a, b, c] = t.map(|i| m.positions[i as usize]);
-            (b - a).cross(c - a).normalize()
-        }))
+        .flat_map(|m| {
+            m.indices.iter().map(|t| {
+                let [a, b, c] = t.map(|i| m.positions[i as usize]);
+                (b - a).cross(c - a).normalize()
+            })
+        })
         .collect()
 }
 
@@ -62,14 +64,22 @@ fn suzanne_faces_plus_z() {
     assert_eq!(triangle_count(&loaded), 968);
     let (lo, hi) = bounds(&loaded);
     let expected = Vec3::new(1.367, 0.984, 0.852);
-    assert!((hi - expected).abs().max_element() < 1e-3 && (lo + expected).abs().max_element() < 1e-3, "{lo} {hi}");
+    assert!(
+        (hi - expected).abs().max_element() < 1e-3 && (lo + expected).abs().max_element() < 1e-3,
+        "{lo} {hi}"
+    );
     let mesh = &loaded.meshes[0];
     let normals = mesh.normals.as_ref().expect("smooth normals");
     assert_eq!(normals.len(), mesh.positions.len());
     assert!(normals.iter().all(|n| (n.length() - 1.0).abs() < 1e-5));
     // Smooth: vertex normals differ from the face normals of most triangles.
     let faces = face_normals(&loaded);
-    let smooth = mesh.indices.iter().zip(&faces).filter(|(t, f)| t.iter().any(|&i| normals[i as usize].dot(**f) < 0.999)).count();
+    let smooth = mesh
+        .indices
+        .iter()
+        .zip(&faces)
+        .filter(|(t, f)| t.iter().any(|&i| normals[i as usize].dot(**f) < 0.999))
+        .count();
     assert!(smooth > 900, "{smooth} of 968 triangles have interpolated normals");
     // Faces +Z: the face (eyes, brow, nose) is the detailed, forward-facing side, so the
     // area-weighted normal of the front half points +Z and the eyes' sockets are there.
@@ -101,16 +111,25 @@ fn emitter_is_an_emissive_quad_facing_down() {
         assert!((n - Vec3::NEG_Y).length() < 1e-6, "winding gives {n}");
     }
     let material = &loaded.materials[mesh.material as usize];
-    assert!((material.emission - Vec3::new(10.0, 9.0, 8.0)).abs().max_element() < 1e-5, "{}", material.emission);
+    assert!(
+        (material.emission - Vec3::new(10.0, 9.0, 8.0)).abs().max_element() < 1e-5,
+        "{}",
+        material.emission
+    );
     assert_eq!(material.base_color, Vec3::ZERO);
 }
 
 #[test]
 fn transforms_and_overrides_apply() {
-    let transform = DMat4::from_translation(DVec3::new(1.0, 2.0, 3.0)) * DMat4::from_rotation_y(90f64.to_radians()) * DMat4::from_scale(DVec3::splat(2.0));
+    let transform = DMat4::from_translation(DVec3::new(1.0, 2.0, 3.0))
+        * DMat4::from_rotation_y(90f64.to_radians())
+        * DMat4::from_scale(DVec3::splat(2.0));
     let loaded = load_gltf(&shared("assets/emitter.gltf"), transform, Some([0.1, 0.2, 0.3]), "meshes[3]").expect("load");
     let (lo, hi) = bounds(&loaded);
-    assert!((lo - Vec3::new(0.5, 2.0, 2.5)).abs().max_element() < 1e-6 && (hi - Vec3::new(1.5, 2.0, 3.5)).abs().max_element() < 1e-6, "{lo} {hi}");
+    assert!(
+        (lo - Vec3::new(0.5, 2.0, 2.5)).abs().max_element() < 1e-6 && (hi - Vec3::new(1.5, 2.0, 3.5)).abs().max_element() < 1e-6,
+        "{lo} {hi}"
+    );
     for n in loaded.meshes[0].normals.as_ref().expect("normals") {
         assert!((*n - Vec3::NEG_Y).length() < 1e-6);
     }
@@ -170,11 +189,17 @@ fn truncated_glb() {
 
 #[test]
 fn bad_accessor_index() {
-    let path = floor_variant("bad_accessor", |json, _| json["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(17));
+    let path = floor_variant("bad_accessor", |json, _| {
+        json["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(17)
+    });
     assert_mentions(&error_of(&path), &["mesh 0 primitive 0", "accessor 17", "below 4"]);
-    let path = floor_variant("bad_normal_accessor", |json, _| json["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = json!(9));
+    let path = floor_variant("bad_normal_accessor", |json, _| {
+        json["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = json!(9)
+    });
     assert_mentions(&error_of(&path), &["meshes[0].primitives[0].attributes", "invalid glTF"]);
-    let path = floor_variant("bad_indices_accessor", |json, _| json["meshes"][0]["primitives"][0]["indices"] = json!(4));
+    let path = floor_variant("bad_indices_accessor", |json, _| {
+        json["meshes"][0]["primitives"][0]["indices"] = json!(4)
+    });
     assert_mentions(&error_of(&path), &["meshes[0].primitives[0].indices", "invalid glTF"]);
     let path = floor_variant("bad_view", |json, _| json["accessors"][1]["bufferView"] = json!(12));
     assert_mentions(&error_of(&path), &["accessors[1].bufferView", "invalid glTF"]);
@@ -224,7 +249,10 @@ fn unknown_required_extension() {
     });
     let message = error_of(&path);
     assert_mentions(&message, &["material 0", "EXT_bogus_shading", "does not support"]);
-    assert!(matches!(load_gltf(&path, DMat4::IDENTITY, None, "k"), Err(GltfError::Unsupported { .. })));
+    assert!(matches!(
+        load_gltf(&path, DMat4::IDENTITY, None, "k"),
+        Err(GltfError::Unsupported { .. })
+    ));
 }
 
 #[test]
@@ -232,12 +260,17 @@ fn draco_and_meshopt() {
     let path = floor_variant("draco", |json, _| {
         json["extensionsUsed"] = json!(["KHR_draco_mesh_compression"]);
         json["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
-        json["meshes"][0]["primitives"][0]["extensions"] = json!({"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}});
+        json["meshes"][0]["primitives"][0]["extensions"] =
+            json!({"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}});
     });
-    assert_mentions(&error_of(&path), &["mesh 0 primitive 0", "KHR_draco_mesh_compression", "not supported"]);
+    assert_mentions(
+        &error_of(&path),
+        &["mesh 0 primitive 0", "KHR_draco_mesh_compression", "not supported"],
+    );
     let path = floor_variant("meshopt", |json, _| {
         json["extensionsUsed"] = json!(["EXT_meshopt_compression"]);
-        json["bufferViews"][2]["extensions"] = json!({"EXT_meshopt_compression": {"buffer": 0, "byteLength": 48, "byteStride": 12, "count": 4, "mode": "ATTRIBUTES"}});
+        json["bufferViews"][2]["extensions"] =
+            json!({"EXT_meshopt_compression": {"buffer": 0, "byteLength": 48, "byteStride": 12, "count": 4, "mode": "ATTRIBUTES"}});
     });
     assert_mentions(&error_of(&path), &["buffer view 2", "EXT_meshopt_compression"]);
 }
@@ -299,13 +332,20 @@ fn textures_decode_lazily_and_fall_back() {
     assert!(loaded.warnings.is_empty(), "{:?}", loaded.warnings);
     let texture = loaded.materials[0].base_color_texture.as_ref().expect("texture");
     assert_eq!((texture.width, texture.height, texture.texels.len()), (2, 2, 4));
-    assert!((texture.texels[2].x - 0.5029).abs() < 1e-3, "sRGB 188 -> linear 0.503, got {}", texture.texels[2].x);
+    assert!(
+        (texture.texels[2].x - 0.5029).abs() < 1e-3,
+        "sRGB 188 -> linear 0.503, got {}",
+        texture.texels[2].x
+    );
     assert_eq!(texture.wrap_u, brume_render::surface::Wrap::ClampToEdge);
     assert_eq!(texture.wrap_v, brume_render::surface::Wrap::MirroredRepeat);
     assert_eq!(texture.transform * Vec3::new(0.25, 0.5, 1.0), Vec3::new(1.0, 1.0, 1.0));
 
     // An undecodable texture (WebP, a broken PNG) is a warning naming the material and image.
-    for (name, bytes, mime) in [("webp", b"RIFF\x10\0\0\0WEBPVP8 junkjunk".to_vec(), "image/webp"), ("broken_png", png[..png.len() / 2].to_vec(), "image/png")] {
+    for (name, bytes, mime) in [
+        ("webp", b"RIFF\x10\0\0\0WEBPVP8 junkjunk".to_vec(), "image/webp"),
+        ("broken_png", png[..png.len() / 2].to_vec(), "image/png"),
+    ] {
         let loaded = load(&textured_floor(name, &bytes, mime));
         assert!(loaded.materials[0].base_color_texture.is_none());
         assert_eq!(loaded.materials[0].base_color, Vec3::splat(0.5));

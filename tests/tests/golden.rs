@@ -11,8 +11,13 @@ use brume_tests::{Reference, build_file, build_toml, compare_with_reference, rea
 
 /// Every golden scene and the spp of its Brume render (each ≲ 5 s on two cores; the
 /// references have 16 × 1024 spp, 32–64 × more).
-const SCENES: &[(&str, u32)] =
-    &[("cloud_floor_small", 256), ("suzanne_fog", 256), ("suzanne_smooth", 256), ("box_absorb_small", 512), ("affine_backscatter", 512)];
+const SCENES: &[(&str, u32)] = &[
+    ("cloud_floor_small", 256),
+    ("suzanne_fog", 256),
+    ("suzanne_smooth", 256),
+    ("box_absorb_small", 512),
+    ("affine_backscatter", 512),
+];
 
 /// Tolerance of the image mean ratio (the z-test of the mean is the sharper check; this one
 /// gives a readable message).
@@ -36,8 +41,16 @@ fn golden(name: &str) {
     let out = render_built(&built, Some(spp(name)));
     let cmp = compare_with_reference(name, &out, &reference(name));
     eprintln!("{name}: {} spp in {:.2} s", spp(name), t.elapsed().as_secs_f64());
-    assert!(cmp.z_test.pass(), "{name}: z-test failed (images in target/golden-failures/): {:?}", cmp.z_test);
-    assert!((cmp.mean_ratio - 1.0).abs() < MAX_RATIO_ERROR, "{name}: mean ratio {}", cmp.mean_ratio);
+    assert!(
+        cmp.z_test.pass(),
+        "{name}: z-test failed (images in target/golden-failures/): {:?}",
+        cmp.z_test
+    );
+    assert!(
+        (cmp.mean_ratio - 1.0).abs() < MAX_RATIO_ERROR,
+        "{name}: mean ratio {}",
+        cmp.mean_ratio
+    );
 }
 
 #[test]

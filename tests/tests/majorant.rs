@@ -31,7 +31,9 @@ fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
         let d = (b - a).normalize();
         let ray = Ray { o: a - d * 0.5, d };
         let media = RayMedia::new(scene, &ray, f64::INFINITY);
-        let Some(lr) = medium.intersect(&ray, f64::INFINITY) else { continue };
+        let Some(lr) = medium.intersect(&ray, f64::INFINITY) else {
+            continue;
+        };
         if media.is_empty() {
             continue;
         }
@@ -41,7 +43,11 @@ fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
                 let t = seg.t_min + (seg.t_max - seg.t_min) * s.next_f64();
                 let sigma = f64::from(medium.sigma_t(&mut acc, lr.at(t)));
                 points += 1;
-                assert!(sigma <= seg.sigma_maj * (1.0 + 1e-6) + 1e-9, "{name}: sigma_t {sigma} > majorant {} at t = {t}", seg.sigma_maj);
+                assert!(
+                    sigma <= seg.sigma_maj * (1.0 + 1e-6) + 1e-9,
+                    "{name}: sigma_t {sigma} > majorant {} at t = {t}",
+                    seg.sigma_maj
+                );
                 if seg.sigma_maj > 0.0 {
                     max_ratio = max_ratio.max(sigma / seg.sigma_maj);
                 }
@@ -60,7 +66,12 @@ fn cloud_majorant_is_conservative() {
 
 #[test]
 fn affine_majorant_is_conservative() {
-    check("maj_affine", "affine_dev.vdb", "transform = { translate = [0.1, -0.2, 0.3], rotate_y = 33.0, scale = 1.3 }", 7.0);
+    check(
+        "maj_affine",
+        "affine_dev.vdb",
+        "transform = { translate = [0.1, -0.2, 0.3], rotate_y = 33.0, scale = 1.3 }",
+        7.0,
+    );
 }
 
 #[test]

@@ -45,7 +45,11 @@ fn raymarch_converges_to_volpath_single_scattering() {
     ref_settings.spp = 8192;
     ref_settings.seed = 77;
     let reference = render(&built.scene, &VolPath::new(2), &ref_settings, &|_| {});
-    let steps: &[f64] = if slow() { &[16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25] } else { &[16.0, 8.0, 4.0, 2.0] };
+    let steps: &[f64] = if slow() {
+        &[16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25]
+    } else {
+        &[16.0, 8.0, 4.0, 2.0]
+    };
     let mut results = Vec::new();
     for &step in steps {
         let mut settings = built.settings;
@@ -59,15 +63,27 @@ fn raymarch_converges_to_volpath_single_scattering() {
     // The image-mean bias shrinks as the step shrinks, until it reaches the noise floor.
     for pair in results.windows(2) {
         let ((s0, b0, e0), (s1, b1, e1)) = (pair[0], pair[1]);
-        assert!(b1.abs() < b0.abs() + 3.0 * (e0 * e0 + e1 * e1).sqrt(), "bias grew from step {s0} to {s1}: {b0:e} -> {b1:e}");
+        assert!(
+            b1.abs() < b0.abs() + 3.0 * (e0 * e0 + e1 * e1).sqrt(),
+            "bias grew from step {s0} to {s1}: {b0:e} -> {b1:e}"
+        );
     }
     let (s_coarse, b_coarse, e_coarse) = results[0];
     let (s_fine, b_fine, e_fine) = results[results.len() - 1];
-    assert!(b_coarse.abs() > 4.0 * e_coarse, "no measurable bias at step {s_coarse}: the test can't see convergence");
-    assert!(b_fine.abs() < 0.2 * b_coarse.abs(), "bias at step {s_fine} ({b_fine:e}) not well below step {s_coarse} ({b_coarse:e})");
+    assert!(
+        b_coarse.abs() > 4.0 * e_coarse,
+        "no measurable bias at step {s_coarse}: the test can't see convergence"
+    );
+    assert!(
+        b_fine.abs() < 0.2 * b_coarse.abs(),
+        "bias at step {s_fine} ({b_fine:e}) not well below step {s_coarse} ({b_coarse:e})"
+    );
     // At the finest step raymarch and volpath agree to within 0.05% of the image mean
     // (plus noise): the measured bias of the preview integrator at its finest setting.
-    assert!(b_fine.abs() < 5e-4 + 3.0 * e_fine, "step {s_fine}: relative bias {b_fine:e} ± {e_fine:e}");
+    assert!(
+        b_fine.abs() < 5e-4 + 3.0 * e_fine,
+        "step {s_fine}: relative bias {b_fine:e} ± {e_fine:e}"
+    );
 }
 
 /// Relative difference of the image means and its standard error from the variances.
@@ -93,7 +109,14 @@ fn raymarch_absorber_within_analytic_step_bound() {
     let mut built = build_file(&shared("scenes/box_absorb.toml"));
     built.settings.width = 80;
     built.settings.height = 60;
-    built.scene.camera = brume_render::Camera::new(glam::DVec3::new(0.0, 0.5, 3.0), glam::DVec3::new(0.0, 0.5, 0.0), glam::DVec3::Y, 40.0, 80, 60);
+    built.scene.camera = brume_render::Camera::new(
+        glam::DVec3::new(0.0, 0.5, 3.0),
+        glam::DVec3::new(0.0, 0.5, 0.0),
+        glam::DVec3::Y,
+        40.0,
+        80,
+        60,
+    );
     let spp = 4u32;
     built.settings.spp = spp;
     let k = 2.0;
@@ -116,7 +139,10 @@ fn raymarch_absorber_within_analytic_step_bound() {
                     exact += t / f64::from(spp);
                 }
                 let v = f64::from(out.rgba[(y * 80 + x) as usize][0]) / f64::from(env[0]);
-                assert!(v >= lo * (1.0 - 1e-5) && v <= hi.min(1.0) * (1.0 + 1e-5), "step {step}, pixel ({x}, {y}): {v} outside [{lo}, {hi}]");
+                assert!(
+                    v >= lo * (1.0 - 1e-5) && v <= hi.min(1.0) * (1.0 + 1e-5),
+                    "step {step}, pixel ({x}, {y}): {v} outside [{lo}, {hi}]"
+                );
                 worst = worst.max((v - exact).abs());
             }
         }

@@ -53,7 +53,10 @@ fn box_absorber_matches_beer_lambert_per_pixel() {
             // Every channel is env times the escaped fraction.
             let escaped = f64::from(px[0]) / f64::from(env[0]) * f64::from(spp);
             let absorbed = (f64::from(spp) - escaped).round();
-            assert!((escaped + absorbed - f64::from(spp)).abs() < 1e-3, "pixel ({x}, {y}) is not a multiple of env/spp: {px:?}");
+            assert!(
+                (escaped + absorbed - f64::from(spp)).abs() < 1e-3,
+                "pixel ({x}, {y}) is not a multiple of env/spp: {px:?}"
+            );
             for c in 1..3 {
                 assert!((f64::from(px[c]) / f64::from(env[c]) - f64::from(px[0]) / f64::from(env[0])).abs() < 1e-5);
             }
@@ -73,7 +76,13 @@ fn box_absorber_matches_beer_lambert_per_pixel() {
         worst_p.0, worst_p.1, worst_p.2
     );
     assert!(z.abs() < 4.0, "image-wide absorbed count off by z = {z}");
-    assert!(worst_p.0 > alpha_pixel, "pixel ({}, {}) has p = {:e}", worst_p.1, worst_p.2, worst_p.0);
+    assert!(
+        worst_p.0 > alpha_pixel,
+        "pixel ({}, {}) has p = {:e}",
+        worst_p.1,
+        worst_p.2,
+        worst_p.0
+    );
 }
 
 /// Runs `n` paths along `ray` and returns the per-channel mean and variance of the mean.
@@ -212,13 +221,33 @@ anisotropy = 0.5
     let hg = brume_render::phase::HenyeyGreenstein { g: 0.5 };
     let (mut a, mut va, mut b, mut vb) = (vec![], vec![], vec![], vec![]);
     for (i, ray) in camera_rays(&built, 10, 8).into_iter().enumerate() {
-        let Some(lr) = medium.intersect(&ray, f64::INFINITY) else { continue };
+        let Some(lr) = medium.intersect(&ray, f64::INFINITY) else {
+            continue;
+        };
         if density_integral(medium, &ray, 0.0, f64::INFINITY) < 0.05 {
             continue;
         }
         // Gauss–Legendre (8 points) on 400 equal pieces of the crossing.
-        let gl_x = [-0.960_289_856_497_536, -0.796_666_477_413_627, -0.525_532_409_916_329, -0.183_434_642_495_650, 0.183_434_642_495_650, 0.525_532_409_916_329, 0.796_666_477_413_627, 0.960_289_856_497_536];
-        let gl_w = [0.101_228_536_290_376, 0.222_381_034_453_374, 0.313_706_645_877_887, 0.362_683_783_378_362, 0.362_683_783_378_362, 0.313_706_645_877_887, 0.222_381_034_453_374, 0.101_228_536_290_376];
+        let gl_x = [
+            -0.960_289_856_497_536,
+            -0.796_666_477_413_627,
+            -0.525_532_409_916_329,
+            -0.183_434_642_495_650,
+            0.183_434_642_495_650,
+            0.525_532_409_916_329,
+            0.796_666_477_413_627,
+            0.960_289_856_497_536,
+        ];
+        let gl_w = [
+            0.101_228_536_290_376,
+            0.222_381_034_453_374,
+            0.313_706_645_877_887,
+            0.362_683_783_378_362,
+            0.362_683_783_378_362,
+            0.313_706_645_877_887,
+            0.222_381_034_453_374,
+            0.101_228_536_290_376,
+        ];
         let pieces = 400;
         let h = (lr.t_max - lr.t_min) / f64::from(pieces);
         let mut integral = 0.0;

@@ -15,8 +15,14 @@ struct Reference {
 }
 
 fn reference(name: &str) -> Reference {
-    let mean = brume_exr::read_exr(&shared(&format!("refs/{name}.exr"))).expect("reference").rgb().expect("rgb");
-    let var = brume_exr::read_exr(&shared(&format!("refs/{name}.var.exr"))).expect("variance").rgb().expect("rgb");
+    let mean = brume_exr::read_exr(&shared(&format!("refs/{name}.exr")))
+        .expect("reference")
+        .rgb()
+        .expect("rgb");
+    let var = brume_exr::read_exr(&shared(&format!("refs/{name}.var.exr")))
+        .expect("variance")
+        .rgb()
+        .expect("rgb");
     Reference { mean, var }
 }
 
@@ -41,7 +47,10 @@ fn compare(name: &str, out: &RenderOutput, r: &Reference) -> (brume_tests::stats
     // The image means differ by a sum of independent pixel errors: a z-test of its own.
     let se_mean = (va.iter().zip(&vb).map(|(x, y)| x + y).sum::<f64>()).sqrt() / a.len() as f64;
     let z_mean = (mean_a - mean_b) / se_mean;
-    eprintln!("{name}: mean ratio {:.5} (z = {z_mean:.2}), relMSE {rel:.3e}, {zt:?}", mean_a / mean_b);
+    eprintln!(
+        "{name}: mean ratio {:.5} (z = {z_mean:.2}), relMSE {rel:.3e}, {zt:?}",
+        mean_a / mean_b
+    );
     if !zt.pass() {
         let dir = write_failure(name, out, &r.mean);
         eprintln!("{name}: failure images in {}", dir.display());
@@ -94,7 +103,9 @@ fn cloud_sun_single_scattering_matches_mitsuba() {
 #[test]
 fn density_scale_off_by_two_percent_fails_the_z_test() {
     let text = std::fs::read_to_string(shared("scenes/box_absorb.toml")).expect("read scene");
-    let text = text.replace("density_scale = 2.0", "density_scale = 2.04").replace("../assets/box.vdb", &brume_tests::asset("box.vdb"));
+    let text = text
+        .replace("density_scale = 2.0", "density_scale = 2.04")
+        .replace("../assets/box.vdb", &brume_tests::asset("box.vdb"));
     let built = brume_tests::build_toml("box_absorb_off_by_2pc", &text);
     let out = render_built(&built, Some(SPP));
     let (zt, ratio, _) = compare("box_absorb_off_by_2pc", &out, &reference("box_absorb"));

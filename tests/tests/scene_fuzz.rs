@@ -9,9 +9,7 @@ use std::path::{Path, PathBuf};
 use brume_scene::{SceneFormat, parse_scene_str};
 
 fn shared(relative: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared")
-        .join(relative)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared").join(relative)
 }
 
 /// xorshift64*: deterministic, so a failure reproduces.
@@ -25,11 +23,7 @@ impl Rng {
         self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
     }
     fn below(&mut self, n: usize) -> usize {
-        if n == 0 {
-            0
-        } else {
-            (self.next_u64() % n as u64) as usize
-        }
+        if n == 0 { 0 } else { (self.next_u64() % n as u64) as usize }
     }
 }
 
@@ -112,9 +106,7 @@ fn garbage(rng: &mut Rng) -> String {
             if rng.below(3) == 0 {
                 FRAGMENTS[rng.below(FRAGMENTS.len())].to_owned()
             } else {
-                char::from_u32(rng.below(0x250) as u32)
-                    .unwrap_or(' ')
-                    .to_string()
+                char::from_u32(rng.below(0x250) as u32).unwrap_or(' ').to_string()
             }
         })
         .collect()
@@ -127,10 +119,7 @@ fn check(text: &str, format: SceneFormat, path: &Path) {
         Err(_) => panic!("parse_scene_str panicked on {format:?} input:\n{text:?}"),
         Ok(Err(error)) => {
             let message = error.to_string();
-            assert!(
-                message.contains("fuzz."),
-                "error without the file name: {message}"
-            );
+            assert!(message.contains("fuzz."), "error without the file name: {message}");
         }
         Ok(Ok(_)) => {}
     }
@@ -143,8 +132,7 @@ fn mutated_and_random_inputs_never_panic() {
     let mut rng = Rng(0x00c0_ffee_1234_5678);
     let mut n_inputs = 0;
     for name in ["box_absorb", "cloud_sky", "cloud_sun"] {
-        let toml_text = std::fs::read_to_string(shared(&format!("scenes/{name}.toml")))
-            .unwrap_or_else(|e| panic!("{e}"));
+        let toml_text = std::fs::read_to_string(shared(&format!("scenes/{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
         let value: toml::Value = toml::from_str(&toml_text).unwrap_or_else(|e| panic!("{e}"));
         let json_text = serde_json::to_string_pretty(&value).unwrap_or_else(|e| panic!("{e}"));
         for _ in 0..150 {

@@ -6,16 +6,11 @@
 
 use std::path::{Path, PathBuf};
 
-use brume_scene::{
-    IntegratorDesc, IntegratorKind, LightDesc, SceneDesc, SceneFormat, TransformDesc, load_scene,
-    parse_scene_str,
-};
+use brume_scene::{IntegratorDesc, IntegratorKind, LightDesc, SceneDesc, SceneFormat, TransformDesc, load_scene, parse_scene_str};
 use glam::DVec3;
 
 fn shared(relative: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared")
-        .join(relative)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared").join(relative)
 }
 
 fn load(path: &Path) -> SceneDesc {
@@ -37,12 +32,7 @@ fn box_absorb_loads_with_its_values() {
     let folder = shared("scenes");
     assert_eq!(scene.source, path);
     assert_eq!(
-        (
-            scene.film.width,
-            scene.film.height,
-            scene.film.spp,
-            scene.film.seed
-        ),
+        (scene.film.width, scene.film.height, scene.film.spp, scene.film.seed),
         (160, 120, 64, 0)
     );
     assert_eq!(scene.film.output, Some(folder.join("box_absorb.exr")));
@@ -58,10 +48,7 @@ fn box_absorb_loads_with_its_values() {
             step: 0.5
         }
     );
-    assert_eq!(
-        scene.environment.as_ref().map(|e| e.radiance),
-        Some([0.8, 0.9, 1.0])
-    );
+    assert_eq!(scene.environment.as_ref().map(|e| e.radiance), Some([0.8, 0.9, 1.0]));
     assert!(scene.lights.is_empty());
     assert!(scene.meshes.is_empty());
     let [volume] = scene.volumes.as_slice() else {
@@ -74,10 +61,7 @@ fn box_absorb_loads_with_its_values() {
     assert_eq!(volume.albedo, [0.0; 3]);
     assert_eq!(volume.anisotropy, 0.0);
     assert_eq!(volume.emission_grid, None);
-    assert_eq!(
-        (volume.emission_scale, volume.emission_color),
-        (1.0, [1.0; 3])
-    );
+    assert_eq!((volume.emission_scale, volume.emission_color), (1.0, [1.0; 3]));
     assert_eq!(volume.transform, TransformDesc::IDENTITY);
     assert_eq!(volume.key, "volumes[0]");
 }
@@ -88,12 +72,7 @@ fn cloud_sky_and_cloud_sun_load_with_their_values() {
         let scene = load(&shared(&format!("scenes/{name}.toml")));
         let folder = shared("scenes");
         assert_eq!(
-            (
-                scene.film.width,
-                scene.film.height,
-                scene.film.spp,
-                scene.film.seed
-            ),
+            (scene.film.width, scene.film.height, scene.film.spp, scene.film.seed),
             (160, 120, 256, 0)
         );
         assert_eq!(scene.film.output, Some(folder.join(format!("{name}.exr"))));
@@ -102,10 +81,7 @@ fn cloud_sky_and_cloud_sun_load_with_their_values() {
         assert_eq!(scene.camera.fov_y, 40.0);
         assert_eq!(scene.integrator.kind, IntegratorKind::VolPath);
         assert_eq!(scene.integrator.max_depth, 64);
-        assert_eq!(
-            scene.environment.as_ref().map(|e| e.radiance),
-            Some([0.05, 0.05, 0.08])
-        );
+        assert_eq!(scene.environment.as_ref().map(|e| e.radiance), Some([0.05, 0.05, 0.08]));
         assert_eq!(
             scene.lights,
             [LightDesc::Directional {
@@ -141,12 +117,10 @@ fn toml_and_json_give_identical_scenes() {
     for name in SHARED_SCENES {
         let toml_path = shared(&format!("scenes/{name}.toml"));
         let from_toml = load(&toml_path);
-        let json_text =
-            toml_to_json(&std::fs::read_to_string(&toml_path).unwrap_or_else(|e| panic!("{e}")));
+        let json_text = toml_to_json(&std::fs::read_to_string(&toml_path).unwrap_or_else(|e| panic!("{e}")));
         // The JSON stands beside the TOML, so relative paths resolve the same way.
         let json_path = shared(&format!("scenes/{name}.json"));
-        let mut from_json = parse_scene_str(&json_text, SceneFormat::Json, &json_path)
-            .unwrap_or_else(|e| panic!("{e}"));
+        let mut from_json = parse_scene_str(&json_text, SceneFormat::Json, &json_path).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(from_json.source, json_path);
         from_json.source = from_toml.source.clone();
         assert_eq!(from_json, from_toml, "{name}");
@@ -156,8 +130,7 @@ fn toml_and_json_give_identical_scenes() {
 #[test]
 fn a_json_file_loads_from_disk() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let text =
-        std::fs::read_to_string(shared("scenes/cloud_sun.toml")).unwrap_or_else(|e| panic!("{e}"));
+    let text = std::fs::read_to_string(shared("scenes/cloud_sun.toml")).unwrap_or_else(|e| panic!("{e}"));
     let text = text.replace("../assets/", &format!("{}/", shared("assets").display()));
     let json_path = dir.path().join("cloud_sun.JSON");
     std::fs::write(&json_path, toml_to_json(&text)).unwrap_or_else(|e| panic!("{e}"));
@@ -247,10 +220,7 @@ fn every_key_loads_and_matches_json() {
             step: 0.25
         }
     );
-    assert_eq!(
-        scene.environment.as_ref().map(|e| e.radiance),
-        Some([0.0; 3])
-    );
+    assert_eq!(scene.environment.as_ref().map(|e| e.radiance), Some([0.0; 3]));
     assert_eq!(
         scene.lights,
         [
@@ -270,10 +240,7 @@ fn every_key_loads_and_matches_json() {
     assert_eq!(fire.albedo, [1.0, 0.5, 0.0]);
     assert_eq!(fire.anisotropy, -0.999);
     assert_eq!(fire.emission_grid.as_deref(), Some("flame"));
-    assert_eq!(
-        (fire.emission_scale, fire.emission_color),
-        (2.5, [1.0, 0.5, 0.1])
-    );
+    assert_eq!((fire.emission_scale, fire.emission_color), (2.5, [1.0, 0.5, 0.1]));
     assert_eq!(
         fire.transform,
         TransformDesc {
@@ -283,11 +250,7 @@ fn every_key_loads_and_matches_json() {
         }
     );
     let cloud = &scene.volumes[1];
-    assert_eq!(
-        (cloud.emission_scale, cloud.emission_color),
-        (1.0, [1.0; 3]),
-        "emission defaults"
-    );
+    assert_eq!((cloud.emission_scale, cloud.emission_color), (1.0, [1.0; 3]), "emission defaults");
     assert_eq!(
         cloud.transform,
         TransformDesc {
@@ -303,8 +266,7 @@ fn every_key_loads_and_matches_json() {
 
     // The seed is above 2^53: JSON must carry it as an integer, not a double.
     let json = toml_to_json(&full_scene());
-    let mut from_json =
-        parse_scene_str(&json, SceneFormat::Json, &path).unwrap_or_else(|e| panic!("{e}"));
+    let mut from_json = parse_scene_str(&json, SceneFormat::Json, &path).unwrap_or_else(|e| panic!("{e}"));
     from_json.source = scene.source.clone();
     assert_eq!(from_json, scene);
 }
@@ -312,7 +274,8 @@ fn every_key_loads_and_matches_json() {
 #[test]
 fn optional_tables_and_keys_take_their_defaults() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let minimal = "[film]\nwidth = 4\nheight = 3\nspp = 2\n\n[camera]\nposition = [0, 0, 1]\nlook_at = [0, 0, 0]\nup = [0, 1, 0]\nfov_y = 30\n";
+    let minimal =
+        "[film]\nwidth = 4\nheight = 3\nspp = 2\n\n[camera]\nposition = [0, 0, 1]\nlook_at = [0, 0, 0]\nup = [0, 1, 0]\nfov_y = 30\n";
     let path = dir.path().join("minimal.toml");
     std::fs::write(&path, minimal).unwrap_or_else(|e| panic!("{e}"));
     let scene = load(&path);
@@ -332,8 +295,7 @@ fn optional_tables_and_keys_take_their_defaults() {
 
     // Each [integrator] key defaults on its own.
     let partial = format!("{minimal}\n[integrator]\nkind = \"raymarch\"\n");
-    let scene =
-        parse_scene_str(&partial, SceneFormat::Toml, &path).unwrap_or_else(|e| panic!("{e}"));
+    let scene = parse_scene_str(&partial, SceneFormat::Toml, &path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(
         scene.integrator,
         IntegratorDesc {
@@ -343,8 +305,7 @@ fn optional_tables_and_keys_take_their_defaults() {
         }
     );
     let partial = format!("{minimal}\n[integrator]\nmax_depth = 2\n");
-    let scene =
-        parse_scene_str(&partial, SceneFormat::Toml, &path).unwrap_or_else(|e| panic!("{e}"));
+    let scene = parse_scene_str(&partial, SceneFormat::Toml, &path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(
         scene.integrator,
         IntegratorDesc {
@@ -359,10 +320,7 @@ fn optional_tables_and_keys_take_their_defaults() {
                    "camera": {"position": [0, 0, 1], "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y": 30},
                    "environment": null, "lights": null}"#;
     let scene = parse_scene_str(json, SceneFormat::Json, &path).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(
-        (scene.film.seed, scene.environment, scene.lights.len()),
-        (0, None, 0)
-    );
+    assert_eq!((scene.film.seed, scene.environment, scene.lights.len()), (0, None, 0));
 }
 
 #[test]
@@ -375,10 +333,7 @@ fn transform_scales_then_rotates_about_y_then_translates() {
     let matrix = transform.to_matrix();
     let moved = matrix.transform_point3(DVec3::new(1.0, 0.0, 0.0));
     // Scale: (2, 0, 0); +90 degrees about +Y takes +X to -Z: (0, 0, -2); translate.
-    assert!(
-        (moved - DVec3::new(1.0, 2.0, 1.0)).length() < 1e-12,
-        "{moved}"
-    );
+    assert!((moved - DVec3::new(1.0, 2.0, 1.0)).length() < 1e-12, "{moved}");
     let up = matrix.transform_point3(DVec3::new(0.0, 1.0, 0.0));
     assert!((up - DVec3::new(1.0, 4.0, 3.0)).length() < 1e-12, "{up}");
     // Column-vector convention: the translation sits in the last column.

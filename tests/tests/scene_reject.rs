@@ -10,9 +10,7 @@ use brume_scene::{SceneError, SceneFormat, load_scene, parse_scene_str};
 use toml::Value;
 
 fn shared(relative: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared")
-        .join(relative)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared").join(relative)
 }
 
 /// A valid scene using every table, with absolute asset paths.
@@ -82,12 +80,8 @@ fn slot<'a>(root: &'a mut Value, key: &str) -> (&'a mut toml::Table, String) {
             Some((name, rest)) => (name, rest.trim_end_matches(']').parse::<usize>().ok()),
             None => (part, None),
         };
-        let table = node
-            .as_table_mut()
-            .unwrap_or_else(|| panic!("{key}: not a table"));
-        node = table
-            .entry(name)
-            .or_insert_with(|| Value::Table(toml::Table::new()));
+        let table = node.as_table_mut().unwrap_or_else(|| panic!("{key}: not a table"));
+        node = table.entry(name).or_insert_with(|| Value::Table(toml::Table::new()));
         if let Some(index) = index {
             node = node
                 .as_array_mut()
@@ -95,11 +89,7 @@ fn slot<'a>(root: &'a mut Value, key: &str) -> (&'a mut toml::Table, String) {
                 .unwrap_or_else(|| panic!("{key}: no element"));
         }
     }
-    (
-        node.as_table_mut()
-            .unwrap_or_else(|| panic!("{key}: not a table")),
-        last,
-    )
+    (node.as_table_mut().unwrap_or_else(|| panic!("{key}: not a table")), last)
 }
 
 fn set(scene: &mut Value, key: &str, value: Value) {
@@ -138,17 +128,11 @@ fn assert_rejected(scene: &Value, key: &str, expected_word: &str) -> String {
             Err(error) => error,
         };
         let message = error.to_string();
-        assert!(
-            message.contains(&format!("{FILE_NAME}.{extension}")),
-            "no file name: {message}"
-        );
+        assert!(message.contains(&format!("{FILE_NAME}.{extension}")), "no file name: {message}");
         assert!(message.contains(key), "no key `{key}`: {message}");
         assert_eq!(error.key(), Some(key), "{message}");
         assert!(message.contains("expected"), "no expectation: {message}");
-        assert!(
-            message.contains(expected_word),
-            "no `{expected_word}`: {message}"
-        );
+        assert!(message.contains(expected_word), "no `{expected_word}`: {message}");
         assert_eq!(error.path(), path);
         println!("{message}");
         if first_message.is_empty() {
@@ -171,13 +155,8 @@ fn the_base_scene_is_valid_in_both_formats() {
     let scene = base_scene();
     let toml_path = dir.path().join("base.toml");
     let json_path = dir.path().join("base.json");
-    std::fs::write(&toml_path, toml::to_string(&scene).unwrap_or_default())
-        .unwrap_or_else(|e| panic!("{e}"));
-    std::fs::write(
-        &json_path,
-        serde_json::to_string(&scene).unwrap_or_default(),
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(&toml_path, toml::to_string(&scene).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(&json_path, serde_json::to_string(&scene).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
     let from_toml = load_scene(&toml_path).unwrap_or_else(|e| panic!("{e}"));
     let mut from_json = load_scene(&json_path).unwrap_or_else(|e| panic!("{e}"));
     from_json.source = from_toml.source.clone();
@@ -188,11 +167,7 @@ fn the_base_scene_is_valid_in_both_formats() {
 fn density_scale_must_be_finite_and_non_negative() {
     reject_value("volumes[0].density_scale", Value::Float(-1.0), ">= 0");
     reject_value("volumes[0].density_scale", Value::Float(f64::NAN), ">= 0");
-    reject_value(
-        "volumes[0].density_scale",
-        Value::Float(f64::INFINITY),
-        ">= 0",
-    );
+    reject_value("volumes[0].density_scale", Value::Float(f64::INFINITY), ">= 0");
 }
 
 #[test]
@@ -252,26 +227,10 @@ fn non_finite_numbers_are_rejected_everywhere() {
     }
     reject_value("volumes[0].albedo", nan3(), "[0, 1]");
     reject_value("meshes[0].material.base_color", inf3(), "[0, 1]");
-    reject_value(
-        "volumes[0].transform.rotate_y",
-        Value::Float(f64::NAN),
-        "finite",
-    );
-    reject_value(
-        "meshes[0].transform.rotate_y",
-        Value::Float(f64::INFINITY),
-        "finite",
-    );
-    reject_value(
-        "volumes[0].transform.scale",
-        Value::Float(f64::INFINITY),
-        "finite",
-    );
-    reject_value(
-        "volumes[0].emission_scale",
-        Value::Float(f64::INFINITY),
-        "finite",
-    );
+    reject_value("volumes[0].transform.rotate_y", Value::Float(f64::NAN), "finite");
+    reject_value("meshes[0].transform.rotate_y", Value::Float(f64::INFINITY), "finite");
+    reject_value("volumes[0].transform.scale", Value::Float(f64::INFINITY), "finite");
+    reject_value("volumes[0].emission_scale", Value::Float(f64::INFINITY), "finite");
     reject_value("integrator.step", Value::Float(f64::NAN), "finite");
     // Finite as f64, infinite as f32.
     reject_value("environment.radiance", float3([1e39, 0.0, 0.0]), "finite");
@@ -279,11 +238,7 @@ fn non_finite_numbers_are_rejected_everywhere() {
 
 #[test]
 fn the_camera_needs_a_view_direction_and_a_non_parallel_up() {
-    reject_value(
-        "camera.look_at",
-        float3([0.0, 1.0, 4.0]),
-        "different from `camera.position`",
-    );
+    reject_value("camera.look_at", float3([0.0, 1.0, 4.0]), "different from `camera.position`");
     // View direction (0, -0.5, -4); an up along it, or against it, is parallel.
     reject_value("camera.up", float3([0.0, -0.5, -4.0]), "not parallel");
     reject_value("camera.up", float3([0.0, 1.0, 8.0]), "not parallel");
@@ -292,11 +247,7 @@ fn the_camera_needs_a_view_direction_and_a_non_parallel_up() {
 
 #[test]
 fn light_directions_must_be_non_zero() {
-    reject_value(
-        "lights[0].direction",
-        float3([0.0, 0.0, 0.0]),
-        "non-zero direction",
-    );
+    reject_value("lights[0].direction", float3([0.0, 0.0, 0.0]), "non-zero direction");
 }
 
 #[test]
@@ -304,11 +255,7 @@ fn light_and_emission_quantities_must_be_non_negative() {
     reject_value("lights[0].irradiance", float3([3.0, -0.1, 3.0]), ">= 0");
     reject_value("lights[1].intensity", float3([-10.0, 10.0, 10.0]), ">= 0");
     reject_value("environment.radiance", float3([0.05, 0.05, -0.08]), ">= 0");
-    reject_value(
-        "volumes[0].emission_color",
-        float3([1.0, -0.5, 0.1]),
-        ">= 0",
-    );
+    reject_value("volumes[0].emission_color", float3([1.0, -0.5, 0.1]), ">= 0");
     reject_value("volumes[0].emission_scale", Value::Float(-1.0), ">= 0");
 }
 
@@ -316,65 +263,33 @@ fn light_and_emission_quantities_must_be_non_negative() {
 fn albedo_and_base_colour_must_be_in_the_unit_interval() {
     reject_value("volumes[0].albedo", float3([1.5, 0.9, 0.9]), "[0, 1]");
     reject_value("volumes[0].albedo", float3([0.9, -0.1, 0.9]), "[0, 1]");
-    reject_value(
-        "meshes[0].material.base_color",
-        float3([0.8, 2.0, 0.8]),
-        "[0, 1]",
-    );
+    reject_value("meshes[0].material.base_color", float3([0.8, 2.0, 0.8]), "[0, 1]");
 }
 
 #[test]
 fn scales_must_be_positive() {
     for scale in [0.0, -1.0] {
-        reject_value(
-            "volumes[0].transform.scale",
-            Value::Float(scale),
-            "positive",
-        );
+        reject_value("volumes[0].transform.scale", Value::Float(scale), "positive");
         reject_value("meshes[0].transform.scale", Value::Float(scale), "positive");
     }
 }
 
 #[test]
 fn integrator_kind_depth_and_step_are_checked() {
-    let message = reject_value(
-        "integrator.kind",
-        Value::String("path".into()),
-        "\"volpath\" or \"raymarch\"",
-    );
+    let message = reject_value("integrator.kind", Value::String("path".into()), "\"volpath\" or \"raymarch\"");
     assert!(message.contains("\"path\""), "{message}");
-    reject_value(
-        "integrator.max_depth",
-        Value::Integer(0),
-        "-1 for unlimited",
-    );
-    reject_value(
-        "integrator.max_depth",
-        Value::Integer(-2),
-        "-1 for unlimited",
-    );
-    reject_value(
-        "integrator.max_depth",
-        Value::Integer(1 << 33),
-        "-1 for unlimited",
-    );
+    reject_value("integrator.max_depth", Value::Integer(0), "-1 for unlimited");
+    reject_value("integrator.max_depth", Value::Integer(-2), "-1 for unlimited");
+    reject_value("integrator.max_depth", Value::Integer(1 << 33), "-1 for unlimited");
     reject_value("integrator.step", Value::Float(0.0), "positive");
     reject_value("integrator.step", Value::Float(-0.5), "positive");
 }
 
 #[test]
 fn referenced_files_must_exist() {
-    let message = reject_value(
-        "volumes[0].file",
-        Value::String("no_such_cloud.vdb".into()),
-        "existing file",
-    );
+    let message = reject_value("volumes[0].file", Value::String("no_such_cloud.vdb".into()), "existing file");
     assert!(message.contains("no_such_cloud.vdb"), "{message}");
-    reject_value(
-        "meshes[0].file",
-        Value::String("no_such_floor.gltf".into()),
-        "existing file",
-    );
+    reject_value("meshes[0].file", Value::String("no_such_floor.gltf".into()), "existing file");
     // A folder is not a file.
     reject_value(
         "volumes[0].file",
@@ -399,16 +314,8 @@ fn emission_settings_need_an_emission_grid() {
     remove(&mut scene, "volumes[0].emission_grid");
     remove(&mut scene, "volumes[0].emission_scale");
     assert_rejected(&scene, "volumes[0].emission_color", "emission_grid");
-    reject_value(
-        "volumes[0].emission_grid",
-        Value::String(String::new()),
-        "non-empty grid name",
-    );
-    reject_value(
-        "volumes[0].density_grid",
-        Value::String(String::new()),
-        "non-empty grid name",
-    );
+    reject_value("volumes[0].emission_grid", Value::String(String::new()), "non-empty grid name");
+    reject_value("volumes[0].density_grid", Value::String(String::new()), "non-empty grid name");
 }
 
 #[test]
@@ -444,16 +351,8 @@ fn required_keys_must_be_present() {
 
 #[test]
 fn lights_have_known_kinds_and_only_their_own_keys() {
-    reject_value(
-        "lights[0].kind",
-        Value::String("spot".into()),
-        "\"directional\" or \"point\"",
-    );
-    reject_value(
-        "lights[0].position",
-        float3([0.0; 3]),
-        "no `position` key in a directional light",
-    );
+    reject_value("lights[0].kind", Value::String("spot".into()), "\"directional\" or \"point\"");
+    reject_value("lights[0].position", float3([0.0; 3]), "no `position` key in a directional light");
     reject_value(
         "lights[1].direction",
         float3([0.0, -1.0, 0.0]),
@@ -490,11 +389,7 @@ fn wrong_types_are_rejected_with_their_path() {
     );
     reject_value("volumes[0].albedo", Value::Float(0.5), "array");
     reject_value("integrator.kind", Value::Integer(1), "string");
-    reject_value(
-        "volumes[0].transform",
-        Value::Float(1.0),
-        "a transform table",
-    );
+    reject_value("volumes[0].transform", Value::Float(1.0), "a transform table");
     reject_value("film", Value::Integer(3), "a [film] table");
     reject_value("film.output", Value::Boolean(true), "string");
     let message = reject_value("lights", Value::Table(toml::Table::new()), "sequence");
@@ -507,10 +402,7 @@ fn toml_errors_carry_line_numbers() {
     let path = dir.path().join("lines.toml");
     let text = "[film]\nwidth = 32\nheight = \"tall\"\nspp = 4\n";
     std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
-    let message = load_scene(&path)
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+    let message = load_scene(&path).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(message.contains("lines.toml:3:"), "{message}");
     assert!(message.contains("film.height"), "{message}");
 
@@ -528,10 +420,7 @@ fn json_syntax_errors_carry_positions() {
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();
-        assert!(
-            message.starts_with("some/dir/broken.json:1:"),
-            "{text:?}: {message}"
-        );
+        assert!(message.starts_with("some/dir/broken.json:1:"), "{text:?}: {message}");
     }
 }
 
@@ -540,27 +429,18 @@ fn files_that_cannot_be_scenes_are_rejected_naming_them() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let yaml = dir.path().join("scene.yaml");
     std::fs::write(&yaml, "film: {}").unwrap_or_else(|e| panic!("{e}"));
-    let message = load_scene(&yaml)
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+    let message = load_scene(&yaml).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(
         message.contains("scene.yaml") && message.contains(".toml") && message.contains(".json"),
         "{message}"
     );
 
     let missing = dir.path().join("absent.toml");
-    let message = load_scene(&missing)
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+    let message = load_scene(&missing).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(message.contains("absent.toml"), "{message}");
 
     let binary = dir.path().join("binary.toml");
     std::fs::write(&binary, [0xff, 0xfe, 0x00, 0x80]).unwrap_or_else(|e| panic!("{e}"));
-    let message = load_scene(&binary)
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+    let message = load_scene(&binary).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(message.contains("binary.toml"), "{message}");
 }

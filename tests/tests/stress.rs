@@ -23,7 +23,10 @@ fn film() -> String {
 
 /// Renders, checks every pixel is finite, prints the statistics.
 fn survive(name: &str, toml: &str) -> (brume_scene::build::BuiltScene, RenderOutput) {
-    let text = format!("{}\n{toml}", film()).replace("BOX", &asset("box.vdb")).replace("CLOUD", &asset("cloud.vdb")).replace("FLOOR", &asset("floor.gltf"));
+    let text = format!("{}\n{toml}", film())
+        .replace("BOX", &asset("box.vdb"))
+        .replace("CLOUD", &asset("cloud.vdb"))
+        .replace("FLOOR", &asset("floor.gltf"));
     let built = build_toml(name, &text);
     let out = render(&built.scene, &VolPath::new(built.integrator.max_depth), &built.settings, &|_| {});
     report(name, &out.stats);
@@ -64,7 +67,9 @@ fn density_scale_extremes() {
     for k in [1e-6, 1e-2, 1.0, 1e2, 1e4, 1e6] {
         let (built, out) = survive(
             &format!("density_{k:e}"),
-            &format!("{CAMERA}\n[integrator]\nmax_depth = 16\n[environment]\nradiance = [1.0, 1.0, 1.0]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = {k}\nalbedo = [0.0, 0.0, 0.0]\n"),
+            &format!(
+                "{CAMERA}\n[integrator]\nmax_depth = 16\n[environment]\nradiance = [1.0, 1.0, 1.0]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = {k}\nalbedo = [0.0, 0.0, 0.0]\n"
+            ),
         );
         let s = out.stats;
         let lookups = (s.real_collisions + s.null_collisions) as f64 / s.camera_samples as f64;
@@ -131,7 +136,10 @@ fn far_away_and_tiny_voxels_match_the_unit_box() {
 
 fn robust(v: &[f64], w: usize, h: usize) -> Vec<f64> {
     let px: Vec<[f32; 3]> = v.chunks(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect();
-    brume_compare::robust_variance(&px, w, h).iter().flat_map(|p| p.map(f64::from)).collect()
+    brume_compare::robust_variance(&px, w, h)
+        .iter()
+        .flat_map(|p| p.map(f64::from))
+        .collect()
 }
 
 /// The camera inside a volume, a point light inside it, and a point light exactly on a
@@ -150,9 +158,22 @@ fn camera_and_lights_inside_the_volume() {
 fn grazing_and_axis_aligned_rays() {
     // Looking straight down -Z along the box's face planes x = ±0.5 (cell boundary) and
     // y = 0: direction components exactly zero.
-    for (name, pos) in [("axis_centre", [0.0, 0.5, 3.0]), ("face_x", [0.5, 0.5, 3.0]), ("edge_xy", [0.5, 0.0, 3.0]), ("tile_corner", [0.125, 0.625, 3.0])] {
-        let cam = format!("[camera]\nposition = [{}, {}, {}]\nlook_at = [{}, {}, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 1.0\n", pos[0], pos[1], pos[2], pos[0], pos[1]);
-        survive(name, &format!("{cam}\n[integrator]\nmax_depth = 8\n[environment]\nradiance = [1.0, 1.0, 1.0]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = 2.0\nalbedo = [0.5, 0.5, 0.5]\n"));
+    for (name, pos) in [
+        ("axis_centre", [0.0, 0.5, 3.0]),
+        ("face_x", [0.5, 0.5, 3.0]),
+        ("edge_xy", [0.5, 0.0, 3.0]),
+        ("tile_corner", [0.125, 0.625, 3.0]),
+    ] {
+        let cam = format!(
+            "[camera]\nposition = [{}, {}, {}]\nlook_at = [{}, {}, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 1.0\n",
+            pos[0], pos[1], pos[2], pos[0], pos[1]
+        );
+        survive(
+            name,
+            &format!(
+                "{cam}\n[integrator]\nmax_depth = 8\n[environment]\nradiance = [1.0, 1.0, 1.0]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = 2.0\nalbedo = [0.5, 0.5, 0.5]\n"
+            ),
+        );
     }
 }
 
@@ -176,10 +197,18 @@ fn nonfinite_and_negative_voxels() {
 /// bounces stays invisible and finishes (Russian roulette bounds it).
 #[test]
 fn extreme_optical_parameters() {
-    for (albedo, g, depth) in [(0.0, 0.0, 64), (1.0, 0.999, 64), (1.0, -0.999, 64), (0.7, 0.5, 1), (1.0, 0.0, 10_000)] {
+    for (albedo, g, depth) in [
+        (0.0, 0.0, 64),
+        (1.0, 0.999, 64),
+        (1.0, -0.999, 64),
+        (0.7, 0.5, 1),
+        (1.0, 0.0, 10_000),
+    ] {
         let (_, out) = survive(
             &format!("albedo{albedo}_g{g}_depth{depth}"),
-            &format!("{CAMERA}\n[integrator]\nmax_depth = {depth}\n[environment]\nradiance = [0.5, 0.5, 0.5]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = 4.0\nalbedo = [{albedo}, {albedo}, {albedo}]\nanisotropy = {g}\n"),
+            &format!(
+                "{CAMERA}\n[integrator]\nmax_depth = {depth}\n[environment]\nradiance = [0.5, 0.5, 0.5]\n[[volumes]]\nfile = \"BOX\"\ndensity_scale = 4.0\nalbedo = [{albedo}, {albedo}, {albedo}]\nanisotropy = {g}\n"
+            ),
         );
         if albedo == 1.0 && depth == 10_000 {
             let mean: f64 = out.rgba.iter().map(|p| f64::from(p[0])).sum::<f64>() / out.rgba.len() as f64;
@@ -226,7 +255,15 @@ fn mesh_coplanar_with_a_volume_face() {
 /// (three collinear vertices) and a triangle with a repeated vertex; `nan` puts a NaN in
 /// one position.
 fn degenerate_gltf(name: &str, nan: bool) -> std::path::PathBuf {
-    let mut positions: Vec<[f32; 3]> = vec![[-2.0, 0.0, -2.0], [2.0, 0.0, -2.0], [2.0, 0.0, 2.0], [-2.0, 0.0, 2.0], [0.0, 0.5, 0.0], [0.5, 0.5, 0.0], [1.0, 0.5, 0.0]];
+    let mut positions: Vec<[f32; 3]> = vec![
+        [-2.0, 0.0, -2.0],
+        [2.0, 0.0, -2.0],
+        [2.0, 0.0, 2.0],
+        [-2.0, 0.0, 2.0],
+        [0.0, 0.5, 0.0],
+        [0.5, 0.5, 0.0],
+        [1.0, 0.5, 0.0],
+    ];
     if nan {
         positions[5][1] = f32::NAN;
     }
@@ -272,11 +309,17 @@ fn degenerate_meshes() {
     let ok = degenerate_gltf("degenerate", false);
     let (_, out) = survive(
         "degenerate_mesh",
-        &format!("[camera]\nposition = [0.0, 2.0, 2.0]\nlook_at = [0.0, 0.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 40.0\n[integrator]\nmax_depth = 4\n[[lights]]\nkind = \"directional\"\ndirection = [0.0, -1.0, 0.0]\nirradiance = [1.0, 1.0, 1.0]\n[[meshes]]\nfile = \"{}\"\n", ok.display()),
+        &format!(
+            "[camera]\nposition = [0.0, 2.0, 2.0]\nlook_at = [0.0, 0.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 40.0\n[integrator]\nmax_depth = 4\n[[lights]]\nkind = \"directional\"\ndirection = [0.0, -1.0, 0.0]\nirradiance = [1.0, 1.0, 1.0]\n[[meshes]]\nfile = \"{}\"\n",
+            ok.display()
+        ),
     );
     let expect = 0.5 / std::f32::consts::PI;
     // Pixels on the quad show rho E / pi; those at its far edge are partly covered.
-    assert!(out.rgba.iter().all(|p| p[0] <= expect * (1.0 + 1e-4)), "nothing brighter than the lit quad");
+    assert!(
+        out.rgba.iter().all(|p| p[0] <= expect * (1.0 + 1e-4)),
+        "nothing brighter than the lit quad"
+    );
     let on_quad = out.rgba.iter().filter(|p| (p[0] - expect).abs() < 1e-4 * expect).count();
     assert!(on_quad > out.rgba.len() / 2, "{on_quad} of {} pixels show the quad", out.rgba.len());
     let centre = out.rgba[out.rgba.len() / 2 + out.width as usize / 2][0];
@@ -286,7 +329,9 @@ fn degenerate_meshes() {
     let path = brume_tests::scratch_dir("scenes").join("nan_vertex.toml");
     std::fs::write(&path, text).expect("write scene");
     let desc = brume_scene::load_scene(&path).expect("scene parses");
-    let err = brume_scene::build::build_scene(&desc).expect_err("NaN vertex must be rejected").to_string();
+    let err = brume_scene::build::build_scene(&desc)
+        .expect_err("NaN vertex must be rejected")
+        .to_string();
     eprintln!("stress nan_vertex: {err}");
     assert!(err.contains("nan_vertex.gltf") && err.contains("meshes[0]"), "{err}");
 }
@@ -362,7 +407,9 @@ fn one_voxel_grid() {
     let path = brume_tests::scratch_dir("stress").join("one_voxel.vdb");
     let voxel = 0.1;
     one_voxel_vdb(&path, 1.0, voxel);
-    let grid = brume_vdb::VdbFile::open(&path).and_then(|f| f.read_float_grid("density")).unwrap_or_else(|e| panic!("{e}"));
+    let grid = brume_vdb::VdbFile::open(&path)
+        .and_then(|f| f.read_float_grid("density"))
+        .unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(grid.active_voxel_count(), 1);
     assert_eq!(grid.active_index_bbox(), Some((glam::IVec3::ZERO, glam::IVec3::ZERO)));
     let k = 5.0;
@@ -373,7 +420,10 @@ fn one_voxel_grid() {
             path.display()
         ),
     );
-    let ray = brume_render::Ray { o: glam::DVec3::new(0.0, 0.0, 2.0), d: glam::DVec3::new(0.0, 0.0, -1.0) };
+    let ray = brume_render::Ray {
+        o: glam::DVec3::new(0.0, 0.0, 2.0),
+        d: glam::DVec3::new(0.0, 0.0, -1.0),
+    };
     let tau = k * density_integral(&built.scene.media[0], &ray, 0.0, f64::INFINITY);
     assert!((tau - k * voxel).abs() < 1e-6, "optical depth {tau} vs {}", k * voxel);
     assert!(out.rgba.iter().all(|p| p[0] <= 1.0 && p[0] >= 0.0));

@@ -171,7 +171,9 @@ transform = { translate = [0.0, -0.5, 0.0], scale = 6.0 }
     for j in 0..12u32 {
         for i in 0..16u32 {
             let ray = built.scene.camera.generate_ray(i * 3, j * 3, 0.5, 0.5);
-            let Some(hit) = surfaces.intersect(&ray, f64::INFINITY) else { continue };
+            let Some(hit) = surfaces.intersect(&ray, f64::INFINITY) else {
+                continue;
+            };
             let c_s = surfaces.emitted(&hit, -ray.d);
             let t = (-1.5 * density_integral(medium, &ray, 0.0, hit.t)).exp();
             if t > 0.95 {

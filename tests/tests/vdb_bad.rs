@@ -16,7 +16,10 @@ fn report_error(name: &str) -> String {
     let path = assets().join(name);
     let err = brume_vdb::report::file_report(&path).expect_err(name);
     let text = err.to_string();
-    assert!(text.contains(&path.display().to_string()), "{name}: the message must name the file: {text}");
+    assert!(
+        text.contains(&path.display().to_string()),
+        "{name}: the message must name the file: {text}"
+    );
     assert_eq!(err.path(), path.as_path());
     text
 }
@@ -31,13 +34,19 @@ fn garbage_is_not_a_vdb_file() {
 fn truncated_names_grid_and_truncation() {
     let text = report_error("bad/truncated.vdb");
     assert!(text.contains("grid 'density'") && text.contains("truncated"), "{text}");
-    assert!(text.contains("1623809") && text.contains("811904") || text.contains("remain"), "{text}");
+    assert!(
+        text.contains("1623809") && text.contains("811904") || text.contains("remain"),
+        "{text}"
+    );
 }
 
 #[test]
 fn garbage_magic_names_the_unknown_grid_type() {
     let text = report_error("bad/garbage_magic.vdb");
-    assert!(text.contains("grid 'density'") && text.contains("Tree_bogus_5_4_3") && text.contains("not supported"), "{text}");
+    assert!(
+        text.contains("grid 'density'") && text.contains("Tree_bogus_5_4_3") && text.contains("not supported"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -46,8 +55,13 @@ fn wrong_type_loads_as_vec3_but_not_as_density() {
     let err = file.read_float_grid("density").expect_err("vec3s is not scalar");
     assert!(matches!(err, VdbError::WrongValueType { .. }));
     let text = err.to_string();
-    assert!(text.contains("wrong_type.vdb") && text.contains("grid 'density' is vec3s, expected a scalar grid"), "{text}");
-    let Ok(brume_vdb::Grid::Vec3(grid)) = file.read_grid("density") else { panic!("vec3 grid") };
+    assert!(
+        text.contains("wrong_type.vdb") && text.contains("grid 'density' is vec3s, expected a scalar grid"),
+        "{text}"
+    );
+    let Ok(brume_vdb::Grid::Vec3(grid)) = file.read_grid("density") else {
+        panic!("vec3 grid")
+    };
     assert_eq!(grid.value(IVec3::new(3, 4, 5)), [0.5, 0.25, 1.0]);
     assert_eq!(grid.value(IVec3::new(16, 4, 5)), [0.0, 0.0, 0.0]);
     assert_eq!(grid.active_voxel_count(), 4096);
@@ -57,7 +71,10 @@ fn wrong_type_loads_as_vec3_but_not_as_density() {
 fn missing_grid_lists_the_grids() {
     let file = VdbFile::open(&assets().join("blender_smoke_dev.vdb")).expect("opens");
     let text = file.read_grid("smoke").expect_err("no such grid").to_string();
-    assert!(text.contains("blender_smoke_dev.vdb") && text.contains("'smoke'") && text.contains("density"), "{text}");
+    assert!(
+        text.contains("blender_smoke_dev.vdb") && text.contains("'smoke'") && text.contains("density"),
+        "{text}"
+    );
     let text = file.read_float_grid("velocity").expect_err("vec3").to_string();
     assert!(text.contains("grid 'velocity' is vec3s, expected a scalar grid"), "{text}");
 }
@@ -143,6 +160,9 @@ fn one_bad_grid_fails_only_that_grid() {
     let text = file.read_grid("velocity").expect_err("velocity is corrupt").to_string();
     assert!(text.contains("grid 'velocity'") && text.contains("metadata byte"), "{text}");
     let text = brume_vdb::report::file_report(&path).expect_err("report fails").to_string();
-    assert!(text.contains("smoke_bad_velocity.vdb") && text.contains("grid 'velocity'"), "{text}");
+    assert!(
+        text.contains("smoke_bad_velocity.vdb") && text.contains("grid 'velocity'"),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -3,14 +3,17 @@
 
 use std::path::{Path, PathBuf};
 
-use brume_vdb::{FloatGrid, IVec3, Vec3, VdbFile};
+use brume_vdb::{FloatGrid, IVec3, VdbFile, Vec3};
 
 fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/assets")
 }
 
 fn load(name: &str) -> FloatGrid {
-    VdbFile::open(&assets().join(name)).expect("opens").read_float_grid("density").expect("density")
+    VdbFile::open(&assets().join(name))
+        .expect("opens")
+        .read_float_grid("density")
+        .expect("density")
 }
 
 #[test]
@@ -45,7 +48,11 @@ fn tiles_and_leaves_sample_identically() {
         assert_eq!(a, acc_t.sample_trilinear(p), "{p}");
         assert_eq!(a, acc_l.sample_trilinear(p), "{p}");
     }
-    for (lo, hi) in [(IVec3::splat(-28), IVec3::splat(35)), (IVec3::splat(-29), IVec3::splat(0)), (IVec3::splat(0), IVec3::splat(7))] {
+    for (lo, hi) in [
+        (IVec3::splat(-28), IVec3::splat(35)),
+        (IVec3::splat(-29), IVec3::splat(0)),
+        (IVec3::splat(0), IVec3::splat(7)),
+    ] {
         assert_eq!(tiles.value_range(lo, hi), leaves.value_range(lo, hi), "{lo}..{hi}");
     }
 }

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use brume_vdb::{FloatGrid, IVec3, Vec3, VdbFile};
+use brume_vdb::{FloatGrid, IVec3, VdbFile, Vec3};
 use serde_json::Value;
 
 fn assets() -> PathBuf {
@@ -20,17 +20,29 @@ struct Dump {
 impl Dump {
     fn load(stem: &str) -> Dump {
         let meta: Value =
-            serde_json::from_str(&std::fs::read_to_string(assets().join(format!("{stem}.density.json"))).expect("json"))
-                .expect("json");
+            serde_json::from_str(&std::fs::read_to_string(assets().join(format!("{stem}.density.json"))).expect("json")).expect("json");
         let ivec = |v: &Value| {
-            let a: Vec<i32> = v.as_array().expect("array").iter().map(|x| x.as_i64().expect("int") as i32).collect();
+            let a: Vec<i32> = v
+                .as_array()
+                .expect("array")
+                .iter()
+                .map(|x| x.as_i64().expect("int") as i32)
+                .collect();
             IVec3::new(a[0], a[1], a[2])
         };
         let bytes = std::fs::read(assets().join(format!("{stem}.density.f32"))).expect("dump");
-        let data: Vec<f32> = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        let data: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
         let shape = ivec(&meta["shape"]);
         assert_eq!(data.len() as i32, shape.x * shape.y * shape.z);
-        Dump { lo: ivec(&meta["index_min"]), shape, data, background: meta["background"].as_f64().expect("bg") as f32 }
+        Dump {
+            lo: ivec(&meta["index_min"]),
+            shape,
+            data,
+            background: meta["background"].as_f64().expect("bg") as f32,
+        }
     }
 
     fn value(&self, ijk: IVec3) -> f32 {
@@ -92,7 +104,10 @@ fn check(stem: &str) {
         let want = dump.trilinear(p);
         let got = grid.sample_trilinear(p);
         let got_accessor = accessor.sample_trilinear(p);
-        assert!((got - want).abs() <= 1e-5 * want.abs().max(1.0), "{stem} trilinear at {p}: {got} vs {want}");
+        assert!(
+            (got - want).abs() <= 1e-5 * want.abs().max(1.0),
+            "{stem} trilinear at {p}: {got} vs {want}"
+        );
         assert_eq!(got.to_bits(), got_accessor.to_bits(), "{stem}: accessor and grid differ at {p}");
     }
 }
@@ -114,8 +129,14 @@ fn blender_half_matches_dense_dump() {
 
 #[test]
 fn half_cloud_is_close_to_float_cloud() {
-    let full = VdbFile::open(&assets().join("cloud.vdb")).expect("opens").read_float_grid("density").expect("grid");
-    let half = VdbFile::open(&assets().join("cloud_half.vdb")).expect("opens").read_float_grid("density").expect("grid");
+    let full = VdbFile::open(&assets().join("cloud.vdb"))
+        .expect("opens")
+        .read_float_grid("density")
+        .expect("grid");
+    let half = VdbFile::open(&assets().join("cloud_half.vdb"))
+        .expect("opens")
+        .read_float_grid("density")
+        .expect("grid");
     let (lo, hi) = full.active_index_bbox().expect("bbox");
     for i in lo.x..=hi.x {
         for j in lo.y..=hi.y {
@@ -130,7 +151,10 @@ fn half_cloud_is_close_to_float_cloud() {
 
 #[test]
 fn world_sampling_goes_through_the_transform() {
-    let grid = VdbFile::open(&assets().join("affine_dev.vdb")).expect("opens").read_float_grid("density").expect("grid");
+    let grid = VdbFile::open(&assets().join("affine_dev.vdb"))
+        .expect("opens")
+        .read_float_grid("density")
+        .expect("grid");
     let mut accessor = grid.accessor();
     let ijk = Vec3::new(20.25, 80.5, -10.75);
     let world = grid.index_to_world().transform_point3(ijk.as_dvec3());

@@ -11,7 +11,13 @@ fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/assets")
 }
 
-const FILES: [&str; 5] = ["box.vdb", "bad/nan.vdb", "bad/wrong_type.vdb", "blender_smoke_dev.vdb", "bad/empty.vdb"];
+const FILES: [&str; 5] = [
+    "box.vdb",
+    "bad/nan.vdb",
+    "bad/wrong_type.vdb",
+    "blender_smoke_dev.vdb",
+    "bad/empty.vdb",
+];
 
 fn originals() -> &'static Vec<Vec<u8>> {
     static DATA: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
@@ -36,7 +42,11 @@ fn mutation() -> impl Strategy<Value = Mutation> {
         pos.clone().prop_map(Mutation::Truncate),
         (pos.clone(), 1..300usize, pos.clone()).prop_map(|(p, n, d)| Mutation::Duplicate(p, n, d)),
         (pos.clone(), 1..300usize).prop_map(|(p, n)| Mutation::Delete(p, n)),
-        (pos, prop_oneof![Just(u64::MAX), Just(0x7FFF_FFFF), Just(0xFFFF_FFFF), Just(1 << 63), any::<u64>()], any::<bool>())
+        (
+            pos,
+            prop_oneof![Just(u64::MAX), Just(0x7FFF_FFFF), Just(0xFFFF_FFFF), Just(1 << 63), any::<u64>()],
+            any::<bool>()
+        )
             .prop_map(|(p, v, wide)| Mutation::Huge(p, v, wide)),
     ]
 }

@@ -19,6 +19,9 @@ fn load_timing() {
             let file = VdbFile::from_bytes(&path, bytes.clone()).expect("opens");
             std::hint::black_box(file.read_float_grid("density").expect("density"));
         }
-        println!("cloud.vdb parse + decode (in memory): {:.3} ms", start.elapsed().as_secs_f64() * 1e3 / n as f64);
+        println!(
+            "cloud.vdb parse + decode (in memory): {:.3} ms",
+            start.elapsed().as_secs_f64() * 1e3 / n as f64
+        );
     }
 }

@@ -39,8 +39,7 @@ fn assert_close(what: &str, got: &[f64], want: &[f64], rel: f64, scale: f64) {
 #[test]
 fn info_matches_openvdb_truth() {
     let truth: Value =
-        serde_json::from_str(&std::fs::read_to_string(assets().join("vdb_truth.json")).expect("truth file"))
-            .expect("truth json");
+        serde_json::from_str(&std::fs::read_to_string(assets().join("vdb_truth.json")).expect("truth file")).expect("truth json");
     let files = truth["files"].as_object().expect("files");
     let mut n_checked = 0;
     for (name, entry) in files {
@@ -58,7 +57,10 @@ fn info_matches_openvdb_truth() {
         assert_eq!(got_grids.len(), want_grids.len(), "{name}");
         for want in want_grids {
             let grid_name = want["name"].as_str().expect("name");
-            let got = got_grids.iter().find(|g| g["name"] == want["name"]).unwrap_or_else(|| panic!("{name}: {grid_name}"));
+            let got = got_grids
+                .iter()
+                .find(|g| g["name"] == want["name"])
+                .unwrap_or_else(|| panic!("{name}: {grid_name}"));
             let what = format!("{name} grid '{grid_name}'");
             assert_eq!(got["value_type"], want["value_type"], "{what}");
             assert_eq!(got["class"], want["class"], "{what}");
@@ -67,9 +69,27 @@ fn info_matches_openvdb_truth() {
             assert_eq!(got["stored_as_half"], want["half"], "{what}");
             assert_eq!(got["compression"], want["compression"], "{what}");
             assert_eq!(got["map"], want["map"], "{what}");
-            assert_close(&format!("{what} background"), &nums(&got["background"]), &nums(&want["background"]), 1e-7, 1e-30);
-            assert_close(&format!("{what} voxel size"), &nums(&got["voxel_size"]), &nums(&want["voxel_size"]), 1e-9, 0.0);
-            assert_close(&format!("{what} index_to_world"), &nums(&got["index_to_world"]), &nums(&want["index_to_world"]), 1e-9, 1e-3);
+            assert_close(
+                &format!("{what} background"),
+                &nums(&got["background"]),
+                &nums(&want["background"]),
+                1e-7,
+                1e-30,
+            );
+            assert_close(
+                &format!("{what} voxel size"),
+                &nums(&got["voxel_size"]),
+                &nums(&want["voxel_size"]),
+                1e-9,
+                0.0,
+            );
+            assert_close(
+                &format!("{what} index_to_world"),
+                &nums(&got["index_to_world"]),
+                &nums(&want["index_to_world"]),
+                1e-9,
+                1e-3,
+            );
             match (&want["index_bbox"], &want["world_bbox"]) {
                 (Value::Null, _) => {
                     assert!(got["index_bbox"].is_null() && got["world_bbox"].is_null(), "{what}: empty bbox");
@@ -91,11 +111,14 @@ fn info_matches_openvdb_truth() {
 #[test]
 fn header_grids_match_stream_headers() {
     let truth: Value =
-        serde_json::from_str(&std::fs::read_to_string(assets().join("vdb_truth.json")).expect("truth file"))
-            .expect("truth json");
+        serde_json::from_str(&std::fs::read_to_string(assets().join("vdb_truth.json")).expect("truth file")).expect("truth json");
     for (name, entry) in truth["files"].as_object().expect("files") {
-        let Some(headers) = entry["header_grids"].as_array() else { continue };
-        let Ok(file) = brume_vdb::VdbFile::open(&assets().join(name)) else { continue };
+        let Some(headers) = entry["header_grids"].as_array() else {
+            continue;
+        };
+        let Ok(file) = brume_vdb::VdbFile::open(&assets().join(name)) else {
+            continue;
+        };
         for (want, got) in headers.iter().zip(file.grids()) {
             assert_eq!(want["name"], got.name.as_str(), "{name}");
             assert_eq!(want["stored_type"], got.tree_type.as_str(), "{name}");
@@ -109,8 +132,7 @@ fn header_grids_match_stream_headers() {
 #[test]
 fn active_value_ranges_match_openvdb() {
     let truth: Value =
-        serde_json::from_str(&std::fs::read_to_string(assets().join("vdb_truth.json")).expect("truth file"))
-            .expect("truth json");
+        serde_json::from_str(&std::fs::read_to_string(assets().join("vdb_truth.json")).expect("truth file")).expect("truth json");
     let mut n_checked = 0;
     for (name, entry) in truth["files"].as_object().expect("files") {
         let Some(grids) = entry["grids"].as_array() else { continue };
@@ -134,8 +156,14 @@ fn active_value_ranges_match_openvdb() {
                     // OpenVDB orders vectors lexicographically for its min/max.
                     let key = |v: &[f32; 3]| (v[0], v[1], v[2]);
                     let values: Vec<[f32; 3]> = grid.active_leaf_voxels().map(|(_, v)| v).collect();
-                    let lo = values.iter().min_by(|a, b| key(a).partial_cmp(&key(b)).expect("finite")).expect("some");
-                    let hi = values.iter().max_by(|a, b| key(a).partial_cmp(&key(b)).expect("finite")).expect("some");
+                    let lo = values
+                        .iter()
+                        .min_by(|a, b| key(a).partial_cmp(&key(b)).expect("finite"))
+                        .expect("some");
+                    let hi = values
+                        .iter()
+                        .max_by(|a, b| key(a).partial_cmp(&key(b)).expect("finite"))
+                        .expect("some");
                     let got: Vec<f64> = lo.iter().chain(hi.iter()).map(|&c| f64::from(c)).collect();
                     assert_close(&format!("{name} {grid_name} min/max"), &got, &want_range, 1e-7, 1e-30);
                 }

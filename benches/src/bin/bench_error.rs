@@ -75,7 +75,15 @@ fn main() -> Result<()> {
     }
     for &step in &args.raymarch_steps {
         for &spp in &args.raymarch_spp {
-            runs.push((format!("raymarch step {step}"), spp, step, Box::new(RayMarch { step, max_depth: max_depth.min(2) })));
+            runs.push((
+                format!("raymarch step {step}"),
+                spp,
+                step,
+                Box::new(RayMarch {
+                    step,
+                    max_depth: max_depth.min(2),
+                }),
+            ));
         }
     }
     let mut records = Vec::new();
@@ -88,16 +96,31 @@ fn main() -> Result<()> {
         let render_s = t.elapsed().as_secs_f64();
         let rgb: Vec<[f32; 3]> = out.rgba.iter().map(|p| [p[0], p[1], p[2]]).collect();
         let cmp = brume_compare::compare_images(size, &rgb, &reference, None, None, 0.01);
-        let rec = ErrorRecord { method, spp, step, render_s, total_s: render_s + load_s, rmse: cmp.overall.rmse, rel_mse: cmp.overall.rel_mse };
+        let rec = ErrorRecord {
+            method,
+            spp,
+            step,
+            render_s,
+            total_s: render_s + load_s,
+            rmse: cmp.overall.rmse,
+            rel_mse: cmp.overall.rel_mse,
+        };
         println!("{}", rec.csv_row());
         records.push(rec);
     }
     for ext in &args.external {
-        let (name, file) = ext.split_once('=').with_context(|| format!("--external {ext}: expected NAME=FILE.csv"))?;
+        let (name, file) = ext
+            .split_once('=')
+            .with_context(|| format!("--external {ext}: expected NAME=FILE.csv"))?;
         let text = std::fs::read_to_string(file).with_context(|| format!("reading {file}"))?;
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
-        let col = |n: &str| header.iter().position(|h| *h == n).with_context(|| format!("{file}: no column {n}"));
+        let col = |n: &str| {
+            header
+                .iter()
+                .position(|h| *h == n)
+                .with_context(|| format!("{file}: no column {n}"))
+        };
         let (c_spp, c_s, c_e) = (col("spp")?, col("render_s")?, col("rel_mse")?);
         for line in lines.filter(|l| !l.trim().is_empty()) {
             let f: Vec<&str> = line.split(',').map(str::trim).collect();
@@ -115,11 +138,18 @@ fn main() -> Result<()> {
             records.push(rec);
         }
     }
-    let csv: String = std::iter::once(ErrorRecord::CSV_HEADER.to_string()).chain(records.iter().map(ErrorRecord::csv_row)).collect::<Vec<_>>().join("\n") + "\n";
+    let csv: String = std::iter::once(ErrorRecord::CSV_HEADER.to_string())
+        .chain(records.iter().map(ErrorRecord::csv_row))
+        .collect::<Vec<_>>()
+        .join("\n")
+        + "\n";
     let csv_path = args.out.join("errors.csv");
     std::fs::write(&csv_path, csv).with_context(|| format!("writing {}", csv_path.display()))?;
     let png = args.out.join("errors.png");
-    let title = format!("{}: relMSE vs render time", args.scene.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default());
+    let title = format!(
+        "{}: relMSE vs render time",
+        args.scene.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default()
+    );
     plot_error_vs_time(&png, &title, &records).map_err(|e| anyhow::anyhow!("plotting {}: {e}", png.display()))?;
     eprintln!("wrote {} and {}", csv_path.display(), png.display());
     Ok(())

@@ -42,7 +42,11 @@ fn next_toward_neg_inf(y: f32) -> f32 {
         return -f32::from_bits(1);
     }
     let bits = y.to_bits();
-    if y > 0.0 { f32::from_bits(bits - 1) } else { f32::from_bits(bits + 1) }
+    if y > 0.0 {
+        f32::from_bits(bits - 1)
+    } else {
+        f32::from_bits(bits + 1)
+    }
 }
 
 /// A ray prepared for the f32 node tests.

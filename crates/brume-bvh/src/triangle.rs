@@ -76,7 +76,13 @@ impl TriangleBvh {
             ids.push(id);
             position_of_id[id as usize] = position as u32;
         }
-        Self { bvh, triangles: ordered, ids, len, position_of_id }
+        Self {
+            bvh,
+            triangles: ordered,
+            ids,
+            len,
+            position_of_id,
+        }
     }
 
     /// Number of triangles given to [`Self::build`] (skipped ones included).
@@ -128,9 +134,7 @@ impl TriangleBvh {
             if let Some((t, b1, b2)) = ray.intersect(&self.triangles[position], t_min, best_t) {
                 let closer = match best {
                     None => true,
-                    Some((best_t, best_position, _, _)) => {
-                        t < best_t || (t == best_t && self.ids[position] < self.ids[best_position])
-                    }
+                    Some((best_t, best_position, _, _)) => t < best_t || (t == best_t && self.ids[position] < self.ids[best_position]),
                 };
                 if closer {
                     best = Some((t, position, b1, b2));
@@ -140,7 +144,12 @@ impl TriangleBvh {
                 }
             }
         });
-        best.map(|(t, position, b1, b2)| Hit { t, prim: self.ids[position], b1: b1 as f32, b2: b2 as f32 })
+        best.map(|(t, position, b1, b2)| Hit {
+            t,
+            prim: self.ids[position],
+            b1: b1 as f32,
+            b2: b2 as f32,
+        })
     }
 
     /// Whether `o + t d` hits any triangle with `t_min < t < t_max`.
@@ -172,7 +181,12 @@ impl TriangleBvh {
             if let Some((t, b1, b2)) = ray.intersect(triangle, t_min, t_limit) {
                 let prim = self.ids[position];
                 if best.is_none_or(|hit| t < hit.t || (t == hit.t && prim < hit.prim)) {
-                    best = Some(Hit { t, prim, b1: b1 as f32, b2: b2 as f32 });
+                    best = Some(Hit {
+                        t,
+                        prim,
+                        b1: b1 as f32,
+                        b2: b2 as f32,
+                    });
                 }
             }
         }
@@ -208,7 +222,11 @@ impl NextUp for f64 {
             return f64::from_bits(1);
         }
         let bits = self.to_bits();
-        if self > 0.0 { f64::from_bits(bits + 1) } else { f64::from_bits(bits - 1) }
+        if self > 0.0 {
+            f64::from_bits(bits + 1)
+        } else {
+            f64::from_bits(bits - 1)
+        }
     }
 }
 
@@ -271,9 +289,21 @@ impl WatertightRay {
         // Translate to the ray origin, permute, shear (in exact f32 -> f64 inputs; the same
         // vertex gives bit-identical sheared coordinates in every triangle that shares it).
         let [a, b, c] = triangle.map(|v| v.as_dvec3() - self.origin);
-        let (ax, ay, az) = (a[self.kx] - self.shear_x * a[self.kz], a[self.ky] - self.shear_y * a[self.kz], a[self.kz]);
-        let (bx, by, bz) = (b[self.kx] - self.shear_x * b[self.kz], b[self.ky] - self.shear_y * b[self.kz], b[self.kz]);
-        let (cx, cy, cz) = (c[self.kx] - self.shear_x * c[self.kz], c[self.ky] - self.shear_y * c[self.kz], c[self.kz]);
+        let (ax, ay, az) = (
+            a[self.kx] - self.shear_x * a[self.kz],
+            a[self.ky] - self.shear_y * a[self.kz],
+            a[self.kz],
+        );
+        let (bx, by, bz) = (
+            b[self.kx] - self.shear_x * b[self.kz],
+            b[self.ky] - self.shear_y * b[self.kz],
+            b[self.kz],
+        );
+        let (cx, cy, cz) = (
+            c[self.kx] - self.shear_x * c[self.kz],
+            c[self.ky] - self.shear_y * c[self.kz],
+            c[self.kz],
+        );
 
         // Edge functions. A shared edge gives exactly negated values in its two triangles
         // (IEEE products commute and rounding is symmetric), so a ray is never outside both.
@@ -338,17 +368,26 @@ mod tests {
     use super::*;
 
     fn quad() -> Vec<[Vec3; 3]> {
-        let (a, b, c, d) = (Vec3::new(-1.0, 0.0, -1.0), Vec3::new(1.0, 0.0, -1.0), Vec3::new(1.0, 0.0, 1.0), Vec3::new(-1.0, 0.0, 1.0));
+        let (a, b, c, d) = (
+            Vec3::new(-1.0, 0.0, -1.0),
+            Vec3::new(1.0, 0.0, -1.0),
+            Vec3::new(1.0, 0.0, 1.0),
+            Vec3::new(-1.0, 0.0, 1.0),
+        );
         vec![[a, b, c], [a, c, d]]
     }
 
     #[test]
     fn hits_a_quad_from_both_sides() {
         let bvh = TriangleBvh::build(quad());
-        let hit = bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, f64::INFINITY).expect("hit");
+        let hit = bvh
+            .intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, f64::INFINITY)
+            .expect("hit");
         assert_eq!(hit.t, 2.0);
         assert_eq!(hit.prim, 0);
-        let hit = bvh.intersect(DVec3::new(-0.5, -3.0, 0.25), DVec3::new(0.0, 2.0, 0.0), 0.0, f64::INFINITY).expect("hit");
+        let hit = bvh
+            .intersect(DVec3::new(-0.5, -3.0, 0.25), DVec3::new(0.0, 2.0, 0.0), 0.0, f64::INFINITY)
+            .expect("hit");
         assert_eq!(hit.t, 1.5);
         assert_eq!(hit.prim, 1);
         assert!(bvh.intersect(DVec3::new(0.5, 2.0, 0.0), DVec3::NEG_Y, 0.0, 1.9).is_none());

@@ -121,7 +121,12 @@ impl VolumeBvh {
             ordered.push(boxes[id as usize]);
             ids.push(id);
         }
-        Self { bvh, boxes: ordered, ids, len }
+        Self {
+            bvh,
+            boxes: ordered,
+            ids,
+            len,
+        }
     }
 
     /// Number of boxes given to [`Self::build`] (skipped ones included).
@@ -161,7 +166,11 @@ mod tests {
 
     #[test]
     fn unit_box_interval() {
-        let unit = OrientedBox { world_to_box: DMat4::IDENTITY, lo: DVec3::ZERO, hi: DVec3::ONE };
+        let unit = OrientedBox {
+            world_to_box: DMat4::IDENTITY,
+            lo: DVec3::ZERO,
+            hi: DVec3::ONE,
+        };
         let bvh = VolumeBvh::build(vec![unit]);
         let mut out = Vec::new();
         bvh.intervals(DVec3::new(-1.0, 0.5, 0.5), DVec3::X, 10.0, &mut out);
@@ -176,9 +185,21 @@ mod tests {
 
     #[test]
     fn degenerate_boxes_are_skipped() {
-        let singular = OrientedBox { world_to_box: DMat4::ZERO, lo: DVec3::ZERO, hi: DVec3::ONE };
-        let inverted = OrientedBox { world_to_box: DMat4::IDENTITY, lo: DVec3::ONE, hi: DVec3::ZERO };
-        let fine = OrientedBox { world_to_box: DMat4::IDENTITY, lo: DVec3::ZERO, hi: DVec3::ONE };
+        let singular = OrientedBox {
+            world_to_box: DMat4::ZERO,
+            lo: DVec3::ZERO,
+            hi: DVec3::ONE,
+        };
+        let inverted = OrientedBox {
+            world_to_box: DMat4::IDENTITY,
+            lo: DVec3::ONE,
+            hi: DVec3::ZERO,
+        };
+        let fine = OrientedBox {
+            world_to_box: DMat4::IDENTITY,
+            lo: DVec3::ZERO,
+            hi: DVec3::ONE,
+        };
         let bvh = VolumeBvh::build(vec![singular, inverted, fine]);
         let mut out = Vec::new();
         bvh.intervals(DVec3::new(0.5, -1.0, 0.5), DVec3::Y, 10.0, &mut out);

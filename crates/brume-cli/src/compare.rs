@@ -64,7 +64,11 @@ fn load(path: &Path) -> Result<Loaded> {
         (Some(r), Some(g), Some(b)) => Some(r.iter().zip(g).zip(b).map(|((r, g), b)| [*r, *g, *b]).collect()),
         _ => None,
     };
-    Ok(Loaded { size: (img.width, img.height), rgb, variance })
+    Ok(Loaded {
+        size: (img.width, img.height),
+        rgb,
+        variance,
+    })
 }
 
 /// Loads a variance image: its `variance.R/G/B` channels when it has them (a render written by
@@ -107,11 +111,20 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
             args.reference.display(),
             reference.size.0,
             reference.size.1,
-            ref_var.as_ref().map_or(String::new(), |v| format!(", variance is {}x{}", v.size.0, v.size.1))
+            ref_var
+                .as_ref()
+                .map_or(String::new(), |v| format!(", variance is {}x{}", v.size.0, v.size.1))
         );
         return Ok(ExitCode::from(2));
     }
-    let cmp = compare_images(test.size, &test.rgb, &reference.rgb, test_var.as_deref(), ref_var.as_ref().map(|v| v.rgb.as_slice()), args.alpha);
+    let cmp = compare_images(
+        test.size,
+        &test.rgb,
+        &reference.rgb,
+        test_var.as_deref(),
+        ref_var.as_ref().map(|v| v.rgb.as_slice()),
+        args.alpha,
+    );
     if let Some(diff) = &args.diff {
         write_diff(diff, &cmp)?;
     }
@@ -121,12 +134,20 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
     } else {
         print_text(args, &cmp);
     }
-    Ok(if args.require_pass && !pass { ExitCode::from(3) } else { ExitCode::SUCCESS })
+    Ok(if args.require_pass && !pass {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn to_json(args: &CompareArgs, cmp: &Comparison) -> serde_json::Value {
     let names = ["R", "G", "B"];
-    let channels: serde_json::Map<String, serde_json::Value> = names.iter().zip(&cmp.channels).map(|(n, m)| (n.to_string(), metrics_json(m))).collect();
+    let channels: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .zip(&cmp.channels)
+        .map(|(n, m)| (n.to_string(), metrics_json(m)))
+        .collect();
     let z = cmp.z_test.as_ref().map(|zt| {
         serde_json::json!({
             "alpha": args.alpha, "n": zt.n, "z_crit": zt.z_crit, "failures": zt.failures, "beyond_3_sigma": zt.beyond_3,
@@ -156,10 +177,32 @@ fn worst_pixels(cmp: &Comparison, n: usize) -> Vec<serde_json::Value> {
 }
 
 fn print_text(args: &CompareArgs, cmp: &Comparison) {
-    out!("{} vs {} ({}x{})", args.test.display(), args.reference.display(), cmp.size.0, cmp.size.1);
-    out!("{:<8} {:>12} {:>12} {:>12} {:>12}", "channel", "RMSE", "relMSE", "MAE", "mean ratio");
-    for (name, m) in ["R", "G", "B", "all"].iter().zip(cmp.channels.iter().chain(std::iter::once(&cmp.overall))) {
-        out!("{name:<8} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.6}", m.rmse, m.rel_mse, m.mae, m.mean_ratio);
+    out!(
+        "{} vs {} ({}x{})",
+        args.test.display(),
+        args.reference.display(),
+        cmp.size.0,
+        cmp.size.1
+    );
+    out!(
+        "{:<8} {:>12} {:>12} {:>12} {:>12}",
+        "channel",
+        "RMSE",
+        "relMSE",
+        "MAE",
+        "mean ratio"
+    );
+    for (name, m) in ["R", "G", "B", "all"]
+        .iter()
+        .zip(cmp.channels.iter().chain(std::iter::once(&cmp.overall)))
+    {
+        out!(
+            "{name:<8} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.6}",
+            m.rmse,
+            m.rel_mse,
+            m.mae,
+            m.mean_ratio
+        );
     }
     out!("non-finite pixels: test {}, reference {}", cmp.nonfinite_test, cmp.nonfinite_ref);
     match &cmp.z_test {
@@ -190,7 +233,11 @@ fn write_diff(path: &Path, cmp: &Comparison) -> Result<()> {
         .z
         .chunks(3)
         .map(|z| {
-            let m = z.iter().copied().filter(|v| v.is_finite()).fold(0.0f64, |acc, v| if v.abs() > acc.abs() { v } else { acc });
+            let m = z
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .fold(0.0f64, |acc, v| if v.abs() > acc.abs() { v } else { acc });
             if z.iter().any(|v| !v.is_finite()) {
                 return [f32::NAN; 3];
             }

@@ -82,9 +82,16 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
     let integrator: Box<dyn Integrator> = match kind {
         IntegratorKind::VolPath => Box::new(VolPath::new(max_depth)),
-        IntegratorKind::RayMarch => Box::new(RayMarch { step, max_depth: max_depth.min(2) }),
+        IntegratorKind::RayMarch => Box::new(RayMarch {
+            step,
+            max_depth: max_depth.min(2),
+        }),
     };
-    let output = args.output.clone().or(built.output.clone()).unwrap_or_else(|| args.scene.with_extension("exr"));
+    let output = args
+        .output
+        .clone()
+        .or(built.output.clone())
+        .unwrap_or_else(|| args.scene.with_extension("exr"));
 
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(n) = args.threads {
@@ -143,9 +150,17 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 
 fn write_outputs(out: &RenderOutput, output: &Path, preview: Option<&Path>, exposure: f32, variance: bool) -> Result<()> {
     let (w, h) = (out.width as usize, out.height as usize);
-    let var: Vec<Vec<f32>> = if variance { (0..3).map(|c| out.variance.iter().map(|v| v[c]).collect()).collect() } else { Vec::new() };
+    let var: Vec<Vec<f32>> = if variance {
+        (0..3).map(|c| out.variance.iter().map(|v| v[c]).collect()).collect()
+    } else {
+        Vec::new()
+    };
     let extra: Vec<(&str, &[f32])> = if variance {
-        vec![("variance.R", var[0].as_slice()), ("variance.G", var[1].as_slice()), ("variance.B", var[2].as_slice())]
+        vec![
+            ("variance.R", var[0].as_slice()),
+            ("variance.G", var[1].as_slice()),
+            ("variance.B", var[2].as_slice()),
+        ]
     } else {
         Vec::new()
     };

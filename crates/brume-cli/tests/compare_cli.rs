@@ -36,7 +36,12 @@ fn scene(name: &str, from: &str, to: &str) -> PathBuf {
 
 fn run(args: &[&str]) -> Output {
     let out = Command::new(BRUME).args(args).output().expect("run brume");
-    eprintln!("$ brume {}\n{}{}", args.join(" "), String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    eprintln!(
+        "$ brume {}\n{}{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
@@ -86,7 +91,17 @@ fn two_seeds_of_one_scene_pass() {
 fn a_two_percent_density_error_fails_with_exit_3() {
     let (_, b, off, _) = renders();
     let diff = scratch("off_diff.png");
-    let o = run(&["compare", s(off), s(b), "--var", s(b), "--robust-var", "--require-pass", "--diff", s(&diff)]);
+    let o = run(&[
+        "compare",
+        s(off),
+        s(b),
+        "--var",
+        s(b),
+        "--robust-var",
+        "--require-pass",
+        "--diff",
+        s(&diff),
+    ]);
     assert_eq!(o.status.code(), Some(3));
     assert!(String::from_utf8_lossy(&o.stdout).contains("FAIL"));
     assert!(diff.is_file());

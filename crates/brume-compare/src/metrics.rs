@@ -45,7 +45,14 @@ fn metrics(a: &[f64], b: &[f64]) -> ChannelMetrics {
     let mae = a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f64>() / n;
     let mean_test = a.iter().sum::<f64>() / n;
     let mean_ref = b.iter().sum::<f64>() / n;
-    ChannelMetrics { rmse: mse.sqrt(), rel_mse: rel_mse(a, b), mae, mean_ratio: mean_test / mean_ref, mean_test, mean_ref }
+    ChannelMetrics {
+        rmse: mse.sqrt(),
+        rel_mse: rel_mse(a, b),
+        mae,
+        mean_ratio: mean_test / mean_ref,
+        mean_test,
+        mean_ref,
+    }
 }
 
 /// Compares `test` with `reference` (RGB, same size). With `ref_var` (variance of the
@@ -91,7 +98,11 @@ pub fn compare_images(
         for _ in 0..3 {
             if ok {
                 let d = a[k] - b[k];
-                let s = if ref_var.is_some() { (va[k] + vb[k] + (1e-5 * b[k]).powi(2) + 1e-300).sqrt() } else { b[k].abs() + 1e-2 };
+                let s = if ref_var.is_some() {
+                    (va[k] + vb[k] + (1e-5 * b[k]).powi(2) + 1e-300).sqrt()
+                } else {
+                    b[k].abs() + 1e-2
+                };
                 z.push(d / s);
                 k += 1;
             } else {
@@ -99,5 +110,13 @@ pub fn compare_images(
             }
         }
     }
-    Comparison { size, channels, overall, nonfinite_test, nonfinite_ref, z_test: zt, z }
+    Comparison {
+        size,
+        channels,
+        overall,
+        nonfinite_test,
+        nonfinite_ref,
+        z_test: zt,
+        z,
+    }
 }

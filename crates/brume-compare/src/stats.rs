@@ -4,13 +4,14 @@
 pub fn erfc(x: f64) -> f64 {
     let z = x.abs();
     let t = 1.0 / (1.0 + 0.5 * z);
-    let r = t * (-z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07 + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-        .exp();
+    let r = t
+        * (-z * z - 1.265_512_23
+            + t * (1.000_023_68
+                + t * (0.374_091_96
+                    + t * (0.096_784_18
+                        + t * (-0.186_288_06
+                            + t * (0.278_868_07 + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+            .exp();
     if x >= 0.0 { r } else { 2.0 - r }
 }
 
@@ -96,7 +97,15 @@ pub fn z_test(a: &[f64], va: &[f64], b: &[f64], vb: &[f64], alpha: f64, rel_floo
         sum_z2 += az.min(1e6).powi(2);
     }
     let mean_z = if sum_var > 0.0 { sum_d / sum_var.sqrt() } else { 0.0 };
-    ZTest { n, z_crit, failures, beyond_3, worst, mean_z2: sum_z2 / n.max(1) as f64, mean_z }
+    ZTest {
+        n,
+        z_crit,
+        failures,
+        beyond_3,
+        worst,
+        mean_z2: sum_z2 / n.max(1) as f64,
+        mean_z,
+    }
 }
 
 /// relMSE as the references define it: mean over pixels and channels of

@@ -63,14 +63,8 @@ mod tests {
     fn temp_sibling_is_hidden_in_the_same_folder() -> Result<(), ExrError> {
         let temp = temp_sibling(Path::new("out/image.exr"))?;
         assert_eq!(temp.parent(), Some(Path::new("out")));
-        let name = temp
-            .file_name()
-            .and_then(|name| name.to_str())
-            .unwrap_or_default();
-        assert!(
-            name.starts_with(".image.exr.") && name.ends_with(".tmp"),
-            "{name}"
-        );
+        let name = temp.file_name().and_then(|name| name.to_str()).unwrap_or_default();
+        assert!(name.starts_with(".image.exr.") && name.ends_with(".tmp"), "{name}");
         Ok(())
     }
 

@@ -38,10 +38,7 @@ impl Image {
 
     /// The channel names, in stored (sorted) order.
     pub fn channel_names(&self) -> Vec<&str> {
-        self.channels
-            .iter()
-            .map(|channel| channel.name.as_str())
-            .collect()
+        self.channels.iter().map(|channel| channel.name.as_str()).collect()
     }
 
     /// Linear RGB per pixel, row-major. Uses the first of: channels `R`, `G`, `B`; the
@@ -53,23 +50,14 @@ impl Image {
     pub fn rgb(&self) -> Result<Vec<[f32; 3]>, ExrError> {
         if let Some(planes) = self.rgb_planes() {
             let [red, green, blue] = planes;
-            return Ok(red
-                .iter()
-                .zip(green)
-                .zip(blue)
-                .map(|((r, g), b)| [*r, *g, *b])
-                .collect());
+            return Ok(red.iter().zip(green).zip(blue).map(|((r, g), b)| [*r, *g, *b]).collect());
         }
         if let Some(luminance) = self.channel("Y") {
             return Ok(luminance.iter().map(|y| [*y; 3]).collect());
         }
         Err(ExrError::MissingChannels {
             path: self.source.clone(),
-            available: self
-                .channels
-                .iter()
-                .map(|channel| channel.name.clone())
-                .collect(),
+            available: self.channels.iter().map(|channel| channel.name.clone()).collect(),
         })
     }
 

@@ -22,13 +22,7 @@ pub const MAGENTA: [u8; 3] = [255, 0, 255];
 /// [`ExrError::InvalidInput`] for a zero size, a buffer that is not `width * height`
 /// long, a side over `u32::MAX` or a non-finite exposure; [`ExrError::Png`] or
 /// [`ExrError::Io`] if encoding or writing fails.
-pub fn write_png_preview(
-    path: &Path,
-    width: usize,
-    height: usize,
-    rgb: &[[f32; 3]],
-    exposure: f32,
-) -> Result<(), ExrError> {
+pub fn write_png_preview(path: &Path, width: usize, height: usize, rgb: &[[f32; 3]], exposure: f32) -> Result<(), ExrError> {
     let invalid = |reason: String| ExrError::InvalidInput {
         path: path.to_path_buf(),
         reason,
@@ -44,16 +38,11 @@ pub fn write_png_preview(
         return Err(invalid(format!("exposure {exposure} is not finite")));
     }
     let (Ok(png_width), Ok(png_height)) = (u32::try_from(width), u32::try_from(height)) else {
-        return Err(invalid(format!(
-            "image size {width} x {height} is too large for PNG"
-        )));
+        return Err(invalid(format!("image size {width} x {height} is too large for PNG")));
     };
 
     let gain = exposure.exp2();
-    let pixels: Vec<u8> = rgb
-        .iter()
-        .flat_map(|pixel| tone_map(*pixel, gain))
-        .collect();
+    let pixels: Vec<u8> = rgb.iter().flat_map(|pixel| tone_map(*pixel, gain)).collect();
 
     let png_error = |source| ExrError::Png {
         path: path.to_path_buf(),

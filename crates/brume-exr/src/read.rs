@@ -79,14 +79,8 @@ pub fn read_exr(path: &Path) -> Result<Image, ExrError> {
         }
     }
     channels.sort_by(|a, b| a.name.cmp(&b.name));
-    if let Some(pair) = channels
-        .windows(2)
-        .find(|pair| pair[0].name == pair[1].name)
-    {
-        return Err(unsupported(format!(
-            "channel `{}` appears twice",
-            pair[0].name
-        )));
+    if let Some(pair) = channels.windows(2).find(|pair| pair[0].name == pair[1].name) {
+        return Err(unsupported(format!("channel `{}` appears twice", pair[0].name)));
     }
     Ok(Image {
         source: path.to_path_buf(),

@@ -5,8 +5,7 @@ use std::io::Cursor;
 use std::path::Path;
 
 use exr::prelude::{
-    AnyChannel, AnyChannels, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes,
-    SmallVec, Text, WritableImage as _,
+    AnyChannel, AnyChannels, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes, SmallVec, Text, WritableImage as _,
 };
 
 use crate::ExrError;
@@ -25,13 +24,7 @@ use crate::atomic::write_atomically;
 /// # Errors
 /// [`ExrError::InvalidInput`] for bad sizes or names (nothing is written),
 /// [`ExrError::Exr`] if encoding fails, [`ExrError::Io`] if writing or renaming fails.
-pub fn write_exr(
-    path: &Path,
-    width: usize,
-    height: usize,
-    rgba: &[[f32; 4]],
-    extra: &[(&str, &[f32])],
-) -> Result<(), ExrError> {
+pub fn write_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], extra: &[(&str, &[f32])]) -> Result<(), ExrError> {
     let invalid = |reason: String| ExrError::InvalidInput {
         path: path.to_path_buf(),
         reason,
@@ -57,8 +50,7 @@ pub fn write_exr(
                 data.len()
             )));
         }
-        let text = Text::new_or_none(name)
-            .ok_or_else(|| invalid(format!("extra channel `{name}`: not Latin-1 text")))?;
+        let text = Text::new_or_none(name).ok_or_else(|| invalid(format!("extra channel `{name}`: not Latin-1 text")))?;
         channels.push(AnyChannel::new(text, FlatSamples::F32(data.to_vec())));
     }
 
@@ -84,11 +76,7 @@ pub fn write_exr(
 /// `width * height`, rejecting empty images and sizes that overflow.
 pub(crate) fn pixel_count(path: &Path, width: usize, height: usize) -> Result<usize, ExrError> {
     match width.checked_mul(height) {
-        Some(n_pixels)
-            if n_pixels > 0 && width <= i32::MAX as usize && height <= i32::MAX as usize =>
-        {
-            Ok(n_pixels)
-        }
+        Some(n_pixels) if n_pixels > 0 && width <= i32::MAX as usize && height <= i32::MAX as usize => Ok(n_pixels),
         _ => Err(ExrError::InvalidInput {
             path: path.to_path_buf(),
             reason: format!("image size {width} x {height}: both sides must be at least 1"),
@@ -102,9 +90,7 @@ fn check_extra_name(name: &str, earlier: &[(&str, &[f32])]) -> Result<(), String
         return Err("an extra channel has an empty name".to_owned());
     }
     if name.len() > 255 {
-        return Err(format!(
-            "extra channel name `{name}` is longer than 255 bytes"
-        ));
+        return Err(format!("extra channel name `{name}` is longer than 255 bytes"));
     }
     if ["R", "G", "B", "A"].contains(&name) {
         return Err(format!(

@@ -37,13 +37,20 @@ pub struct IncidentLight {
 impl Light {
     /// A directional light from the scene format's travel direction (any length > 0).
     pub fn directional(direction: DVec3, irradiance: Vec3) -> Self {
-        Light::Directional { to_light: -direction.normalize(), irradiance }
+        Light::Directional {
+            to_light: -direction.normalize(),
+            irradiance,
+        }
     }
 
     /// The light arriving at `p`, or `None` when `p` is at the point light itself.
     pub fn incident(&self, p: DVec3) -> Option<IncidentLight> {
         match *self {
-            Light::Directional { to_light, irradiance } => Some(IncidentLight { wi: to_light, distance: f64::INFINITY, irradiance }),
+            Light::Directional { to_light, irradiance } => Some(IncidentLight {
+                wi: to_light,
+                distance: f64::INFINITY,
+                irradiance,
+            }),
             Light::Point { position, intensity } => {
                 let v = position - p;
                 let d2 = v.length_squared();
@@ -51,7 +58,11 @@ impl Light {
                     return None;
                 }
                 let distance = d2.sqrt();
-                Some(IncidentLight { wi: v / distance, distance, irradiance: intensity * (1.0 / d2) as f32 })
+                Some(IncidentLight {
+                    wi: v / distance,
+                    distance,
+                    irradiance: intensity * (1.0 / d2) as f32,
+                })
             }
         }
     }

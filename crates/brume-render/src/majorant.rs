@@ -58,7 +58,11 @@ impl MajorantGrid {
                     let c_lo = origin + IVec3::new(x, y, z) * cell;
                     let c_hi = c_lo + IVec3::splat(cell);
                     let range = density.value_range(c_lo, c_hi);
-                    let mut s = if range.max.is_finite() { density_scale * range.max.max(0.0) } else { 0.0 };
+                    let mut s = if range.max.is_finite() {
+                        density_scale * range.max.max(0.0)
+                    } else {
+                        0.0
+                    };
                     if floor > 0.0 && s < floor && needs_floor(c_lo, c_hi) {
                         s = floor;
                     }
@@ -158,7 +162,20 @@ impl<'a> Dda<'a> {
                 t_delta[a] = -1.0 / dc[a];
             }
         }
-        Dda { grid, refine, o, d, fine: None, cell, step, t_next, t_delta, t: t_min, t_max, done: !(t_min < t_max) }
+        Dda {
+            grid,
+            refine,
+            o,
+            d,
+            fine: None,
+            cell,
+            step,
+            t_next,
+            t_delta,
+            t: t_min,
+            t_max,
+            done: !(t_min < t_max),
+        }
     }
 
     /// The next coarse segment.
@@ -176,7 +193,11 @@ impl<'a> Dda<'a> {
         };
         let t_end = self.t_next[axis].min(self.t_max);
         let sigma = self.grid.sigma[self.grid.linear(self.cell[0], self.cell[1], self.cell[2])];
-        let segment = MajorantSegment { t_min: self.t, t_max: t_end, sigma_maj: f64::from(sigma) };
+        let segment = MajorantSegment {
+            t_min: self.t,
+            t_max: t_end,
+            sigma_maj: f64::from(sigma),
+        };
         self.t = t_end;
         self.cell[axis] += self.step[axis];
         self.t_next[axis] += self.t_delta[axis];
@@ -233,7 +254,17 @@ impl FineDda {
                 t_delta[a] = -1.0 / d[a];
             }
         }
-        FineDda { cell, step, t_next, t_delta, t: t_min, t_max, piece_cell: IVec3::ZERO, corners: [0.0; 8], stack: Vec::new() }
+        FineDda {
+            cell,
+            step,
+            t_next,
+            t_delta,
+            t: t_min,
+            t_max,
+            piece_cell: IVec3::ZERO,
+            corners: [0.0; 8],
+            stack: Vec::new(),
+        }
     }
 
     /// Smallest and largest trilinear value over the cell-local box spanned by `a` and `b`.
@@ -283,7 +314,11 @@ impl FineDda {
                     self.stack.push((t0, tm, bound(hi_l), floor(lo_l), depth + 1));
                     continue;
                 }
-                return Some(MajorantSegment { t_min: t0, t_max: t1, sigma_maj: sigma });
+                return Some(MajorantSegment {
+                    t_min: t0,
+                    t_max: t1,
+                    sigma_maj: sigma,
+                });
             }
             if !(self.t < self.t_max) {
                 return None;

@@ -107,7 +107,11 @@ impl GridMedium {
         let mut hi = amax + IVec3::ONE;
         let emission = emission.map(|e| {
             let density_to_emission = e.index_to_world.inverse() * index_to_world;
-            EmissionField { grid: e.grid, radiance: e.radiance, density_to_emission }
+            EmissionField {
+                grid: e.grid,
+                radiance: e.radiance,
+                density_to_emission,
+            }
         });
         // Emission may extend beyond the density's active region: grow the bounds over it.
         let mut emission_bounds = None;
@@ -125,9 +129,15 @@ impl GridMedium {
         // Where emission is non-zero the majorant must be positive, or delta tracking would
         // never stop there to gather it: about four tentative collisions per cell.
         let voxel_len = index_to_world.transform_vector3(DVec3::ONE).length() / 3f64.sqrt();
-        let floor = if emission.is_some() { (4.0 / (8.0 * voxel_len)) as f32 } else { 0.0 };
+        let floor = if emission.is_some() {
+            (4.0 / (8.0 * voxel_len)) as f32
+        } else {
+            0.0
+        };
         let needs_floor = |c_lo: IVec3, c_hi: IVec3| -> bool {
-            let (Some(em), Some((elo, ehi))) = (&emission, emission_bounds) else { return false };
+            let (Some(em), Some((elo, ehi))) = (&emission, emission_bounds) else {
+                return false;
+            };
             if c_hi.cmplt(elo).any() || c_lo.cmpgt(ehi).any() {
                 return false;
             }
@@ -187,7 +197,11 @@ impl GridMedium {
 
     /// The medium's bounds as an oriented box (index-space box, world-to-index map).
     pub fn oriented_box(&self) -> brume_bvh::OrientedBox {
-        brume_bvh::OrientedBox { world_to_box: self.world_to_index, lo: self.bounds_lo, hi: self.bounds_hi }
+        brume_bvh::OrientedBox {
+            world_to_box: self.world_to_index,
+            lo: self.bounds_lo,
+            hi: self.bounds_hi,
+        }
     }
 
     /// The part of `ray` (over `[0, t_max]`) inside the medium's bounds, in index space.
@@ -210,12 +224,27 @@ impl GridMedium {
             t0 = t0.max(ta);
             t1 = t1.min(tb);
         }
-        (t0 < t1).then_some(LocalRay { o, d, t_min: t0, t_max: t1 })
+        (t0 < t1).then_some(LocalRay {
+            o,
+            d,
+            t_min: t0,
+            t_max: t1,
+        })
     }
 
     /// The majorant segments along a local ray.
     pub fn segments(&self, lr: &LocalRay) -> Dda<'_> {
-        self.majorant.segments(lr.o, lr.d, lr.t_min, lr.t_max, if self.emission.is_none() { Some((&self.density, self.density_scale)) } else { None })
+        self.majorant.segments(
+            lr.o,
+            lr.d,
+            lr.t_min,
+            lr.t_max,
+            if self.emission.is_none() {
+                Some((&self.density, self.density_scale))
+            } else {
+                None
+            },
+        )
     }
 
     /// Extinction at index-space point `p`. Non-finite reconstructions count as zero.

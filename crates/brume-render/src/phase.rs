@@ -53,8 +53,13 @@ impl HenyeyGreenstein {
         let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
         let phi = 2.0 * PI * u2;
         let frame = Frame::from_z(d_in);
-        let d_out = frame.to_world(DVec3::new(sin_theta * phi.cos(), sin_theta * phi.sin(), cos_theta)).normalize();
-        PhaseSample { d_out, pdf: self.eval_cos(cos_theta) }
+        let d_out = frame
+            .to_world(DVec3::new(sin_theta * phi.cos(), sin_theta * phi.sin(), cos_theta))
+            .normalize();
+        PhaseSample {
+            d_out,
+            pdf: self.eval_cos(cos_theta),
+        }
     }
 }
 

@@ -23,7 +23,9 @@ pub struct MediaAccessors<'s> {
 impl<'s> MediaAccessors<'s> {
     /// Accessors for every medium of `scene`.
     pub fn new(scene: &'s Scene) -> Self {
-        MediaAccessors { accessors: scene.media.iter().map(|m| m.accessor()).collect() }
+        MediaAccessors {
+            accessors: scene.media.iter().map(|m| m.accessor()).collect(),
+        }
     }
 }
 
@@ -71,7 +73,10 @@ impl PhaseMix {
         match self {
             PhaseMix::One(hg) => {
                 let p = hg.eval(d_in, d_out);
-                PhaseEval { value: Vec3::splat(p as f32), pdf: p }
+                PhaseEval {
+                    value: Vec3::splat(p as f32),
+                    pdf: p,
+                }
             }
             PhaseMix::Many(lobes) => {
                 let mut value = Vec3::ZERO;
@@ -182,7 +187,9 @@ impl RayMedia {
             let (i, lr) = &self.hits[0];
             Segments::One(scene.media[*i].segments(lr))
         } else {
-            Segments::Many(MergedSegments::new(self.hits.iter().map(|(i, lr)| scene.media[*i].segments(lr)).collect()))
+            Segments::Many(MergedSegments::new(
+                self.hits.iter().map(|(i, lr)| scene.media[*i].segments(lr)).collect(),
+            ))
         }
     }
 
@@ -225,7 +232,10 @@ impl RayMedia {
     pub fn scatter(&self, scene: &Scene, acc: &mut MediaAccessors<'_>, t: f64, sigma_t: f32) -> Scatter {
         if self.hits.len() == 1 {
             let m = &scene.media[self.hits[0].0];
-            return Scatter { albedo: m.albedo(), phase: PhaseMix::One(m.phase()) };
+            return Scatter {
+                albedo: m.albedo(),
+                phase: PhaseMix::One(m.phase()),
+            };
         }
         let mut sigma_s = Vec3::ZERO;
         let mut lobes: SmallVec<[(Vec3, f64, HenyeyGreenstein); 2]> = SmallVec::new();
@@ -247,14 +257,27 @@ impl RayMedia {
         );
         let total: f64 = lobes.iter().map(|(ss, _, _)| f64::from(ss.element_sum())).sum();
         for lobe in lobes.iter_mut() {
-            lobe.1 = if total > 0.0 { f64::from(lobe.0.element_sum()) / total } else { 0.0 };
+            lobe.1 = if total > 0.0 {
+                f64::from(lobe.0.element_sum()) / total
+            } else {
+                0.0
+            };
             lobe.0 *= inv;
         }
         let albedo = if sigma_t > 0.0 { sigma_s / sigma_t } else { Vec3::ZERO };
         match lobes.len() {
-            0 => Scatter { albedo: Vec3::ZERO, phase: PhaseMix::One(HenyeyGreenstein { g: 0.0 }) },
-            1 => Scatter { albedo, phase: PhaseMix::One(lobes[0].2) },
-            _ => Scatter { albedo, phase: PhaseMix::Many(lobes) },
+            0 => Scatter {
+                albedo: Vec3::ZERO,
+                phase: PhaseMix::One(HenyeyGreenstein { g: 0.0 }),
+            },
+            1 => Scatter {
+                albedo,
+                phase: PhaseMix::One(lobes[0].2),
+            },
+            _ => Scatter {
+                albedo,
+                phase: PhaseMix::Many(lobes),
+            },
         }
     }
 }

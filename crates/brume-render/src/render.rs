@@ -53,7 +53,12 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
     let (w, h) = (settings.width, settings.height);
     let tiles: Vec<Tile> = (0..h.div_ceil(TILE))
         .flat_map(|ty| {
-            (0..w.div_ceil(TILE)).map(move |tx| Tile { x0: tx * TILE, y0: ty * TILE, x1: ((tx + 1) * TILE).min(w), y1: ((ty + 1) * TILE).min(h) })
+            (0..w.div_ceil(TILE)).map(move |tx| Tile {
+                x0: tx * TILE,
+                y0: ty * TILE,
+                x1: ((tx + 1) * TILE).min(w),
+                y1: ((ty + 1) * TILE).min(h),
+            })
         })
         .collect();
     let results: Vec<(Vec<([f32; 4], [f32; 3])>, RenderStats)> = tiles
@@ -85,10 +90,23 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
         stats += tile_stats;
     }
     stats.nonfinite_voxels = scene.media.iter().map(|m| m.density().nonfinite_count()).sum();
-    RenderOutput { width: w, height: h, rgba, variance, stats }
+    RenderOutput {
+        width: w,
+        height: h,
+        rgba,
+        variance,
+        stats,
+    }
 }
 
-fn render_pixel(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSettings, x: u32, y: u32, ctx: &mut ThreadContext<'_>) -> ([f32; 4], [f32; 3]) {
+fn render_pixel(
+    scene: &Scene,
+    integrator: &dyn Integrator,
+    settings: &RenderSettings,
+    x: u32,
+    y: u32,
+    ctx: &mut ThreadContext<'_>,
+) -> ([f32; 4], [f32; 3]) {
     let pixel = u64::from(y) * u64::from(settings.width) + u64::from(x);
     let mut sum = DVec3::ZERO;
     let mut sum2 = DVec3::ZERO;
@@ -112,7 +130,11 @@ fn render_pixel(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSet
     let n = f64::from(settings.spp.max(1));
     let mean = sum / n;
     // Unbiased sample variance, divided by n: the variance of the pixel mean.
-    let var = if n > 1.0 { ((sum2 - sum * mean) / (n - 1.0)).max(DVec3::ZERO) / n } else { DVec3::ZERO };
+    let var = if n > 1.0 {
+        ((sum2 - sum * mean) / (n - 1.0)).max(DVec3::ZERO) / n
+    } else {
+        DVec3::ZERO
+    };
     let c: Vec3 = mean.as_vec3();
     let v: Vec3 = var.as_vec3();
     ([c.x, c.y, c.z, (alpha / n) as f32], [v.x, v.y, v.z])

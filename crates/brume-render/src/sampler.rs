@@ -27,7 +27,10 @@ impl Sampler {
     pub fn new(seed: u64, pixel: u64, sample: u64) -> Self {
         let stream = mix64(mix64(seed ^ 0x5851_f42d_4c95_7f2d) ^ pixel);
         let init = mix64(stream ^ mix64(sample.wrapping_add(0x2545_f491_4f6c_dd1d)));
-        let mut sampler = Sampler { state: 0, inc: (stream << 1) | 1 };
+        let mut sampler = Sampler {
+            state: 0,
+            inc: (stream << 1) | 1,
+        };
         sampler.next_u32();
         sampler.state = sampler.state.wrapping_add(init);
         sampler.next_u32();

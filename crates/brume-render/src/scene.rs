@@ -31,7 +31,14 @@ pub const VOLUME_BVH_MIN_MEDIA: usize = 8;
 impl Scene {
     /// A scene; builds the volume BVH when there are many media.
     pub fn new(camera: Camera, lights: Vec<Light>, environment: Option<Vec3>, media: Vec<GridMedium>, surfaces: Option<Surfaces>) -> Self {
-        let mut scene = Scene { camera, lights, environment, media, surfaces, volume_bvh: None };
+        let mut scene = Scene {
+            camera,
+            lights,
+            environment,
+            media,
+            surfaces,
+            volume_bvh: None,
+        };
         if scene.media.len() >= VOLUME_BVH_MIN_MEDIA {
             scene.build_volume_bvh();
         }

@@ -78,7 +78,9 @@ impl Surfaces {
         let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
         for (prim, v) in tris.iter().enumerate() {
             let (mi, _) = prims[prim];
-            let Some(mat) = materials.get(meshes[mi as usize].material as usize) else { continue };
+            let Some(mat) = materials.get(meshes[mi as usize].material as usize) else {
+                continue;
+            };
             if !mat.is_emissive() {
                 continue;
             }
@@ -98,7 +100,17 @@ impl Surfaces {
         let bvh = TriangleBvh::build(tris);
         let emitter_centre = if emitters.is_empty() { DVec3::ZERO } else { 0.5 * (lo + hi) };
         let emitter_radius = if emitters.is_empty() { 0.0 } else { 0.5 * (hi - lo).length() };
-        Surfaces { meshes, materials, bvh, prims, emitters, emitter_cdf, emitter_total: total, emitter_centre, emitter_radius }
+        Surfaces {
+            meshes,
+            materials,
+            bvh,
+            prims,
+            emitters,
+            emitter_cdf,
+            emitter_total: total,
+            emitter_centre,
+            emitter_radius,
+        }
     }
 
     /// Number of triangles.
@@ -127,7 +139,9 @@ impl Surfaces {
         let (b1, b2) = (hit.b1, hit.b2);
         let b0 = 1.0 - b1 - b2;
         let mut n_shade = match &mesh.normals {
-            Some(ns) => (ns[idx[0] as usize] * b0 + ns[idx[1] as usize] * b1 + ns[idx[2] as usize] * b2).as_dvec3().normalize_or_zero(),
+            Some(ns) => (ns[idx[0] as usize] * b0 + ns[idx[1] as usize] * b1 + ns[idx[2] as usize] * b2)
+                .as_dvec3()
+                .normalize_or_zero(),
             None => n_geo,
         };
         if n_shade == DVec3::ZERO {
@@ -141,7 +155,14 @@ impl Surfaces {
             None => Vec2::ZERO,
         };
         let p = self.bvh.hit_point(&hit).unwrap_or(ray.o + ray.d * hit.t);
-        Some(SurfaceHit { t: hit.t, p, n_geo, n_shade, uv, material: mesh.material })
+        Some(SurfaceHit {
+            t: hit.t,
+            p,
+            n_geo,
+            n_shade,
+            uv,
+            material: mesh.material,
+        })
     }
 
     /// Whether a surface blocks the segment from `o` along unit `d` over `(0, t_max)`.
@@ -176,7 +197,10 @@ impl Surfaces {
     /// Samples a point on the emitters by area × emitted radiance, as seen from `from`.
     pub fn sample_emitter(&self, from: DVec3, u0: f64, u1: f64, u2: f64) -> Option<EmitterSample> {
         let target = u0 * self.emitter_total;
-        let k = self.emitter_cdf.partition_point(|c| *c <= target).min(self.emitters.len().checked_sub(1)?);
+        let k = self
+            .emitter_cdf
+            .partition_point(|c| *c <= target)
+            .min(self.emitters.len().checked_sub(1)?);
         let prim = self.emitters[k];
         let prev = if k == 0 { 0.0 } else { self.emitter_cdf[k - 1] };
         let p_select = (self.emitter_cdf[k] - prev) / self.emitter_total;
@@ -202,7 +226,12 @@ impl Surfaces {
         let m = &self.materials[mesh.material as usize];
         let facing = n.dot(from - p) > 0.0;
         let le = if facing || m.double_sided { m.emitted(uv) } else { Vec3::ZERO };
-        Some(EmitterSample { p, n, le, pdf_area: p_select / area })
+        Some(EmitterSample {
+            p,
+            n,
+            le,
+            pdf_area: p_select / area,
+        })
     }
 
     /// Area density with which [`Surfaces::sample_emitter`] picks the point of `hit`.

@@ -101,7 +101,11 @@ impl<I: Iterator<Item = MajorantSegment>> Iterator for MergedSegments<I> {
                 t_end = t_end.min(s.t_min);
             }
         }
-        let seg = MajorantSegment { t_min: self.t, t_max: t_end, sigma_maj: sigma };
+        let seg = MajorantSegment {
+            t_min: self.t,
+            t_max: t_end,
+            sigma_maj: sigma,
+        };
         self.t = t_end;
         Some(seg)
     }
@@ -114,13 +118,36 @@ mod tests {
     #[test]
     fn merge_sums_overlaps() {
         let a = vec![
-            MajorantSegment { t_min: 0.0, t_max: 1.0, sigma_maj: 1.0 },
-            MajorantSegment { t_min: 1.0, t_max: 3.0, sigma_maj: 2.0 },
+            MajorantSegment {
+                t_min: 0.0,
+                t_max: 1.0,
+                sigma_maj: 1.0,
+            },
+            MajorantSegment {
+                t_min: 1.0,
+                t_max: 3.0,
+                sigma_maj: 2.0,
+            },
         ];
-        let b = vec![MajorantSegment { t_min: 0.5, t_max: 2.0, sigma_maj: 10.0 }];
-        let c = vec![MajorantSegment { t_min: 4.0, t_max: 5.0, sigma_maj: 7.0 }];
+        let b = vec![MajorantSegment {
+            t_min: 0.5,
+            t_max: 2.0,
+            sigma_maj: 10.0,
+        }];
+        let c = vec![MajorantSegment {
+            t_min: 4.0,
+            t_max: 5.0,
+            sigma_maj: 7.0,
+        }];
         let merged: Vec<_> = MergedSegments::new(vec![a.into_iter(), b.into_iter(), c.into_iter()]).collect();
-        let expect = [(0.0, 0.5, 1.0), (0.5, 1.0, 11.0), (1.0, 2.0, 12.0), (2.0, 3.0, 2.0), (3.0, 4.0, 0.0), (4.0, 5.0, 7.0)];
+        let expect = [
+            (0.0, 0.5, 1.0),
+            (0.5, 1.0, 11.0),
+            (1.0, 2.0, 12.0),
+            (2.0, 3.0, 2.0),
+            (3.0, 4.0, 0.0),
+            (4.0, 5.0, 7.0),
+        ];
         assert_eq!(merged.len(), expect.len(), "{merged:?}");
         for (m, e) in merged.iter().zip(expect) {
             assert_eq!((m.t_min, m.t_max, m.sigma_maj), e);
@@ -130,7 +157,11 @@ mod tests {
     #[test]
     fn homogeneous_transmittance_by_ratio_and_delta_tracking() {
         // sigma_t = 1.5 in a majorant of 4 over [0, 1]: T = exp(-1.5).
-        let segs = [MajorantSegment { t_min: 0.0, t_max: 1.0, sigma_maj: 4.0 }];
+        let segs = [MajorantSegment {
+            t_min: 0.0,
+            t_max: 1.0,
+            sigma_maj: 4.0,
+        }];
         let mut s = Sampler::new(0, 0, 0);
         let n = 100_000;
         let (mut ratio_sum, mut delta_hits) = (0.0, 0u32);
@@ -142,7 +173,11 @@ mod tests {
             });
             ratio_sum += tr;
             let absorbed = sample_t_maj(segs.iter().copied(), &mut s, |_, maj, smp| {
-                if smp.next_f64() < 1.5 / maj { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+                if smp.next_f64() < 1.5 / maj {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
             });
             if !absorbed {
                 delta_hits += 1;

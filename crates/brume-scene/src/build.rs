@@ -84,7 +84,11 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
         let medium = build_medium(&scene_path, vol, &mut files, &mut warnings)?;
         match medium {
             Some(m) => media.push(m),
-            None => warnings.push(format!("{}: {}: grid has no active voxels; nothing to render", vol.file.display(), vol.key)),
+            None => warnings.push(format!(
+                "{}: {}: grid has no active voxels; nothing to render",
+                vol.file.display(),
+                vol.key
+            )),
         }
     }
     let c = &desc.camera;
@@ -101,11 +105,23 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
         .iter()
         .map(|l| match l {
             LightDesc::Directional { direction, irradiance } => Light::directional(DVec3::from(*direction), Vec3::from(*irradiance)),
-            LightDesc::Point { position, intensity } => Light::Point { position: DVec3::from(*position), intensity: Vec3::from(*intensity) },
+            LightDesc::Point { position, intensity } => Light::Point {
+                position: DVec3::from(*position),
+                intensity: Vec3::from(*intensity),
+            },
         })
         .collect();
-    let environment = desc.environment.as_ref().map(|e| Vec3::from(e.radiance)).filter(|e| *e != Vec3::ZERO);
-    let settings = RenderSettings { width: desc.film.width, height: desc.film.height, spp: desc.film.spp, seed: desc.film.seed };
+    let environment = desc
+        .environment
+        .as_ref()
+        .map(|e| Vec3::from(e.radiance))
+        .filter(|e| *e != Vec3::ZERO);
+    let settings = RenderSettings {
+        width: desc.film.width,
+        height: desc.film.height,
+        spp: desc.film.spp,
+        seed: desc.film.seed,
+    };
     Ok(BuiltScene {
         scene: Scene::new(camera, lights, environment, media, surfaces),
         settings,
@@ -117,10 +133,18 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
 
 fn open<'f>(scene: &Path, key: &str, path: &Path, files: &'f mut BTreeMap<PathBuf, VdbFile>) -> Result<&'f VdbFile, BuildError> {
     if !files.contains_key(path) {
-        let f = VdbFile::open(path).map_err(|source| BuildError::Vdb { scene: scene.to_path_buf(), key: key.to_string(), source })?;
+        let f = VdbFile::open(path).map_err(|source| BuildError::Vdb {
+            scene: scene.to_path_buf(),
+            key: key.to_string(),
+            source,
+        })?;
         files.insert(path.to_path_buf(), f);
     }
-    files.get(path).ok_or_else(|| BuildError::Unsupported { scene: scene.to_path_buf(), key: key.to_string(), reason: "internal: file cache".into() })
+    files.get(path).ok_or_else(|| BuildError::Unsupported {
+        scene: scene.to_path_buf(),
+        key: key.to_string(),
+        reason: "internal: file cache".into(),
+    })
 }
 
 /// The density grid's name: as given, else "density", else the file's only scalar grid.
@@ -132,20 +156,33 @@ fn density_grid_name(scene: &Path, vol: &VolumeDesc, file: &VdbFile) -> Result<S
     if names.contains(&"density") {
         return Ok("density".into());
     }
-    let scalar: Vec<&str> = file.grids().iter().filter(|g| g.value_type.is_scalar()).map(|g| g.name.as_str()).collect();
+    let scalar: Vec<&str> = file
+        .grids()
+        .iter()
+        .filter(|g| g.value_type.is_scalar())
+        .map(|g| g.name.as_str())
+        .collect();
     match scalar.as_slice() {
         [one] => Ok((*one).to_string()),
         _ => Err(BuildError::Unusable {
             scene: scene.to_path_buf(),
             key: format!("{}.density_grid", vol.key),
             file: vol.file.clone(),
-            reason: format!("no grid named \"density\" and {} scalar grids ({}); name one with density_grid", scalar.len(), names.join(", ")),
+            reason: format!(
+                "no grid named \"density\" and {} scalar grids ({}); name one with density_grid",
+                scalar.len(),
+                names.join(", ")
+            ),
         }),
     }
 }
 
 fn load_scalar(scene: &Path, key: &str, vol: &VolumeDesc, file: &VdbFile, name: &str) -> Result<FloatGrid, BuildError> {
-    let grid = file.read_float_grid(name).map_err(|source| BuildError::Vdb { scene: scene.to_path_buf(), key: key.to_string(), source })?;
+    let grid = file.read_float_grid(name).map_err(|source| BuildError::Vdb {
+        scene: scene.to_path_buf(),
+        key: key.to_string(),
+        source,
+    })?;
     if matches!(grid.class(), GridClass::LevelSet) {
         return Err(BuildError::Unusable {
             scene: scene.to_path_buf(),
@@ -157,14 +194,22 @@ fn load_scalar(scene: &Path, key: &str, vol: &VolumeDesc, file: &VdbFile, name: 
     Ok(grid)
 }
 
-fn build_medium(scene: &Path, vol: &VolumeDesc, files: &mut BTreeMap<PathBuf, VdbFile>, warnings: &mut Vec<String>) -> Result<Option<GridMedium>, BuildError> {
+fn build_medium(
+    scene: &Path,
+    vol: &VolumeDesc,
+    files: &mut BTreeMap<PathBuf, VdbFile>,
+    warnings: &mut Vec<String>,
+) -> Result<Option<GridMedium>, BuildError> {
     let file = open(scene, &format!("{}.file", vol.key), &vol.file, files)?;
     let name = density_grid_name(scene, vol, file)?;
     let key = format!("{}.density_grid", vol.key);
     let density = load_scalar(scene, &key, vol, file, &name)?;
     let nonfinite = density.nonfinite_count();
     if nonfinite > 0 {
-        warnings.push(format!("{}: grid \"{name}\": {nonfinite} non-finite voxels are treated as zero density", vol.file.display()));
+        warnings.push(format!(
+            "{}: grid \"{name}\": {nonfinite} non-finite voxels are treated as zero density",
+            vol.file.display()
+        ));
     }
     let object_to_world = vol.transform.to_matrix();
     let emission = match &vol.emission_grid {
@@ -174,10 +219,18 @@ fn build_medium(scene: &Path, vol: &VolumeDesc, files: &mut BTreeMap<PathBuf, Vd
             let grid = load_scalar(scene, &key, vol, file, em_name)?;
             let radiance = Vec3::from(vol.emission_color) * vol.emission_scale;
             let index_to_world = object_to_world * grid.index_to_world();
-            (radiance != Vec3::ZERO).then(|| Emission { grid: Arc::new(grid), radiance, index_to_world })
+            (radiance != Vec3::ZERO).then(|| Emission {
+                grid: Arc::new(grid),
+                radiance,
+                index_to_world,
+            })
         }
     };
-    let params = MediumParams { density_scale: vol.density_scale as f32, albedo: Vec3::from(vol.albedo), anisotropy: f64::from(vol.anisotropy) };
+    let params = MediumParams {
+        density_scale: vol.density_scale as f32,
+        albedo: Vec3::from(vol.albedo),
+        anisotropy: f64::from(vol.anisotropy),
+    };
     Ok(GridMedium::new(Arc::new(density), object_to_world, &params, emission))
 }
 
@@ -189,8 +242,11 @@ fn build_surfaces(desc: &SceneDesc, warnings: &mut Vec<String>) -> Result<Option
     let mut meshes = Vec::new();
     let mut materials = Vec::new();
     for m in &desc.meshes {
-        let loaded = crate::gltf::load_gltf(&m.file, m.transform.to_matrix(), m.base_color_override, &m.key)
-            .map_err(|source| BuildError::Gltf { scene: desc.source.clone(), source })?;
+        let loaded =
+            crate::gltf::load_gltf(&m.file, m.transform.to_matrix(), m.base_color_override, &m.key).map_err(|source| BuildError::Gltf {
+                scene: desc.source.clone(),
+                source,
+            })?;
         let offset = materials.len() as u32;
         warnings.extend(loaded.warnings);
         materials.extend(loaded.materials);

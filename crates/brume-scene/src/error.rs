@@ -103,10 +103,7 @@ impl SceneError {
         match self {
             Self::Read { .. } | Self::UnsupportedFormat { .. } => None,
             Self::Parse { key, .. } if key.is_empty() => None,
-            Self::Parse { key, .. }
-            | Self::Missing { key, .. }
-            | Self::Invalid { key, .. }
-            | Self::MissingFile { key, .. } => Some(key),
+            Self::Parse { key, .. } | Self::Missing { key, .. } | Self::Invalid { key, .. } | Self::MissingFile { key, .. } => Some(key),
         }
     }
 }

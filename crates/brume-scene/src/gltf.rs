@@ -107,19 +107,37 @@ pub(crate) struct Context {
 
 impl Context {
     fn invalid(&self, location: &str, message: String) -> GltfError {
-        GltfError::Invalid { path: self.path.clone(), key: self.key.clone(), location: location.into(), message }
+        GltfError::Invalid {
+            path: self.path.clone(),
+            key: self.key.clone(),
+            location: location.into(),
+            message,
+        }
     }
 
     fn unsupported(&self, location: &str, message: String) -> GltfError {
-        GltfError::Unsupported { path: self.path.clone(), key: self.key.clone(), location: location.into(), message }
+        GltfError::Unsupported {
+            path: self.path.clone(),
+            key: self.key.clone(),
+            location: location.into(),
+            message,
+        }
     }
 
     fn read_error(&self, location: &str, file: &Path, source: std::io::Error) -> GltfError {
-        GltfError::Read { path: self.path.clone(), key: self.key.clone(), location: location.into(), file: file.into(), source }
+        GltfError::Read {
+            path: self.path.clone(),
+            key: self.key.clone(),
+            location: location.into(),
+            file: file.into(),
+            source,
+        }
     }
 
     fn file_name(&self) -> String {
-        self.path.file_name().map_or_else(|| self.path.display().to_string(), |n| n.to_string_lossy().into_owned())
+        self.path
+            .file_name()
+            .map_or_else(|| self.path.display().to_string(), |n| n.to_string_lossy().into_owned())
     }
 }
 
@@ -128,7 +146,10 @@ impl Context {
 /// material's base colour and drops its base colour texture (which is then never
 /// decoded). `key` is the scene key (`meshes[0]`) for messages.
 pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Option<[f32; 3]>, key: &str) -> Result<LoadedMeshes, GltfError> {
-    let cx = Context { path: path.to_path_buf(), key: key.to_string() };
+    let cx = Context {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+    };
     let bytes = std::fs::read(path).map_err(|e| cx.read_error("file", path, e))?;
     let folder = path.parent().unwrap_or(Path::new("."));
     let (json_bytes, blob) = split_container(&cx, &bytes)?;
@@ -139,7 +160,11 @@ pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Optio
         buffers: Buffers::new(&document, blob, folder),
         folder,
         base_color_override,
-        out: LoadedMeshes { meshes: Vec::new(), materials: Vec::new(), warnings: Vec::new() },
+        out: LoadedMeshes {
+            meshes: Vec::new(),
+            materials: Vec::new(),
+            warnings: Vec::new(),
+        },
         material_slots: HashMap::new(),
         images: HashMap::new(),
     };
@@ -148,7 +173,10 @@ pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Optio
     }
     let scene = document.default_scene().or_else(|| document.scenes().next());
     let Some(scene) = scene else {
-        loader.out.warnings.push(format!("{key} ({}): the file has no scene: nothing to load", cx.file_name()));
+        loader
+            .out
+            .warnings
+            .push(format!("{key} ({}): the file has no scene: nothing to load", cx.file_name()));
         return Ok(loader.out);
     };
     let instances = mesh_instances(&cx, &scene, object_to_world)?;
@@ -179,17 +207,24 @@ fn split_container<'a>(cx: &Context, bytes: &'a [u8]) -> Result<(&'a [u8], Optio
     }
     let length = length as usize;
     if length > bytes.len() || length < 12 {
-        return Err(bad(format!("header says {length} bytes but the file has {}: truncated", bytes.len())));
+        return Err(bad(format!(
+            "header says {length} bytes but the file has {}: truncated",
+            bytes.len()
+        )));
     }
     let mut at = 12;
     let mut json = None;
     let mut bin = None;
     while at + 8 <= length {
-        let (Some(chunk_length), Some(chunk_type)) = (word(at), word(at + 4)) else { break };
+        let (Some(chunk_length), Some(chunk_type)) = (word(at), word(at + 4)) else {
+            break;
+        };
         let start = at + 8;
         let end = start.checked_add(chunk_length as usize).filter(|&end| end <= length);
         let Some(end) = end else {
-            return Err(bad(format!("chunk at byte {at} claims {chunk_length} bytes, past the end of the file ({length} bytes): truncated")));
+            return Err(bad(format!(
+                "chunk at byte {at} claims {chunk_length} bytes, past the end of the file ({length} bytes): truncated"
+            )));
         };
         match &chunk_type.to_le_bytes() {
             b"JSON" if json.is_none() => json = Some(&bytes[start..end]),
@@ -205,8 +240,7 @@ fn split_container<'a>(cx: &Context, bytes: &'a [u8]) -> Result<(&'a [u8], Optio
 /// Parses and validates the JSON, after Brume's own checks of what it cannot render
 /// (these name the mesh, material or buffer view that needs it).
 fn parse_document(cx: &Context, json_bytes: &[u8]) -> Result<gltf::Document, GltfError> {
-    let value: serde_json::Value =
-        serde_json::from_slice(json_bytes).map_err(|e| cx.invalid("JSON", format!("not valid JSON: {e}")))?;
+    let value: serde_json::Value = serde_json::from_slice(json_bytes).map_err(|e| cx.invalid("JSON", format!("not valid JSON: {e}")))?;
     check_extensions(cx, &value)?;
     let mut root: gltf::json::Root =
         serde_json::from_value(value).map_err(|e| cx.invalid("JSON", format!("does not follow the glTF schema: {e}")))?;
@@ -216,7 +250,11 @@ fn parse_document(cx: &Context, json_bytes: &[u8]) -> Result<gltf::Document, Glt
     gltf::Document::from_json(root).map_err(|e| match e {
         gltf::Error::Validation(errors) => {
             let listed: Vec<String> = errors.iter().take(4).map(|(path, error)| format!("{path}: {error}")).collect();
-            let more = if errors.len() > 4 { format!(" (and {} more)", errors.len() - 4) } else { String::new() };
+            let more = if errors.len() > 4 {
+                format!(" (and {} more)", errors.len() - 4)
+            } else {
+                String::new()
+            };
             cx.invalid("JSON", format!("invalid glTF: {}{more}", listed.join("; ")))
         }
         other => cx.invalid("JSON", format!("invalid glTF: {other}")),
@@ -226,7 +264,9 @@ fn parse_document(cx: &Context, json_bytes: &[u8]) -> Result<gltf::Document, Glt
 fn check_extensions(cx: &Context, root: &serde_json::Value) -> Result<(), GltfError> {
     use serde_json::Value;
     let list = |v: Option<&Value>| -> Vec<String> {
-        v.and_then(Value::as_array).map(|a| a.iter().filter_map(|s| s.as_str().map(String::from)).collect()).unwrap_or_default()
+        v.and_then(Value::as_array)
+            .map(|a| a.iter().filter_map(|s| s.as_str().map(String::from)).collect())
+            .unwrap_or_default()
     };
     let array = |name: &str| root.get(name).and_then(Value::as_array).cloned().unwrap_or_default();
     let has_ext = |v: &Value, name: &str| v.get("extensions").and_then(|e| e.get(name)).is_some();
@@ -240,7 +280,9 @@ fn check_extensions(cx: &Context, root: &serde_json::Value) -> Result<(), GltfEr
                 if position >= accessor_count as u64 {
                     return Err(cx.invalid(
                         &format!("mesh {mesh_index} primitive {primitive_index}"),
-                        format!("POSITION refers to accessor {position}; expected an index below {accessor_count} (the file's accessor count)"),
+                        format!(
+                            "POSITION refers to accessor {position}; expected an index below {accessor_count} (the file's accessor count)"
+                        ),
                     ));
                 }
             }
@@ -269,14 +311,20 @@ fn check_extensions(cx: &Context, root: &serde_json::Value) -> Result<(), GltfEr
         let location = ["materials", "meshes", "textures", "images", "nodes"]
             .iter()
             .find_map(|&kind| {
-                array(kind).iter().position(|item| serde_json::to_string(item).is_ok_and(|s| s.contains(&format!("\"{name}\"")))).map(|i| format!("{} {i}", kind.trim_end_matches('s')))
+                array(kind)
+                    .iter()
+                    .position(|item| serde_json::to_string(item).is_ok_and(|s| s.contains(&format!("\"{name}\""))))
+                    .map(|i| format!("{} {i}", kind.trim_end_matches('s')))
             })
             .unwrap_or_else(|| "extensionsRequired".into());
         let location = location.replace("meshe ", "mesh ");
         let message = if name.contains("draco") || name.contains("meshopt") {
             format!("requires {name}; compressed meshes are not supported (re-export without compression)")
         } else {
-            format!("requires the extension {name}, which Brume does not support (supported: {})", SUPPORTED_REQUIRED.join(", "))
+            format!(
+                "requires the extension {name}, which Brume does not support (supported: {})",
+                SUPPORTED_REQUIRED.join(", ")
+            )
         };
         return Err(cx.unsupported(&location, message));
     }
@@ -292,7 +340,10 @@ fn mesh_instances(cx: &Context, scene: &gltf::Scene, object_to_world: DMat4) -> 
     while let Some((node, parent, depth)) = stack.pop() {
         let location = format!("node {}", node.index());
         if !visited.insert(node.index()) {
-            return Err(cx.invalid(&location, "appears twice in the scene's hierarchy; expected a tree (each node with one parent, no cycles)".into()));
+            return Err(cx.invalid(
+                &location,
+                "appears twice in the scene's hierarchy; expected a tree (each node with one parent, no cycles)".into(),
+            ));
         }
         if depth > MAX_NODE_DEPTH {
             return Err(cx.invalid(&location, format!("is nested more than {MAX_NODE_DEPTH} levels deep")));
@@ -317,7 +368,11 @@ fn mesh_instances(cx: &Context, scene: &gltf::Scene, object_to_world: DMat4) -> 
 fn node_transform(node: &gltf::Node) -> DMat4 {
     match node.transform() {
         gltf::scene::Transform::Matrix { matrix } => DMat4::from_cols_array_2d(&matrix.map(|c| c.map(f64::from))),
-        gltf::scene::Transform::Decomposed { translation, rotation, scale } => {
+        gltf::scene::Transform::Decomposed {
+            translation,
+            rotation,
+            scale,
+        } => {
             let [x, y, z, w] = rotation.map(f64::from);
             let q = DQuat::from_xyzw(x, y, z, w);
             let q = if q.length_squared() > 0.0 { q.normalize() } else { DQuat::IDENTITY };
@@ -342,7 +397,9 @@ struct Loader<'a> {
 impl Loader<'_> {
     fn load_mesh(&mut self, node_index: usize, mesh_index: usize, transform: DMat4, instanced: bool) -> Result<(), GltfError> {
         let Some(mesh) = self.doc.meshes().nth(mesh_index) else {
-            return Err(self.cx.invalid(&format!("node {node_index}"), format!("mesh {mesh_index} does not exist")));
+            return Err(self
+                .cx
+                .invalid(&format!("node {node_index}"), format!("mesh {mesh_index} does not exist")));
         };
         for primitive in mesh.primitives() {
             let mut location = format!("mesh {mesh_index} primitive {}", primitive.index());
@@ -350,7 +407,10 @@ impl Loader<'_> {
                 location.push_str(&format!(" (node {node_index})"));
             }
             if primitive.mode() != gltf::mesh::Mode::Triangles {
-                self.warn(format!("{location}: mode {:?} is not supported (triangles only): skipped", primitive.mode()));
+                self.warn(format!(
+                    "{location}: mode {:?} is not supported (triangles only): skipped",
+                    primitive.mode()
+                ));
                 continue;
             }
             if let Some(mesh) = self.load_primitive(&primitive, &location, transform)? {
@@ -361,7 +421,9 @@ impl Loader<'_> {
     }
 
     fn warn(&mut self, message: String) {
-        self.out.warnings.push(format!("{} ({}): {message}", self.cx.key, self.cx.file_name()));
+        self.out
+            .warnings
+            .push(format!("{} ({}): {message}", self.cx.key, self.cx.file_name()));
     }
 
     fn load_primitive(&mut self, primitive: &gltf::Primitive, location: &str, transform: DMat4) -> Result<Option<Mesh>, GltfError> {
@@ -369,10 +431,26 @@ impl Loader<'_> {
         let Some(positions) = primitive.get(&gltf::Semantic::Positions) else {
             return Err(cx.invalid(location, "has no POSITION attribute".into()));
         };
-        let raw = accessor::read_floats(cx, &mut self.buffers, &positions, Expect { components: 3, allow_integer: true }, &format!("{location} POSITION"))?;
+        let raw = accessor::read_floats(
+            cx,
+            &mut self.buffers,
+            &positions,
+            Expect {
+                components: 3,
+                allow_integer: true,
+            },
+            &format!("{location} POSITION"),
+        )?;
         let vertex_count = positions.count();
         if let Some(bad) = raw.iter().position(|v| !v.is_finite()) {
-            return Err(cx.invalid(location, format!("POSITION of vertex {} is not finite ({}); expected finite coordinates", bad / 3, raw[bad])));
+            return Err(cx.invalid(
+                location,
+                format!(
+                    "POSITION of vertex {} is not finite ({}); expected finite coordinates",
+                    bad / 3,
+                    raw[bad]
+                ),
+            ));
         }
         let mut world_positions = Vec::with_capacity(vertex_count);
         for p in raw.chunks_exact(3) {
@@ -391,9 +469,24 @@ impl Loader<'_> {
         let uvs = match primitive.get(&gltf::Semantic::TexCoords(0)) {
             Some(accessor) => {
                 if accessor.count() != vertex_count {
-                    return Err(cx.invalid(location, format!("TEXCOORD_0 has {} elements; expected {vertex_count} (the POSITION count)", accessor.count())));
+                    return Err(cx.invalid(
+                        location,
+                        format!(
+                            "TEXCOORD_0 has {} elements; expected {vertex_count} (the POSITION count)",
+                            accessor.count()
+                        ),
+                    ));
                 }
-                let raw = accessor::read_floats(cx, &mut self.buffers, &accessor, Expect { components: 2, allow_integer: true }, &format!("{location} TEXCOORD_0"))?;
+                let raw = accessor::read_floats(
+                    cx,
+                    &mut self.buffers,
+                    &accessor,
+                    Expect {
+                        components: 2,
+                        allow_integer: true,
+                    },
+                    &format!("{location} TEXCOORD_0"),
+                )?;
                 if raw.iter().any(|v| !v.is_finite()) {
                     return Err(cx.invalid(location, "TEXCOORD_0 holds a non-finite value".into()));
                 }
@@ -410,28 +503,61 @@ impl Loader<'_> {
             }
         };
         if flat.len() % 3 != 0 {
-            return Err(cx.invalid(location, format!("has {} indices; expected a multiple of 3 (triangles)", flat.len())));
+            return Err(cx.invalid(
+                location,
+                format!("has {} indices; expected a multiple of 3 (triangles)", flat.len()),
+            ));
         }
         // glTF: a negative determinant flips the winding of front faces; keep them
         // counter-clockwise in world space.
         let mirrored = DMat3::from_mat4(transform).determinant() < 0.0;
-        let indices: Vec<[u32; 3]> =
-            flat.chunks_exact(3).map(|t| if mirrored { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] }).collect();
+        let indices: Vec<[u32; 3]> = flat
+            .chunks_exact(3)
+            .map(|t| if mirrored { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] })
+            .collect();
         if indices.is_empty() {
             self.warn(format!("{location}: no triangles: skipped"));
             return Ok(None);
         }
         let material = self.material_slot(primitive.material(), location)?;
         let label = format!("{} ({}) {location}", cx.key, cx.file_name());
-        Ok(Some(Mesh { positions: world_positions, normals, uvs, indices, material, label }))
+        Ok(Some(Mesh {
+            positions: world_positions,
+            normals,
+            uvs,
+            indices,
+            material,
+            label,
+        }))
     }
 
-    fn load_normals(&mut self, accessor: &gltf::Accessor, location: &str, transform: DMat4, vertex_count: usize) -> Result<Option<Vec<Vec3>>, GltfError> {
+    fn load_normals(
+        &mut self,
+        accessor: &gltf::Accessor,
+        location: &str,
+        transform: DMat4,
+        vertex_count: usize,
+    ) -> Result<Option<Vec<Vec3>>, GltfError> {
         let cx = self.cx;
         if accessor.count() != vertex_count {
-            return Err(cx.invalid(location, format!("NORMAL has {} elements; expected {vertex_count} (the POSITION count)", accessor.count())));
+            return Err(cx.invalid(
+                location,
+                format!(
+                    "NORMAL has {} elements; expected {vertex_count} (the POSITION count)",
+                    accessor.count()
+                ),
+            ));
         }
-        let raw = accessor::read_floats(cx, &mut self.buffers, accessor, Expect { components: 3, allow_integer: true }, &format!("{location} NORMAL"))?;
+        let raw = accessor::read_floats(
+            cx,
+            &mut self.buffers,
+            accessor,
+            Expect {
+                components: 3,
+                allow_integer: true,
+            },
+            &format!("{location} NORMAL"),
+        )?;
         if raw.iter().any(|v| !v.is_finite()) {
             return Err(cx.invalid(location, "NORMAL holds a non-finite value".into()));
         }
@@ -440,7 +566,9 @@ impl Loader<'_> {
         for n in raw.chunks_exact(3) {
             let world = (normal_matrix * DVec3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]))).normalize_or_zero();
             if world == DVec3::ZERO || !world.is_finite() {
-                self.warn(format!("{location}: a NORMAL is zero or degenerate: the primitive uses geometric normals"));
+                self.warn(format!(
+                    "{location}: a NORMAL is zero or degenerate: the primitive uses geometric normals"
+                ));
                 return Ok(None);
             }
             normals.push(world.as_vec3());
@@ -471,7 +599,10 @@ impl Loader<'_> {
         let emissive = material.emissive_factor().map(|c| c * strength);
         let values = [factor[0], factor[1], factor[2], emissive[0], emissive[1], emissive[2]];
         if values.iter().any(|v| !v.is_finite() || *v < 0.0) {
-            return Err(self.cx.invalid(&name, format!("(used by {location}) has a negative or non-finite colour {values:?}; expected finite values >= 0")));
+            return Err(self.cx.invalid(
+                &name,
+                format!("(used by {location}) has a negative or non-finite colour {values:?}; expected finite values >= 0"),
+            ));
         }
         let (base_color, base_color_texture) = match self.base_color_override {
             Some(rgb) => (Vec3::from(rgb), None),
@@ -488,7 +619,13 @@ impl Loader<'_> {
             Some(info) if emission != Vec3::ZERO => self.texture(&info, &name, "emissive"),
             _ => None,
         };
-        Ok(Material { base_color, base_color_texture, emission, emissive_texture, double_sided: material.double_sided() })
+        Ok(Material {
+            base_color,
+            base_color_texture,
+            emission,
+            emissive_texture,
+            double_sided: material.double_sided(),
+        })
     }
 
     /// The texture of `info`, or `None` with a warning when its image cannot be used.
@@ -498,7 +635,9 @@ impl Loader<'_> {
         let transform = info.texture_transform();
         let tex_coord = transform.as_ref().and_then(|t| t.tex_coord()).unwrap_or(info.tex_coord());
         if tex_coord != 0 {
-            self.warn(format!("{material}: the {role} texture uses TEXCOORD_{tex_coord}; only TEXCOORD_0 is read: texture ignored"));
+            self.warn(format!(
+                "{material}: the {role} texture uses TEXCOORD_{tex_coord}; only TEXCOORD_0 is read: texture ignored"
+            ));
             return None;
         }
         let decoded = match self.images.get(&image_index) {
@@ -511,7 +650,10 @@ impl Loader<'_> {
                     decoded
                 }
                 Err(reason) => {
-                    self.warn(format!("{material}: {role} texture (texture {}, image {image_index}): {reason}: using the factor alone", texture.index()));
+                    self.warn(format!(
+                        "{material}: {role} texture (texture {}, image {image_index}): {reason}: using the factor alone",
+                        texture.index()
+                    ));
                     self.images.insert(image_index, Err(()));
                     return None;
                 }
@@ -535,9 +677,11 @@ impl Loader<'_> {
 
     fn decode_image(&mut self, image: &gltf::Image) -> Result<image::Decoded, String> {
         let bytes = match image.source() {
-            gltf::image::Source::View { view, .. } => {
-                self.buffers.view(self.cx, &view, &format!("image {}", image.index())).map_err(|e| e.to_string())?.to_vec()
-            }
+            gltf::image::Source::View { view, .. } => self
+                .buffers
+                .view(self.cx, &view, &format!("image {}", image.index()))
+                .map_err(|e| e.to_string())?
+                .to_vec(),
             gltf::image::Source::Uri { uri, .. } => {
                 read_uri(self.cx, self.folder, uri, &format!("image {}", image.index())).map_err(|e| match e {
                     GltfError::Read { file, source, .. } => format!("cannot read {}: {source}", file.display()),
@@ -612,7 +756,10 @@ fn decode_base64(text: &str) -> Option<Vec<u8>> {
         })
     };
     let symbols: Vec<u8> = text.bytes().filter(|c| !c.is_ascii_whitespace()).collect();
-    let trimmed = symbols.strip_suffix(b"==").or_else(|| symbols.strip_suffix(b"=")).unwrap_or(&symbols);
+    let trimmed = symbols
+        .strip_suffix(b"==")
+        .or_else(|| symbols.strip_suffix(b"="))
+        .unwrap_or(&symbols);
     let mut out = Vec::with_capacity(trimmed.len() * 3 / 4);
     for chunk in trimmed.chunks(4) {
         if chunk.len() == 1 {

@@ -39,9 +39,7 @@ impl SceneFormat {
 /// unsupported extension, an unreadable file, bad syntax, an unknown key, a wrong type, a
 /// missing or unacceptable value, or a referenced file that does not exist.
 pub fn load_scene(path: &Path) -> Result<SceneDesc, SceneError> {
-    let format = SceneFormat::from_path(path).ok_or_else(|| SceneError::UnsupportedFormat {
-        path: path.to_path_buf(),
-    })?;
+    let format = SceneFormat::from_path(path).ok_or_else(|| SceneError::UnsupportedFormat { path: path.to_path_buf() })?;
     let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read {
         path: path.to_path_buf(),
         source,
@@ -55,11 +53,7 @@ pub fn load_scene(path: &Path) -> Result<SceneDesc, SceneError> {
 ///
 /// # Errors
 /// As [`load_scene`], except for reading the file.
-pub fn parse_scene_str(
-    text: &str,
-    format: SceneFormat,
-    path_for_errors: &Path,
-) -> Result<SceneDesc, SceneError> {
+pub fn parse_scene_str(text: &str, format: SceneFormat, path_for_errors: &Path) -> Result<SceneDesc, SceneError> {
     let raw = match format {
         SceneFormat::Toml => parse_toml(text, path_for_errors)?,
         SceneFormat::Json => parse_json(text, path_for_errors)?,
@@ -69,8 +63,7 @@ pub fn parse_scene_str(
 
 /// Parses TOML into the raw schema, keeping the key path and line of the first problem.
 fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
-    let deserializer = toml::Deserializer::parse(text)
-        .map_err(|error| toml_error(text, path, String::new(), &error))?;
+    let deserializer = toml::Deserializer::parse(text).map_err(|error| toml_error(text, path, String::new(), &error))?;
     serde_path_to_error::deserialize(deserializer).map_err(|error| {
         let key = error.path().to_string();
         toml_error(text, path, key, error.inner())
@@ -85,9 +78,7 @@ fn parse_json(text: &str, path: &Path) -> Result<RawScene, SceneError> {
         let key = error.path().to_string();
         json_error(path, key, error.inner())
     })?;
-    deserializer
-        .end()
-        .map_err(|error| json_error(path, String::new(), &error))?;
+    deserializer.end().map_err(|error| json_error(path, String::new(), &error))?;
     Ok(raw)
 }
 
@@ -155,14 +146,8 @@ mod tests {
 
     #[test]
     fn format_follows_extension_in_any_case() {
-        assert_eq!(
-            SceneFormat::from_path(Path::new("a.TOML")),
-            Some(SceneFormat::Toml)
-        );
-        assert_eq!(
-            SceneFormat::from_path(Path::new("a.json")),
-            Some(SceneFormat::Json)
-        );
+        assert_eq!(SceneFormat::from_path(Path::new("a.TOML")), Some(SceneFormat::Toml));
+        assert_eq!(SceneFormat::from_path(Path::new("a.json")), Some(SceneFormat::Json));
         assert_eq!(SceneFormat::from_path(Path::new("a.yaml")), None);
         assert_eq!(SceneFormat::from_path(Path::new("toml")), None);
     }

@@ -66,10 +66,7 @@ pub(crate) struct RawEnvironment {
 /// keys that do not belong to the entry's `kind` (this keeps key paths and TOML positions
 /// that an internally tagged serde enum would lose).
 #[derive(Debug, Deserialize)]
-#[serde(
-    deny_unknown_fields,
-    expecting = "a light table (kind = \"directional\" or \"point\")"
-)]
+#[serde(deny_unknown_fields, expecting = "a light table (kind = \"directional\" or \"point\")")]
 pub(crate) struct RawLight {
     pub kind: Option<String>,
     pub direction: Option<Triple>,
@@ -80,10 +77,7 @@ pub(crate) struct RawLight {
 
 /// `transform = { .. }` of a volume or mesh; each key defaults to the identity's.
 #[derive(Debug, Deserialize)]
-#[serde(
-    deny_unknown_fields,
-    expecting = "a transform table { translate, rotate_y, scale }"
-)]
+#[serde(deny_unknown_fields, expecting = "a transform table { translate, rotate_y, scale }")]
 pub(crate) struct RawTransform {
     pub translate: Option<Triple>,
     pub rotate_y: Option<f64>,

@@ -8,14 +8,10 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 
 use crate::desc::{
-    CameraDesc, EnvironmentDesc, FilmDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc,
-    SceneDesc, TransformDesc, VolumeDesc,
+    CameraDesc, EnvironmentDesc, FilmDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc, SceneDesc, TransformDesc, VolumeDesc,
 };
 use crate::error::SceneError;
-use crate::raw::{
-    RawCamera, RawEnvironment, RawFilm, RawIntegrator, RawLight, RawMesh, RawScene, RawTransform,
-    RawVolume, Triple,
-};
+use crate::raw::{RawCamera, RawEnvironment, RawFilm, RawIntegrator, RawLight, RawMesh, RawScene, RawTransform, RawVolume, Triple};
 
 /// The largest film side, in pixels.
 pub(crate) const MAX_FILM_SIDE: u32 = 65536;
@@ -38,10 +34,7 @@ pub(crate) fn validate_scene(raw: RawScene, path: &Path) -> Result<SceneDesc> {
         Some(integrator) => checker.integrator(integrator)?,
         None => IntegratorDesc::DEFAULT,
     };
-    let environment = raw
-        .environment
-        .map(|environment| checker.environment(environment))
-        .transpose()?;
+    let environment = raw.environment.map(|environment| checker.environment(environment)).transpose()?;
     let lights = enumerate_keyed(raw.lights, "lights")
         .map(|(key, light)| checker.light(light, &key))
         .collect::<Result<Vec<_>>>()?;
@@ -161,11 +154,7 @@ impl Checker<'_> {
         if values.iter().all(|value| *value >= 0.0) && narrowed.iter().all(|v| v.is_finite()) {
             Ok(narrowed)
         } else {
-            Err(self.invalid(
-                key,
-                show_triple(values),
-                "three finite numbers >= 0 (linear RGB)",
-            ))
+            Err(self.invalid(key, show_triple(values), "three finite numbers >= 0 (linear RGB)"))
         }
     }
 
@@ -174,11 +163,7 @@ impl Checker<'_> {
         if values.iter().all(|value| (0.0..=1.0).contains(value)) {
             Ok(values.map(|value| value as f32))
         } else {
-            Err(self.invalid(
-                key,
-                show_triple(values),
-                "three numbers in [0, 1] (linear RGB)",
-            ))
+            Err(self.invalid(key, show_triple(values), "three numbers in [0, 1] (linear RGB)"))
         }
     }
 
@@ -186,11 +171,7 @@ impl Checker<'_> {
 
     fn grid_name(&self, name: Option<String>, key: &str) -> Result<Option<String>> {
         match name {
-            Some(name) if name.is_empty() => Err(self.invalid(
-                key,
-                "\"\"".to_owned(),
-                "a non-empty grid name (or leave the key out)",
-            )),
+            Some(name) if name.is_empty() => Err(self.invalid(key, "\"\"".to_owned(), "a non-empty grid name (or leave the key out)")),
             other => Ok(other),
         }
     }
@@ -236,10 +217,7 @@ impl Checker<'_> {
             .ok()
             .filter(|spp| *spp >= 1)
             .ok_or_else(|| self.invalid("film.spp", spp.to_string(), spp_expected))?;
-        let output = film
-            .output
-            .map(|output| self.resolve(&output, "film.output"))
-            .transpose()?;
+        let output = film.output.map(|output| self.resolve(&output, "film.output")).transpose()?;
         Ok(FilmDesc {
             width,
             height,
@@ -295,26 +273,19 @@ impl Checker<'_> {
             Some("volpath") => IntegratorKind::VolPath,
             Some("raymarch") => IntegratorKind::RayMarch,
             Some(other) => {
-                return Err(self.invalid(
-                    "integrator.kind",
-                    format!("{other:?}"),
-                    "\"volpath\" or \"raymarch\"",
-                ));
+                return Err(self.invalid("integrator.kind", format!("{other:?}"), "\"volpath\" or \"raymarch\""));
             }
         };
         let max_depth = match integrator.max_depth {
             None => defaults.max_depth,
             Some(-1) => IntegratorDesc::UNLIMITED_DEPTH,
-            Some(depth) => u32::try_from(depth)
-                .ok()
-                .filter(|depth| *depth >= 1)
-                .ok_or_else(|| {
-                    self.invalid(
-                        "integrator.max_depth",
-                        depth.to_string(),
-                        "a path depth of at least 1 (1 = emission only, 2 = single scattering), or -1 for unlimited",
-                    )
-                })?,
+            Some(depth) => u32::try_from(depth).ok().filter(|depth| *depth >= 1).ok_or_else(|| {
+                self.invalid(
+                    "integrator.max_depth",
+                    depth.to_string(),
+                    "a path depth of at least 1 (1 = emission only, 2 = single scattering), or -1 for unlimited",
+                )
+            })?,
         };
         let step_expected = "a positive, finite step length in voxels";
         let step = match integrator.step {
@@ -322,20 +293,12 @@ impl Checker<'_> {
             Some(step) if step > 0.0 && step.is_finite() => step,
             Some(step) => return Err(self.invalid("integrator.step", show(step), step_expected)),
         };
-        Ok(IntegratorDesc {
-            kind,
-            max_depth,
-            step,
-        })
+        Ok(IntegratorDesc { kind, max_depth, step })
     }
 
     fn environment(&self, environment: RawEnvironment) -> Result<EnvironmentDesc> {
         let key = "environment.radiance";
-        let radiance = self.required(
-            environment.radiance,
-            key,
-            "three finite numbers >= 0 (linear RGB radiance)",
-        )?;
+        let radiance = self.required(environment.radiance, key, "three finite numbers >= 0 (linear RGB radiance)")?;
         Ok(EnvironmentDesc {
             radiance: self.light_rgb(radiance, key)?,
         })
@@ -351,8 +314,7 @@ impl Checker<'_> {
                 self.foreign_key(light.position, prefix, "position", "directional")?;
                 self.foreign_key(light.intensity, prefix, "intensity", "directional")?;
                 let direction_key = format!("{prefix}.direction");
-                let direction =
-                    self.required(light.direction, &direction_key, "a non-zero direction")?;
+                let direction = self.required(light.direction, &direction_key, "a non-zero direction")?;
                 let irradiance_key = format!("{prefix}.irradiance");
                 let irradiance = self.required(light.irradiance, &irradiance_key, rgb_expected)?;
                 Ok(LightDesc::Directional {
@@ -364,11 +326,7 @@ impl Checker<'_> {
                 self.foreign_key(light.direction, prefix, "direction", "point")?;
                 self.foreign_key(light.irradiance, prefix, "irradiance", "point")?;
                 let position_key = format!("{prefix}.position");
-                let position = self.required(
-                    light.position,
-                    &position_key,
-                    "three finite numbers (a point in metres)",
-                )?;
+                let position = self.required(light.position, &position_key, "three finite numbers (a point in metres)")?;
                 let intensity_key = format!("{prefix}.intensity");
                 let intensity = self.required(light.intensity, &intensity_key, rgb_expected)?;
                 Ok(LightDesc::Point {
@@ -381,13 +339,7 @@ impl Checker<'_> {
     }
 
     /// Rejects a key that belongs to another kind of light.
-    fn foreign_key(
-        &self,
-        value: Option<Triple>,
-        prefix: &str,
-        name: &str,
-        kind: &str,
-    ) -> Result<()> {
+    fn foreign_key(&self, value: Option<Triple>, prefix: &str, name: &str, kind: &str) -> Result<()> {
         match value {
             None => Ok(()),
             Some(values) => {
@@ -409,17 +361,11 @@ impl Checker<'_> {
             return Ok(TransformDesc::IDENTITY);
         };
         let translate = match transform.translate {
-            Some(translate) => {
-                self.finite_triple(translate, &format!("{prefix}.transform.translate"))?
-            }
+            Some(translate) => self.finite_triple(translate, &format!("{prefix}.transform.translate"))?,
             None => TransformDesc::IDENTITY.translate,
         };
         let rotate_y = match transform.rotate_y {
-            Some(rotate_y) => self.finite(
-                rotate_y,
-                &format!("{prefix}.transform.rotate_y"),
-                "a finite angle in degrees",
-            )?,
+            Some(rotate_y) => self.finite(rotate_y, &format!("{prefix}.transform.rotate_y"), "a finite angle in degrees")?,
             None => TransformDesc::IDENTITY.rotate_y,
         };
         let scale = match transform.scale {
@@ -448,17 +394,12 @@ impl Checker<'_> {
         let density_grid = self.grid_name(volume.density_grid, &sub("density_grid"))?;
 
         let scale_expected = "a finite number >= 0 (extinction per unit density, 1/m)";
-        let density_scale =
-            self.required(volume.density_scale, &sub("density_scale"), scale_expected)?;
+        let density_scale = self.required(volume.density_scale, &sub("density_scale"), scale_expected)?;
         if !(density_scale >= 0.0 && density_scale.is_finite()) {
             return Err(self.invalid(&sub("density_scale"), show(density_scale), scale_expected));
         }
 
-        let albedo = self.required(
-            volume.albedo,
-            &sub("albedo"),
-            "three numbers in [0, 1] (linear RGB)",
-        )?;
+        let albedo = self.required(volume.albedo, &sub("albedo"), "three numbers in [0, 1] (linear RGB)")?;
         let albedo = self.unit_rgb(albedo, &sub("albedo"))?;
 
         let anisotropy = volume.anisotropy.unwrap_or(0.0);
@@ -474,8 +415,7 @@ impl Checker<'_> {
 
         let emission_grid = self.grid_name(volume.emission_grid, &sub("emission_grid"))?;
         if emission_grid.is_none() {
-            let without_grid =
-                "no emission keys without `emission_grid` (set it to the emission grid's name)";
+            let without_grid = "no emission keys without `emission_grid` (set it to the emission grid's name)";
             if let Some(scale) = volume.emission_scale {
                 return Err(self.invalid(&sub("emission_scale"), show(scale), without_grid));
             }
@@ -487,11 +427,7 @@ impl Checker<'_> {
             None => 1.0,
             Some(scale) if scale >= 0.0 && (scale as f32).is_finite() => scale as f32,
             Some(scale) => {
-                return Err(self.invalid(
-                    &sub("emission_scale"),
-                    show(scale),
-                    "a finite number >= 0",
-                ));
+                return Err(self.invalid(&sub("emission_scale"), show(scale), "a finite number >= 0"));
             }
         };
         let emission_color = match volume.emission_color {
@@ -521,9 +457,7 @@ impl Checker<'_> {
         let is_gltf = Path::new(&file)
             .extension()
             .and_then(|extension| extension.to_str())
-            .is_some_and(|extension| {
-                extension.eq_ignore_ascii_case("gltf") || extension.eq_ignore_ascii_case("glb")
-            });
+            .is_some_and(|extension| extension.eq_ignore_ascii_case("gltf") || extension.eq_ignore_ascii_case("glb"));
         if !is_gltf {
             return Err(self.invalid(&file_key, format!("{file:?}"), file_expected));
         }
@@ -533,11 +467,7 @@ impl Checker<'_> {
             None => None,
             Some(material) => {
                 let color_key = format!("{key}.material.base_color");
-                let color = self.required(
-                    material.base_color,
-                    &color_key,
-                    "three numbers in [0, 1] (linear RGB albedo)",
-                )?;
+                let color = self.required(material.base_color, &color_key, "three numbers in [0, 1] (linear RGB albedo)")?;
                 Some(self.unit_rgb(color, &color_key)?)
             }
         };

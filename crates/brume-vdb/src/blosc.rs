@@ -30,10 +30,15 @@ pub(crate) fn decompress(frame: &[u8], max_len: usize) -> Result<Vec<u8>, String
     let blocksize = read_u32(header, 8) as usize;
     let cbytes = read_u32(header, 12) as usize;
     if nbytes > max_len {
-        return Err(format!("blosc frame announces {nbytes} decompressed bytes, expected at most {max_len}"));
+        return Err(format!(
+            "blosc frame announces {nbytes} decompressed bytes, expected at most {max_len}"
+        ));
     }
     if cbytes > frame.len() {
-        return Err(format!("blosc frame announces {cbytes} compressed bytes but only {} are present", frame.len()));
+        return Err(format!(
+            "blosc frame announces {cbytes} compressed bytes but only {} are present",
+            frame.len()
+        ));
     }
     let frame = &frame[..cbytes.max(HEADER_LEN)];
     if flags & FLAG_MEMCPYED != 0 {
@@ -91,7 +96,9 @@ fn decode_block(frame: &[u8], mut offset: usize, dest: &mut [u8], n_splits: usiz
         return Err(format!("block of {} bytes does not split into {n_splits} streams", dest.len()));
     }
     for split in 0..n_splits {
-        let size_bytes = frame.get(offset..offset.saturating_add(4)).ok_or("stream size past the frame end")?;
+        let size_bytes = frame
+            .get(offset..offset.saturating_add(4))
+            .ok_or("stream size past the frame end")?;
         let csize = read_u32(size_bytes, 0) as i32;
         offset += 4;
         let csize = usize::try_from(csize).map_err(|_| format!("negative stream size {csize}"))?;
@@ -175,7 +182,11 @@ pub(crate) mod tests {
         for s in 0..n_splits {
             let part = &shuffled[s * stream_len..(s + 1) * stream_len];
             let packed = lz4_flex::block::compress(part);
-            let (size, bytes) = if packed.len() >= stream_len { (stream_len, part.to_vec()) } else { (packed.len(), packed) };
+            let (size, bytes) = if packed.len() >= stream_len {
+                (stream_len, part.to_vec())
+            } else {
+                (packed.len(), packed)
+            };
             body.extend_from_slice(&(size as u32).to_le_bytes());
             body.extend_from_slice(&bytes);
         }
@@ -197,7 +208,11 @@ pub(crate) mod tests {
         let data = sample_data();
         for (shuffle, split) in [(true, true), (true, false), (false, false), (false, true)] {
             let frame = encode(&data, 4, shuffle, split);
-            assert_eq!(decompress(&frame, data.len()).expect("decodes"), data, "shuffle {shuffle} split {split}");
+            assert_eq!(
+                decompress(&frame, data.len()).expect("decodes"),
+                data,
+                "shuffle {shuffle} split {split}"
+            );
         }
     }
 

@@ -86,10 +86,16 @@ pub(crate) fn read_compressed_values<T: GridValue>(
     let meta_at = cur.pos();
     let metadata = cur.i8("compressed-values metadata byte")?;
     if !(0..=6).contains(&metadata) {
-        return Err(cur.ctx.corrupt(meta_at, format!("value-array metadata byte is {metadata}, expected 0..=6")));
+        return Err(cur
+            .ctx
+            .corrupt(meta_at, format!("value-array metadata byte is {metadata}, expected 0..=6")));
     }
     let mut inactive1 = background;
-    let mut inactive0 = if metadata == meta::NO_MASK_OR_INACTIVE_VALS { background } else { background.negate() };
+    let mut inactive0 = if metadata == meta::NO_MASK_OR_INACTIVE_VALS {
+        background
+    } else {
+        background.negate()
+    };
     if matches!(
         metadata,
         meta::NO_MASK_AND_ONE_INACTIVE_VAL | meta::MASK_AND_ONE_INACTIVE_VAL | meta::MASK_AND_TWO_INACTIVE_VALS
@@ -207,7 +213,11 @@ mod tests {
     use std::path::Path;
 
     fn codec(flags: u32) -> Codec {
-        Codec { full: Scalar::F32, stored: Scalar::F32, compression: Compression(flags) }
+        Codec {
+            full: Scalar::F32,
+            stored: Scalar::F32,
+            compression: Compression(flags),
+        }
     }
 
     fn floats(values: &[f32]) -> Vec<u8> {
@@ -283,9 +293,16 @@ mod tests {
         let mask = NodeMask::empty(64);
         let mut data = vec![meta::NO_MASK_AND_ALL_VALS as u8];
         data.extend(i64::MAX.to_le_bytes());
-        let err = read(&data, &codec(Compression::ZIP), &mask, 0.0).expect_err("must fail").to_string();
+        let err = read(&data, &codec(Compression::ZIP), &mask, 0.0)
+            .expect_err("must fail")
+            .to_string();
         assert!(err.contains("t.vdb") && err.contains("zip chunk"), "{err}");
         let data = vec![9u8];
-        assert!(read(&data, &codec(0), &mask, 0.0).expect_err("must fail").to_string().contains("metadata byte"));
+        assert!(
+            read(&data, &codec(0), &mask, 0.0)
+                .expect_err("must fail")
+                .to_string()
+                .contains("metadata byte")
+        );
     }
 }

@@ -114,11 +114,17 @@ pub(crate) fn read_file_header(data: &[u8], ctx: Ctx<'_>) -> Result<(FileHeader,
         None => 0,
     };
     if magic != MAGIC {
-        return Err(VdbError::NotVdb { path: ctx.path.to_path_buf(), found: magic });
+        return Err(VdbError::NotVdb {
+            path: ctx.path.to_path_buf(),
+            found: magic,
+        });
     }
     let version = cur.u32("file version")?;
     if version < MIN_VERSION {
-        return Err(VdbError::UnsupportedVersion { path: ctx.path.to_path_buf(), version });
+        return Err(VdbError::UnsupportedVersion {
+            path: ctx.path.to_path_buf(),
+            version,
+        });
     }
     let library_version = (cur.u32("library major version")?, cur.u32("library minor version")?);
     let offsets_at = cur.pos();
@@ -142,7 +148,15 @@ pub(crate) fn read_file_header(data: &[u8], ctx: Ctx<'_>) -> Result<(FileHeader,
         pos = grid.end_pos as usize;
         grids.push(grid);
     }
-    Ok((FileHeader { version, library_version, uuid, metadata }, grids))
+    Ok((
+        FileHeader {
+            version,
+            library_version,
+            uuid,
+            metadata,
+        },
+        grids,
+    ))
 }
 
 /// Reads the descriptor at `pos` and its grid's stream header.
@@ -172,8 +186,7 @@ fn read_descriptor(data: &[u8], pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, 
             (file_len - grid_pos) as usize,
         ));
     }
-    if !(after <= grid_pos && grid_pos <= end_pos && end_pos <= file_len && (grid_pos..=end_pos).contains(&block_pos))
-    {
+    if !(after <= grid_pos && grid_pos <= end_pos && end_pos <= file_len && (grid_pos..=end_pos).contains(&block_pos)) {
         return Err(grid_ctx.corrupt(
             offsets_at,
             format!(
@@ -192,7 +205,10 @@ fn read_descriptor(data: &[u8], pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, 
         instance_parent: (!parent.is_empty()).then_some(parent),
         class: GridClass::Unknown,
         compression: Compression::default(),
-        transform: Transform { map_type: String::new(), index_to_world: glam::DMat4::IDENTITY },
+        transform: Transform {
+            map_type: String::new(),
+            index_to_world: glam::DMat4::IDENTITY,
+        },
         metadata: MetaMap::default(),
         grid_pos,
         block_pos,
@@ -208,7 +224,10 @@ fn read_descriptor(data: &[u8], pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, 
     let flags_at = cur.pos();
     let flags = cur.u32("compression flags")?;
     if flags & !0x7 != 0 {
-        return Err(grid_ctx.corrupt(flags_at, format!("compression flags {flags:#x} have unknown bits (expected zip 0x1, active mask 0x2, blosc 0x4)")));
+        return Err(grid_ctx.corrupt(
+            flags_at,
+            format!("compression flags {flags:#x} have unknown bits (expected zip 0x1, active mask 0x2, blosc 0x4)"),
+        ));
     }
     if flags & 0x5 == 0x5 {
         return Err(grid_ctx.corrupt(flags_at, "compression flags select both zip and blosc"));

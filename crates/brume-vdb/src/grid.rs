@@ -121,7 +121,10 @@ pub struct ValueRange {
 
 impl ValueRange {
     /// The empty range.
-    pub const EMPTY: ValueRange = ValueRange { min: f32::INFINITY, max: f32::NEG_INFINITY };
+    pub const EMPTY: ValueRange = ValueRange {
+        min: f32::INFINITY,
+        max: f32::NEG_INFINITY,
+    };
 
     /// Whether no value was included.
     pub fn is_empty(&self) -> bool {
@@ -163,7 +166,10 @@ pub(crate) fn finite_range(values: &[f32]) -> ValueRange {
     }
     let mut range = ValueRange::EMPTY;
     for lane in 0..8 {
-        range.union(ValueRange { min: lo[lane], max: hi[lane] });
+        range.union(ValueRange {
+            min: lo[lane],
+            max: hi[lane],
+        });
     }
     chunks.remainder().iter().for_each(|&v| range.include(v));
     range
@@ -322,13 +328,11 @@ impl<T: GridValue> SparseGrid<T> {
     pub fn memory_bytes(&self) -> usize {
         use std::mem::size_of;
         self.root.capacity() * size_of::<RootEntry>()
-            + (self.upper_origins.capacity() + self.lower_origins.capacity() + self.leaf_origins.capacity())
-                * size_of::<IVec3>()
+            + (self.upper_origins.capacity() + self.lower_origins.capacity() + self.leaf_origins.capacity()) * size_of::<IVec3>()
             + (self.upper_table.capacity() + self.lower_table.capacity()) * size_of::<u32>()
             + (self.leaf_values.capacity() + self.tile_values.capacity()) * size_of::<T>()
             + self.leaf_masks.capacity() * size_of::<[u64; 8]>()
-            + (self.ranges.upper.capacity() + self.ranges.lower.capacity() + self.ranges.leaf.capacity())
-                * size_of::<ValueRange>()
+            + (self.ranges.upper.capacity() + self.ranges.lower.capacity() + self.ranges.leaf.capacity()) * size_of::<ValueRange>()
             + self.name.capacity()
     }
 
@@ -348,7 +352,9 @@ impl<T: GridValue> SparseGrid<T> {
         match self.resolve(ijk) {
             Resolved::Leaf(leaf_idx) => {
                 let n = leaf_offset(ijk);
-                self.leaf_masks.get(leaf_idx).is_some_and(|mask| (mask[n >> 6] >> (n & 63)) & 1 == 1)
+                self.leaf_masks
+                    .get(leaf_idx)
+                    .is_some_and(|mask| (mask[n >> 6] >> (n & 63)) & 1 == 1)
             }
             Resolved::Const(_) => false,
         }
@@ -357,11 +363,15 @@ impl<T: GridValue> SparseGrid<T> {
     /// Every active leaf voxel with its value, leaf by leaf (active tiles are not expanded;
     /// see [`crate::FloatGrid::blocks`] for those).
     pub fn active_leaf_voxels(&self) -> impl Iterator<Item = (IVec3, T)> + '_ {
-        self.leaf_origins.iter().zip(&self.leaf_masks).enumerate().flat_map(move |(leaf_idx, (&origin, mask))| {
-            (0..LEAF_VOXELS).filter(move |&n| (mask[n >> 6] >> (n & 63)) & 1 == 1).map(move |n| {
-                (origin + slot_local(n, 3), self.leaf_value(leaf_idx, n))
+        self.leaf_origins
+            .iter()
+            .zip(&self.leaf_masks)
+            .enumerate()
+            .flat_map(move |(leaf_idx, (&origin, mask))| {
+                (0..LEAF_VOXELS)
+                    .filter(move |&n| (mask[n >> 6] >> (n & 63)) & 1 == 1)
+                    .map(move |n| (origin + slot_local(n, 3), self.leaf_value(leaf_idx, n)))
             })
-        })
     }
 
     /// Value `n` of leaf `leaf_idx` (background if out of range, which cannot happen for a
@@ -384,7 +394,10 @@ impl<T: GridValue> SparseGrid<T> {
         if let [only] = self.root.as_slice() {
             return (only.origin == key).then_some(only);
         }
-        self.root.binary_search_by(|entry| origin_cmp(entry.origin, key)).ok().and_then(|i| self.root.get(i))
+        self.root
+            .binary_search_by(|entry| origin_cmp(entry.origin, key))
+            .ok()
+            .and_then(|i| self.root.get(i))
     }
 
     /// Resolves the 8³ block containing `ijk`.
@@ -406,7 +419,11 @@ impl<T: GridValue> SparseGrid<T> {
             RootSlot::Tile(idx) => return Resolved::Const(self.tile_value(idx)),
             RootSlot::Upper(idx) => idx as usize,
         };
-        let slot = self.upper_table.get(upper_idx * UPPER_SLOTS + upper_offset(ijk)).copied().unwrap_or(MISSING_SLOT);
+        let slot = self
+            .upper_table
+            .get(upper_idx * UPPER_SLOTS + upper_offset(ijk))
+            .copied()
+            .unwrap_or(MISSING_SLOT);
         if slot & TILE_BIT != 0 {
             return Resolved::Const(self.tile_value(slot & !TILE_BIT));
         }
@@ -416,7 +433,11 @@ impl<T: GridValue> SparseGrid<T> {
     /// Resolves the 8³ block containing `ijk` inside lower node `lower_idx`.
     #[inline]
     pub(crate) fn resolve_in_lower(&self, lower_idx: usize, ijk: IVec3) -> Resolved<T> {
-        let slot = self.lower_table.get(lower_idx * LOWER_SLOTS + lower_offset(ijk)).copied().unwrap_or(MISSING_SLOT);
+        let slot = self
+            .lower_table
+            .get(lower_idx * LOWER_SLOTS + lower_offset(ijk))
+            .copied()
+            .unwrap_or(MISSING_SLOT);
         if slot & TILE_BIT != 0 {
             return Resolved::Const(self.tile_value(slot & !TILE_BIT));
         }

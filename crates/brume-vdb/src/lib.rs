@@ -95,14 +95,22 @@ impl VdbFile {
     /// Reads the file into memory and parses its header and grid descriptors (and each
     /// grid's metadata and transform); no tree is decoded.
     pub fn open(path: &Path) -> Result<VdbFile, VdbError> {
-        let data = std::fs::read(path).map_err(|source| VdbError::Io { path: path.to_path_buf(), source })?;
+        let data = std::fs::read(path).map_err(|source| VdbError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_bytes(path, data)
     }
 
     /// Parses a VDB file already in memory; `path` names it in errors.
     pub fn from_bytes(path: &Path, data: Vec<u8>) -> Result<VdbFile, VdbError> {
         let (header, grids) = descriptor::read_file_header(&data, Ctx::file(path))?;
-        Ok(VdbFile { path: path.to_path_buf(), data, header, grids })
+        Ok(VdbFile {
+            path: path.to_path_buf(),
+            data,
+            header,
+            grids,
+        })
     }
 
     /// The file's path.
@@ -188,11 +196,12 @@ impl VdbFile {
         let tree_source = match &header.instance_parent {
             None => header,
             Some(parent_name) => {
-                let parent = self.grids.iter().find(|g| &g.unique_name == parent_name).ok_or_else(|| {
-                    ctx.corrupt(at, format!("instanced grid's parent '{parent_name}' is not in the file"))
-                })?;
-                if parent.instance_parent.is_some() || parent.value_type != header.value_type || parent.half != header.half
-                {
+                let parent = self
+                    .grids
+                    .iter()
+                    .find(|g| &g.unique_name == parent_name)
+                    .ok_or_else(|| ctx.corrupt(at, format!("instanced grid's parent '{parent_name}' is not in the file")))?;
+                if parent.instance_parent.is_some() || parent.value_type != header.value_type || parent.half != header.half {
                     return Err(ctx.unsupported(
                         at,
                         format!("instance parent '{parent_name}' is itself an instance or of another type"),

@@ -83,12 +83,9 @@ impl MetaMap {
             let size_at = cur.pos();
             let size = cur.u32("metadata value size")? as usize;
             if size > cur.remaining() {
-                return Err(cur.ctx.truncated(
-                    size_at,
-                    &format!("metadata '{name}' value ({type_name})"),
-                    size,
-                    cur.remaining(),
-                ));
+                return Err(cur
+                    .ctx
+                    .truncated(size_at, &format!("metadata '{name}' value ({type_name})"), size, cur.remaining()));
             }
             let bytes = cur.bytes(size, "metadata value")?;
             entries.push((name, decode_value(&type_name, bytes)));
@@ -116,7 +113,10 @@ fn decode_value(type_name: &str, bytes: &[u8]) -> MetaValue {
         ("vec3d", 24) => MetaValue::Vec3d([le_f64(bytes, 0), le_f64(bytes, 8), le_f64(bytes, 16)]),
         ("mat4s", 64) => MetaValue::Mat4s((0..16).map(|i| le_f32(bytes, 4 * i)).collect()),
         ("mat4d", 128) => MetaValue::Mat4d((0..16).map(|i| le_f64(bytes, 8 * i)).collect()),
-        _ => MetaValue::Raw { type_name: type_name.to_owned(), bytes: bytes.to_vec() },
+        _ => MetaValue::Raw {
+            type_name: type_name.to_owned(),
+            bytes: bytes.to_vec(),
+        },
     }
 }
 

@@ -81,7 +81,11 @@ pub fn file_report(path: &Path) -> Result<FileReport, VdbError> {
             })
         })
         .collect::<Result<Vec<_>, VdbError>>()?;
-    Ok(FileReport { file: path.display().to_string(), version: file.version(), grids })
+    Ok(FileReport {
+        file: path.display().to_string(),
+        version: file.version(),
+        grids,
+    })
 }
 
 fn grid_report<T: GridValue>(header: &GridHeader, grid: &SparseGrid<T>, background: ReportValue) -> GridReport {
@@ -117,7 +121,10 @@ impl FileReport {
                 None => "empty".to_owned(),
             };
             let world = match &g.world_bbox {
-                Some([lo, hi]) => format!("[{:.6}, {:.6}, {:.6}] .. [{:.6}, {:.6}, {:.6}]", lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]),
+                Some([lo, hi]) => format!(
+                    "[{:.6}, {:.6}, {:.6}] .. [{:.6}, {:.6}, {:.6}]",
+                    lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
+                ),
                 None => "empty".to_owned(),
             };
             let background = match g.background {

@@ -4,8 +4,8 @@
 use glam::{DVec3, IVec3, Vec3};
 
 use crate::grid::{
-    LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, Resolved, RootSlot, SparseGrid, TILE_BIT, UPPER_DIM,
-    UPPER_SLOTS, ValueRange, leaf_offset, slot_local,
+    LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, Resolved, RootSlot, SparseGrid, TILE_BIT, UPPER_DIM, UPPER_SLOTS, ValueRange,
+    leaf_offset, slot_local,
 };
 
 /// A float grid (float, half and double files all load as `f32`).
@@ -99,10 +99,16 @@ impl FloatGrid {
             }
             range
         };
-        let lower: Vec<ValueRange> =
-            self.lower_table.chunks_exact(LOWER_SLOTS).map(|t| node_range(t, &leaf, &self.tile_values)).collect();
-        let upper: Vec<ValueRange> =
-            self.upper_table.chunks_exact(UPPER_SLOTS).map(|t| node_range(t, &lower, &self.tile_values)).collect();
+        let lower: Vec<ValueRange> = self
+            .lower_table
+            .chunks_exact(LOWER_SLOTS)
+            .map(|t| node_range(t, &leaf, &self.tile_values))
+            .collect();
+        let upper: Vec<ValueRange> = self
+            .upper_table
+            .chunks_exact(UPPER_SLOTS)
+            .map(|t| node_range(t, &lower, &self.tile_values))
+            .collect();
         self.ranges = Ranges { upper, lower, leaf };
     }
 
@@ -253,29 +259,38 @@ impl FloatGrid {
     fn upper_blocks(&self, idx: usize) -> impl Iterator<Item = Block> + '_ {
         let origin = self.upper_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
         let table = self.upper_table.get(idx * UPPER_SLOTS..(idx + 1) * UPPER_SLOTS).unwrap_or(&[]);
-        table.iter().enumerate().flat_map(move |(n, &slot)| -> Box<dyn Iterator<Item = Block> + '_> {
-            let child_origin = origin + (slot_local(n, 5) << 7);
-            if slot & TILE_BIT != 0 {
-                Box::new(std::iter::once(self.block(child_origin, LOWER_DIM, false)))
-            } else {
-                Box::new(self.lower_blocks(slot as usize, child_origin))
-            }
-        })
+        table
+            .iter()
+            .enumerate()
+            .flat_map(move |(n, &slot)| -> Box<dyn Iterator<Item = Block> + '_> {
+                let child_origin = origin + (slot_local(n, 5) << 7);
+                if slot & TILE_BIT != 0 {
+                    Box::new(std::iter::once(self.block(child_origin, LOWER_DIM, false)))
+                } else {
+                    Box::new(self.lower_blocks(slot as usize, child_origin))
+                }
+            })
     }
 
     /// The blocks of lower node `idx` at `origin`.
     fn lower_blocks(&self, idx: usize, origin: IVec3) -> impl Iterator<Item = Block> + '_ {
         let table = self.lower_table.get(idx * LOWER_SLOTS..(idx + 1) * LOWER_SLOTS).unwrap_or(&[]);
-        table.iter().enumerate().map(move |(n, &slot)| {
-            self.block(origin + (slot_local(n, 4) << 3), LEAF_DIM, slot & TILE_BIT == 0)
-        })
+        table
+            .iter()
+            .enumerate()
+            .map(move |(n, &slot)| self.block(origin + (slot_local(n, 4) << 3), LEAF_DIM, slot & TILE_BIT == 0))
     }
 
     /// One block with its footprint range.
     fn block(&self, origin: IVec3, dim: i32, is_leaf: bool) -> Block {
         let lo = origin.saturating_sub(IVec3::ONE);
         let hi = origin.saturating_add(IVec3::splat(dim));
-        Block { origin, dim, is_leaf, range: self.value_range(lo, hi) }
+        Block {
+            origin,
+            dim,
+            is_leaf,
+            range: self.value_range(lo, hi),
+        }
     }
 }
 
@@ -353,7 +368,11 @@ impl FloatAccessor<'_> {
             let block = match seen[..n_seen].iter().find(|(k, _)| *k == key) {
                 Some(&(_, block)) => block,
                 None => {
-                    let block = if key == self.key { self.cached } else { self.resolve_via_lower(ijk) };
+                    let block = if key == self.key {
+                        self.cached
+                    } else {
+                        self.resolve_via_lower(ijk)
+                    };
                     seen[n_seen] = (key, block);
                     n_seen += 1;
                     block

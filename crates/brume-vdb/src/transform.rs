@@ -61,7 +61,11 @@ impl Transform {
     /// The world-space size of one voxel step along each index axis.
     pub fn voxel_size(&self) -> DVec3 {
         let m = &self.index_to_world;
-        DVec3::new(m.x_axis.truncate().length(), m.y_axis.truncate().length(), m.z_axis.truncate().length())
+        DVec3::new(
+            m.x_axis.truncate().length(),
+            m.y_axis.truncate().length(),
+            m.z_axis.truncate().length(),
+        )
     }
 }
 
@@ -78,13 +82,14 @@ fn validate(cur: &Cursor<'_>, start: usize, map_type: &str, m: &DMat4) -> Result
     let finite = m.to_cols_array().iter().all(|v| v.is_finite());
     let det = m.determinant();
     if !finite || det == 0.0 || !det.is_finite() {
-        return Err(cur.ctx.corrupt(
-            start,
-            format!("{map_type} has a non-finite or singular matrix (determinant {det})"),
-        ));
+        return Err(cur
+            .ctx
+            .corrupt(start, format!("{map_type} has a non-finite or singular matrix (determinant {det})")));
     }
     if m.row(3) != DVec4::new(0.0, 0.0, 0.0, 1.0) {
-        return Err(cur.ctx.unsupported(start, format!("{map_type} is projective (last row {:?})", m.row(3))));
+        return Err(cur
+            .ctx
+            .unsupported(start, format!("{map_type} is projective (last row {:?})", m.row(3))));
     }
     Ok(())
 }

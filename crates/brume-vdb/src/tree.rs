@@ -12,8 +12,8 @@ use crate::compression::{Codec, read_compressed_values, read_full};
 use crate::cursor::Cursor;
 use crate::error::VdbError;
 use crate::grid::{
-    GridClass, LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, RootEntry, RootSlot, SparseGrid, Stats, TILE_BIT,
-    UPPER_DIM, UPPER_SLOTS, ValueRange, origin_cmp, slot_local,
+    GridClass, LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, RootEntry, RootSlot, SparseGrid, Stats, TILE_BIT, UPPER_DIM,
+    UPPER_SLOTS, ValueRange, origin_cmp, slot_local,
 };
 use crate::mask::NodeMask;
 use crate::value::{GridValue, stored_size};
@@ -67,7 +67,16 @@ pub(crate) fn read_tree<T: GridValue>(cur: &mut Cursor<'_>, codec: Codec, info: 
     builder.read_root(cur)?;
     let (leaf_values, leaf_masks) = builder.read_buffers(cur)?;
     let Builder {
-        root, upper_origins, upper_table, lower_origins, lower_table, leaf_origins, tile_values, stats, leaf_ranges, ..
+        root,
+        upper_origins,
+        upper_table,
+        lower_origins,
+        lower_table,
+        leaf_origins,
+        tile_values,
+        stats,
+        leaf_ranges,
+        ..
     } = builder;
     let world_to_index = info.index_to_world.inverse();
     Ok(SparseGrid {
@@ -87,7 +96,10 @@ pub(crate) fn read_tree<T: GridValue>(cur: &mut Cursor<'_>, codec: Codec, info: 
         leaf_masks,
         tile_values,
         stats,
-        ranges: Ranges { leaf: leaf_ranges, ..Ranges::default() },
+        ranges: Ranges {
+            leaf: leaf_ranges,
+            ..Ranges::default()
+        },
     })
 }
 
@@ -99,7 +111,9 @@ impl<T: GridValue> Builder<T> {
         let n_children = cur.u32("root child count")? as usize;
         let tile_bytes = 12 + stored_size::<T>(self.codec.full) + 1;
         let child_bytes = 12 + 2 * UPPER_SLOTS / 8 + 1;
-        let needed = n_tiles.saturating_mul(tile_bytes).saturating_add(n_children.saturating_mul(child_bytes));
+        let needed = n_tiles
+            .saturating_mul(tile_bytes)
+            .saturating_add(n_children.saturating_mul(child_bytes));
         if needed > cur.remaining() {
             return Err(cur.ctx.corrupt(
                 at,
@@ -117,14 +131,20 @@ impl<T: GridValue> Builder<T> {
             check_aligned(cur, tile_at, origin, UPPER_DIM, "root tile")?;
             let value_idx = self.push_tile(value);
             self.add_tile_stats(origin, UPPER_DIM, value, active);
-            self.root.push(RootEntry { origin, slot: RootSlot::Tile(value_idx) });
+            self.root.push(RootEntry {
+                origin,
+                slot: RootSlot::Tile(value_idx),
+            });
         }
         for _ in 0..n_children {
             let child_at = cur.pos();
             let origin = IVec3::from_array(cur.vec3i("root child origin")?);
             check_aligned(cur, child_at, origin, UPPER_DIM, "upper internal node")?;
             let upper_idx = self.read_upper(cur, origin)?;
-            self.root.push(RootEntry { origin, slot: RootSlot::Upper(upper_idx) });
+            self.root.push(RootEntry {
+                origin,
+                slot: RootSlot::Upper(upper_idx),
+            });
         }
         self.root.sort_by(|a, b| origin_cmp(a.origin, b.origin));
         if let Some(pair) = self.root.windows(2).find(|pair| pair[0].origin == pair[1].origin) {
@@ -186,12 +206,7 @@ impl<T: GridValue> Builder<T> {
     }
 
     /// Reads an internal node's child and value masks and its tile values (into `scratch`).
-    fn read_internal_masks_and_tiles(
-        &mut self,
-        cur: &mut Cursor<'_>,
-        slots: usize,
-        what: &str,
-    ) -> Result<(NodeMask, NodeMask), VdbError> {
+    fn read_internal_masks_and_tiles(&mut self, cur: &mut Cursor<'_>, slots: usize, what: &str) -> Result<(NodeMask, NodeMask), VdbError> {
         let child_mask = NodeMask::read(cur, slots, &format!("{what} child mask"))?;
         let value_mask = NodeMask::read(cur, slots, &format!("{what} value mask"))?;
         let mut tiles = std::mem::take(&mut self.scratch);
@@ -206,7 +221,9 @@ impl<T: GridValue> Builder<T> {
         let n_leaves = self.leaf_origins.len();
         // Each leaf buffer takes at least its mask and the metadata byte.
         if n_leaves.saturating_mul(LEAF_VOXELS / 8 + 1) > cur.remaining() {
-            return Err(cur.ctx.truncated(cur.pos(), &format!("buffers of {n_leaves} leaves"), n_leaves * 65, cur.remaining()));
+            return Err(cur
+                .ctx
+                .truncated(cur.pos(), &format!("buffers of {n_leaves} leaves"), n_leaves * 65, cur.remaining()));
         }
         let mut values = Vec::with_capacity(n_leaves * LEAF_VOXELS);
         let mut masks = Vec::with_capacity(n_leaves);

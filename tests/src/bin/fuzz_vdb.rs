@@ -13,7 +13,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use brume_vdb::{Grid, IVec3, Vec3, VdbFile};
+use brume_vdb::{Grid, IVec3, VdbFile, Vec3};
 
 /// SplitMix64: small, fast and good enough to drive mutations reproducibly.
 struct Rng(u64);
@@ -133,7 +133,11 @@ fn parse_args() -> Result<Args, String> {
             "--seed" => args.seed = number()?,
             "--first" => args.first = number()?,
             "--assets" => args.assets = PathBuf::from(&value),
-            other => return Err(format!("unknown flag {other} (use --cases N --seed S [--first CASE] [--assets DIR])")),
+            other => {
+                return Err(format!(
+                    "unknown flag {other} (use --cases N --seed S [--first CASE] [--assets DIR])"
+                ));
+            }
         }
     }
     Ok(args)
@@ -210,7 +214,10 @@ fn main() {
         if last_report.elapsed().as_secs() >= 30 {
             last_report = Instant::now();
             let done = case + 1 - args.first;
-            println!("{done} cases, {n_panics} panics, {:.0} cases/s", done as f64 / start.elapsed().as_secs_f64());
+            println!(
+                "{done} cases, {n_panics} panics, {:.0} cases/s",
+                done as f64 / start.elapsed().as_secs_f64()
+            );
         }
     }
     let seconds = start.elapsed().as_secs_f64();

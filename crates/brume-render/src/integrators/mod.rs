@@ -36,7 +36,10 @@ pub struct ThreadContext<'s> {
 impl<'s> ThreadContext<'s> {
     /// Fresh state for rendering `scene`.
     pub fn new(scene: &'s Scene) -> Self {
-        ThreadContext { accessors: MediaAccessors::new(scene), stats: RenderStats::default() }
+        ThreadContext {
+            accessors: MediaAccessors::new(scene),
+            stats: RenderStats::default(),
+        }
     }
 }
 

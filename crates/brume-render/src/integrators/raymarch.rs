@@ -30,11 +30,11 @@ use glam::{DVec3, Vec3};
 
 use super::scattering::{Scattering, ShadowTransmittance};
 use super::{Integrator, PathSample, ThreadContext};
-use crate::surfaces::Surfaces;
 use crate::Ray;
 use crate::ray_media::RayMedia;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
+use crate::surfaces::Surfaces;
 
 /// The ray marcher.
 #[derive(Clone, Debug)]
@@ -50,7 +50,13 @@ const RR_THRESHOLD: f64 = 0.01;
 
 /// Calls `visit(t, h)` for one jittered sample per step over the non-empty majorant
 /// segments of `media` (steps of at most `h_max`), until `visit` breaks.
-fn march(scene: &Scene, media: &RayMedia, h_max: f64, sampler: &mut Sampler, mut visit: impl FnMut(f64, f64, &mut Sampler) -> ControlFlow<()>) {
+fn march(
+    scene: &Scene,
+    media: &RayMedia,
+    h_max: f64,
+    sampler: &mut Sampler,
+    mut visit: impl FnMut(f64, f64, &mut Sampler) -> ControlFlow<()>,
+) {
     for seg in media.segments(scene) {
         if !(seg.sigma_maj > 0.0) {
             continue;
@@ -86,7 +92,11 @@ impl ShadowTransmittance for RayMarch {
             stats.shadow_collisions += 1;
             tau += f64::from(media.sigma_t(scene, acc, t)) * h;
             // exp(-40) is below f32's smallest normal: nothing more can change the result.
-            if tau > 40.0 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+            if tau > 40.0 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
         });
         (-tau).exp() as f32
     }
@@ -96,7 +106,15 @@ impl RayMarch {
     /// Direct light leaving `p` toward `-d_in` through `scat`: every delta light (shadow
     /// ray marched), the environment along one direction sampled from `scat`, and one
     /// area-light sample.
-    fn direct(&self, scene: &Scene, p: DVec3, d_in: DVec3, scat: &Scattering<'_>, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> Vec3 {
+    fn direct(
+        &self,
+        scene: &Scene,
+        p: DVec3,
+        d_in: DVec3,
+        scat: &Scattering<'_>,
+        sampler: &mut Sampler,
+        ctx: &mut ThreadContext<'_>,
+    ) -> Vec3 {
         let mut ls = Vec3::ZERO;
         for light in &scene.lights {
             let Some(inc) = light.incident(p) else { continue };
@@ -109,7 +127,18 @@ impl RayMarch {
         }
         if let Some(env) = scene.environment {
             if let Some(smp) = scat.sample(d_in, sampler) {
-                ls += env * smp.weight * self.shadow(scene, &Ray { o: scat.origin(p, smp.wi), d: smp.wi }, f64::INFINITY, sampler, ctx);
+                ls += env
+                    * smp.weight
+                    * self.shadow(
+                        scene,
+                        &Ray {
+                            o: scat.origin(p, smp.wi),
+                            d: smp.wi,
+                        },
+                        f64::INFINITY,
+                        sampler,
+                        ctx,
+                    );
             }
         }
         if let Some(surfaces) = scene.surfaces.as_ref().filter(|s| s.has_emitters()) {
@@ -146,7 +175,10 @@ impl Integrator for RayMarch {
                 let c = if emits {
                     media.coefficients(scene, &mut ctx.accessors, t)
                 } else {
-                    crate::ray_media::PointCoefficients { sigma_t: media.sigma_t(scene, &mut ctx.accessors, t), emission: Vec3::ZERO }
+                    crate::ray_media::PointCoefficients {
+                        sigma_t: media.sigma_t(scene, &mut ctx.accessors, t),
+                        emission: Vec3::ZERO,
+                    }
                 };
                 ctx.stats.real_collisions += 1;
                 if c.sigma_t <= 0.0 && c.emission == Vec3::ZERO {
@@ -187,7 +219,11 @@ impl Integrator for RayMarch {
                     let front = h.n_shade.dot(wo) > 0.0;
                     if self.max_depth >= 2 && (front || material.double_sided) {
                         let flip = if front { 1.0 } else { -1.0 };
-                        let scat = Scattering::Lambert { albedo: material.albedo(h.uv), n_shade: h.n_shade * flip, n_geo: h.n_geo * flip };
+                        let scat = Scattering::Lambert {
+                            albedo: material.albedo(h.uv),
+                            n_shade: h.n_shade * flip,
+                            n_geo: h.n_geo * flip,
+                        };
                         c_s += self.direct(scene, h.p, ray.d, &scat, sampler, ctx);
                     }
                     l += c_s * tr as f32;

@@ -58,11 +58,17 @@ impl Scattering<'_> {
         match self {
             Scattering::Phase(phase) => {
                 let e = phase.eval(d_in, wi);
-                ScatterEval { value: e.value, pdf: e.pdf }
+                ScatterEval {
+                    value: e.value,
+                    pdf: e.pdf,
+                }
             }
             Scattering::Lambert { albedo, n_shade, .. } => {
                 let cos = wi.dot(*n_shade).max(0.0);
-                ScatterEval { value: *albedo * (cos * FRAC_1_PI) as f32, pdf: cos * FRAC_1_PI }
+                ScatterEval {
+                    value: *albedo * (cos * FRAC_1_PI) as f32,
+                    pdf: cos * FRAC_1_PI,
+                }
             }
         }
     }
@@ -84,7 +90,11 @@ impl Scattering<'_> {
                 if local.z <= 0.0 {
                     return None;
                 }
-                Some(ScatterSample { wi, weight: *albedo, pdf: local.z * FRAC_1_PI })
+                Some(ScatterSample {
+                    wi,
+                    weight: *albedo,
+                    pdf: local.z * FRAC_1_PI,
+                })
             }
         }
     }
@@ -163,7 +173,10 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
     if !(total > 0.0 && total.is_finite()) {
         return (Vec3::ZERO, LightSelection::default());
     }
-    let sel = LightSelection { env: weights[n_delta] / total, area: weights[n_delta + 1] / total };
+    let sel = LightSelection {
+        env: weights[n_delta] / total,
+        area: weights[n_delta + 1] / total,
+    };
     let u = sampler.next_f64() * total;
     let mut acc = 0.0;
     let mut chosen = n_delta + 2;
@@ -185,7 +198,11 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
             return (Vec3::ZERO, sel);
         }
         let o = scat.origin(p, inc.wi);
-        let t_max = if inc.distance.is_finite() { (inc.distance - (o - p).length()).max(0.0) } else { f64::INFINITY };
+        let t_max = if inc.distance.is_finite() {
+            (inc.distance - (o - p).length()).max(0.0)
+        } else {
+            f64::INFINITY
+        };
         let tr = tracker.shadow(scene, &Ray { o, d: inc.wi }, t_max, sampler, ctx);
         inc.irradiance * f * (tr / p_choice as f32)
     } else if chosen == n_delta {
@@ -196,11 +213,24 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
         if e.value == Vec3::ZERO {
             return (Vec3::ZERO, sel);
         }
-        let tr = tracker.shadow(scene, &Ray { o: scat.origin(p, wi), d: wi }, f64::INFINITY, sampler, ctx);
+        let tr = tracker.shadow(
+            scene,
+            &Ray {
+                o: scat.origin(p, wi),
+                d: wi,
+            },
+            f64::INFINITY,
+            sampler,
+            ctx,
+        );
         env * e.value * (tr * (power_heuristic(pdf_light, e.pdf) / pdf_light) as f32)
     } else {
-        let Some(surfaces) = &scene.surfaces else { return (Vec3::ZERO, sel) };
-        let Some(es) = surfaces.sample_emitter(p, sampler.next_f64(), sampler.next_f64(), sampler.next_f64()) else { return (Vec3::ZERO, sel) };
+        let Some(surfaces) = &scene.surfaces else {
+            return (Vec3::ZERO, sel);
+        };
+        let Some(es) = surfaces.sample_emitter(p, sampler.next_f64(), sampler.next_f64(), sampler.next_f64()) else {
+            return (Vec3::ZERO, sel);
+        };
         if es.le == Vec3::ZERO {
             return (Vec3::ZERO, sel);
         }

@@ -145,7 +145,11 @@ impl Integrator for VolPath {
                     break;
                 }
                 let flip = if front { 1.0 } else { -1.0 };
-                Scattering::Lambert { albedo: material.albedo(h.uv), n_shade: h.n_shade * flip, n_geo: h.n_geo * flip }
+                Scattering::Lambert {
+                    albedo: material.albedo(h.uv),
+                    n_shade: h.n_shade * flip,
+                    n_geo: h.n_geo * flip,
+                }
             };
 
             depth += 1;
@@ -162,7 +166,10 @@ impl Integrator for VolPath {
             let Some(next) = scattering.sample(ray.d, sampler) else { break };
             beta *= next.weight;
             dir_pdf = Some(next.pdf);
-            ray = Ray { o: scattering.origin(p, next.wi), d: next.wi };
+            ray = Ray {
+                o: scattering.origin(p, next.wi),
+                d: next.wi,
+            };
 
             // Russian roulette.
             if depth >= self.rr_depth {
@@ -205,7 +212,11 @@ pub fn transmittance(scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler
                 tr /= 0.25;
             }
         }
-        if tr > 0.0 { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
+        if tr > 0.0 {
+            ControlFlow::Continue(())
+        } else {
+            ControlFlow::Break(())
+        }
     });
     tr as f32
 }

@@ -17,7 +17,12 @@ pub(super) struct Buffers<'a> {
 
 impl<'a> Buffers<'a> {
     pub(super) fn new(doc: &'a gltf::Document, blob: Option<&'a [u8]>, folder: &'a Path) -> Self {
-        Self { doc, blob, folder, loaded: vec![None; doc.buffers().len()] }
+        Self {
+            doc,
+            blob,
+            folder,
+            loaded: vec![None; doc.buffers().len()],
+        }
     }
 
     /// The bytes of buffer `index` (exactly `byteLength` of them).
@@ -107,7 +112,11 @@ fn decode_component(bytes: &[u8], data_type: DataType, normalized: bool) -> f32 
         }
         DataType::U32 => {
             let v = u32::from_le_bytes([byte(0), byte(1), byte(2), byte(3)]);
-            if normalized { (f64::from(v) / f64::from(u32::MAX)) as f32 } else { v as f32 }
+            if normalized {
+                (f64::from(v) / f64::from(u32::MAX)) as f32
+            } else {
+                v as f32
+            }
         }
     }
 }
@@ -115,11 +124,23 @@ fn decode_component(bytes: &[u8], data_type: DataType, normalized: bool) -> f32 
 #[allow(clippy::too_many_arguments)]
 /// Checks that `count` elements of `element_size` bytes at `offset`, `stride` apart, fit
 /// in `available` bytes.
-fn check_extent(cx: &Context, user: &str, what: &str, count: usize, offset: usize, stride: usize, element_size: usize, available: usize) -> Result<(), GltfError> {
+fn check_extent(
+    cx: &Context,
+    user: &str,
+    what: &str,
+    count: usize,
+    offset: usize,
+    stride: usize,
+    element_size: usize,
+    available: usize,
+) -> Result<(), GltfError> {
     if count == 0 {
         return Ok(());
     }
-    let end = (count - 1).checked_mul(stride).and_then(|x| x.checked_add(offset)).and_then(|x| x.checked_add(element_size));
+    let end = (count - 1)
+        .checked_mul(stride)
+        .and_then(|x| x.checked_add(offset))
+        .and_then(|x| x.checked_add(element_size));
     match end {
         Some(end) if end <= available => Ok(()),
         _ => Err(cx.invalid(
@@ -139,38 +160,65 @@ pub(super) struct Expect {
 
 /// Reads accessor `accessor` as `count x components` f32 values (sparse substitution
 /// applied). `user` says who reads it, for messages (`mesh 0 primitive 1 POSITION`).
-pub(super) fn read_floats(cx: &Context, buffers: &mut Buffers, accessor: &gltf::Accessor, expect: Expect, user: &str) -> Result<Vec<f32>, GltfError> {
+pub(super) fn read_floats(
+    cx: &Context,
+    buffers: &mut Buffers,
+    accessor: &gltf::Accessor,
+    expect: Expect,
+    user: &str,
+) -> Result<Vec<f32>, GltfError> {
     let user = format!("{user} (accessor {})", accessor.index());
     let data_type = accessor.data_type();
     let Some(components) = component_count(accessor.dimensions()) else {
-        return Err(cx.invalid(&user, format!("has type {:?}; expected a {}-component vector", accessor.dimensions(), expect.components)));
+        return Err(cx.invalid(
+            &user,
+            format!(
+                "has type {:?}; expected a {}-component vector",
+                accessor.dimensions(),
+                expect.components
+            ),
+        ));
     };
     if components != expect.components {
         return Err(cx.invalid(&user, format!("has {components} components; expected {}", expect.components)));
     }
     let integer_ok = expect.allow_integer && accessor.normalized() && data_type != DataType::U32;
     if data_type != DataType::F32 && !integer_ok {
-        return Err(cx.invalid(&user, format!("has component type {data_type:?}; expected FLOAT (or a normalised 8/16-bit integer)")));
+        return Err(cx.invalid(
+            &user,
+            format!("has component type {data_type:?}; expected FLOAT (or a normalised 8/16-bit integer)"),
+        ));
     }
     let count = accessor.count();
     let size = component_size(data_type);
     let element_size = size * components;
-    let total = count.checked_mul(components).ok_or_else(|| cx.invalid(&user, format!("count {count} is too large")))?;
+    let total = count
+        .checked_mul(components)
+        .ok_or_else(|| cx.invalid(&user, format!("count {count} is too large")))?;
     let mut values = Vec::new();
     match accessor.view() {
         Some(view) => {
             let stride = view.stride().unwrap_or(element_size);
             if stride < element_size {
-                return Err(cx.invalid(&user, format!("byteStride {stride} is smaller than an element ({element_size} bytes)")));
+                return Err(cx.invalid(
+                    &user,
+                    format!("byteStride {stride} is smaller than an element ({element_size} bytes)"),
+                ));
             }
             let bytes = buffers.view(cx, &view, &user)?;
             check_extent(cx, &user, "data", count, accessor.offset(), stride, element_size, bytes.len())?;
-            values.try_reserve_exact(total).map_err(|_| cx.invalid(&user, format!("count {count} is too large")))?;
+            values
+                .try_reserve_exact(total)
+                .map_err(|_| cx.invalid(&user, format!("count {count} is too large")))?;
             for element in 0..count {
                 let start = accessor.offset() + element * stride;
                 for component in 0..components {
                     let at = start + component * size;
-                    values.push(decode_component(bytes.get(at..at + size).unwrap_or(&[]), data_type, accessor.normalized()));
+                    values.push(decode_component(
+                        bytes.get(at..at + size).unwrap_or(&[]),
+                        data_type,
+                        accessor.normalized(),
+                    ));
                 }
             }
         }
@@ -187,7 +235,17 @@ pub(super) fn read_floats(cx: &Context, buffers: &mut Buffers, accessor: &gltf::
         }
     }
     if let Some(sparse) = accessor.sparse() {
-        apply_sparse(cx, buffers, &sparse, &mut values, count, components, data_type, accessor.normalized(), &user)?;
+        apply_sparse(
+            cx,
+            buffers,
+            &sparse,
+            &mut values,
+            count,
+            components,
+            data_type,
+            accessor.normalized(),
+            &user,
+        )?;
     }
     Ok(values)
 }
@@ -212,12 +270,30 @@ fn apply_sparse(
         gltf::accessor::sparse::IndexType::U32 => 4,
     };
     let index_bytes = buffers.view(cx, &indices.view(), user)?.to_vec();
-    check_extent(cx, user, "sparse indices", n, indices.offset(), index_size, index_size, index_bytes.len())?;
+    check_extent(
+        cx,
+        user,
+        "sparse indices",
+        n,
+        indices.offset(),
+        index_size,
+        index_size,
+        index_bytes.len(),
+    )?;
     let value_view = sparse.values().view();
     let value_offset = sparse.values().offset();
     let size = component_size(data_type);
     let value_bytes = buffers.view(cx, &value_view, user)?;
-    check_extent(cx, user, "sparse values", n, value_offset, size * components, size * components, value_bytes.len())?;
+    check_extent(
+        cx,
+        user,
+        "sparse values",
+        n,
+        value_offset,
+        size * components,
+        size * components,
+        value_bytes.len(),
+    )?;
     for k in 0..n {
         let at = indices.offset() + k * index_size;
         let b = |i: usize| index_bytes.get(at + i).copied().unwrap_or(0);
@@ -227,22 +303,38 @@ fn apply_sparse(
             _ => u32::from_le_bytes([b(0), b(1), b(2), b(3)]) as usize,
         };
         if target >= count {
-            return Err(cx.invalid(user, format!("sparse index {target} (entry {k}) is out of range; the accessor has {count} elements")));
+            return Err(cx.invalid(
+                user,
+                format!("sparse index {target} (entry {k}) is out of range; the accessor has {count} elements"),
+            ));
         }
         for component in 0..components {
             let at = value_offset + (k * components + component) * size;
-            values[target * components + component] = decode_component(value_bytes.get(at..at + size).unwrap_or(&[]), data_type, normalized);
+            values[target * components + component] =
+                decode_component(value_bytes.get(at..at + size).unwrap_or(&[]), data_type, normalized);
         }
     }
     Ok(())
 }
 
 /// Reads an index accessor (unsigned 8/16/32-bit scalars), each checked `< vertex_count`.
-pub(super) fn read_indices(cx: &Context, buffers: &mut Buffers, accessor: &gltf::Accessor, vertex_count: usize, user: &str) -> Result<Vec<u32>, GltfError> {
+pub(super) fn read_indices(
+    cx: &Context,
+    buffers: &mut Buffers,
+    accessor: &gltf::Accessor,
+    vertex_count: usize,
+    user: &str,
+) -> Result<Vec<u32>, GltfError> {
     let user = format!("{user} indices (accessor {})", accessor.index());
     let data_type = accessor.data_type();
     if accessor.dimensions() != Dimensions::Scalar || !matches!(data_type, DataType::U8 | DataType::U16 | DataType::U32) {
-        return Err(cx.invalid(&user, format!("is {:?} {data_type:?}; expected SCALAR UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT", accessor.dimensions())));
+        return Err(cx.invalid(
+            &user,
+            format!(
+                "is {:?} {data_type:?}; expected SCALAR UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT",
+                accessor.dimensions()
+            ),
+        ));
     }
     if accessor.sparse().is_some() {
         return Err(cx.unsupported(&user, "sparse index accessors are not supported".into()));
@@ -256,7 +348,9 @@ pub(super) fn read_indices(cx: &Context, buffers: &mut Buffers, accessor: &gltf:
     let bytes = buffers.view(cx, &view, &user)?;
     check_extent(cx, &user, "indices", count, accessor.offset(), stride.max(size), size, bytes.len())?;
     let mut indices = Vec::new();
-    indices.try_reserve_exact(count).map_err(|_| cx.invalid(&user, format!("count {count} is too large")))?;
+    indices
+        .try_reserve_exact(count)
+        .map_err(|_| cx.invalid(&user, format!("count {count} is too large")))?;
     for element in 0..count {
         let at = accessor.offset() + element * stride.max(size);
         let b = |i: usize| bytes.get(at + i).copied().unwrap_or(0);
@@ -266,7 +360,10 @@ pub(super) fn read_indices(cx: &Context, buffers: &mut Buffers, accessor: &gltf:
             _ => u32::from_le_bytes([b(0), b(1), b(2), b(3)]),
         };
         if index as usize >= vertex_count {
-            return Err(cx.invalid(&user, format!("index {index} (element {element}) is out of range; expected < {vertex_count}, the vertex count")));
+            return Err(cx.invalid(
+                &user,
+                format!("index {index} (element {element}) is out of range; expected < {vertex_count}, the vertex count"),
+            ));
         }
         indices.push(index);
     }
