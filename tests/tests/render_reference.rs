@@ -2,60 +2,22 @@
 //! the mean), by per-pixel z-test with a Sidak correction at family-wise level 1%.
 
 use brume_render::RenderOutput;
-use brume_tests::stats::{rel_mse, z_test};
-use brume_tests::{build_file, render_built, shared, write_failure};
+use brume_tests::{Reference, build_file, compare_with_reference, read_reference, render_built, shared};
 
 /// Samples per pixel of the renders compared with the references: enough for the z-test to
 /// see a 2% error in the density scale (the negative control below).
 const SPP: u32 = 512;
 
-struct Reference {
-    mean: Vec<[f32; 3]>,
-    var: Vec<[f32; 3]>,
-}
-
 fn reference(name: &str) -> Reference {
-    let mean = brume_exr::read_exr(&shared(&format!("refs/{name}.exr")))
-        .expect("reference")
-        .rgb()
-        .expect("rgb");
-    let var = brume_exr::read_exr(&shared(&format!("refs/{name}.var.exr")))
-        .expect("variance")
-        .rgb()
-        .expect("rgb");
-    Reference { mean, var }
+    read_reference(&shared(&format!("refs/{name}")))
 }
 
 /// Our per-pixel sample variance from a few hundred samples underestimates the variance
-/// where contributions are rare events (grazing rays, thin wisps): it is made robust by
-/// raising each value to its 3x3 neighbourhood mean (`brume_compare::robust_variance`).
+/// where contributions are rare events (grazing rays, thin wisps): the shared comparison
+/// makes it robust by raising each value to its 3x3 neighbourhood mean.
 fn compare(name: &str, out: &RenderOutput, r: &Reference) -> (brume_tests::stats::ZTest, f64, f64) {
-    let robust = brume_compare::robust_variance(&out.variance, out.width as usize, out.height as usize);
-    let (mut a, mut va, mut b, mut vb) = (vec![], vec![], vec![], vec![]);
-    for i in 0..out.rgba.len() {
-        for c in 0..3 {
-            a.push(f64::from(out.rgba[i][c]));
-            va.push(f64::from(robust[i][c]));
-            b.push(f64::from(r.mean[i][c]));
-            vb.push(f64::from(r.var[i][c]));
-        }
-    }
-    let zt = z_test(&a, &va, &b, &vb, 0.01, 1e-5);
-    let mean_a = a.iter().sum::<f64>() / a.len() as f64;
-    let mean_b = b.iter().sum::<f64>() / b.len() as f64;
-    let rel = rel_mse(&a, &b);
-    // The image means differ by a sum of independent pixel errors: a z-test of its own.
-    let se_mean = (va.iter().zip(&vb).map(|(x, y)| x + y).sum::<f64>()).sqrt() / a.len() as f64;
-    let z_mean = (mean_a - mean_b) / se_mean;
-    eprintln!(
-        "{name}: mean ratio {:.5} (z = {z_mean:.2}), relMSE {rel:.3e}, {zt:?}",
-        mean_a / mean_b
-    );
-    if !zt.pass() {
-        let dir = write_failure(name, out, &r.mean);
-        eprintln!("{name}: failure images in {}", dir.display());
-    }
-    (zt, mean_a / mean_b, rel)
+    let c = compare_with_reference(name, out, r);
+    (c.z_test, c.mean_ratio, c.rel_mse)
 }
 
 #[test]

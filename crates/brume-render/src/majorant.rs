@@ -111,6 +111,32 @@ impl MajorantGrid {
     }
 }
 
+/// The axis whose next cell boundary comes first.
+#[inline]
+fn min_axis(t_next: &[f64; 3]) -> usize {
+    if t_next[0] < t_next[1] {
+        if t_next[0] < t_next[2] { 0 } else { 2 }
+    } else if t_next[1] < t_next[2] {
+        1
+    } else {
+        2
+    }
+}
+
+/// One axis of a DDA starting in cell `c` (unit cells) for the ray `o + t d` on that axis:
+/// the step direction, the parameter of the first boundary crossing, and the parameter
+/// between crossings (infinite along a zero direction component).
+#[inline]
+fn axis_start(c: f64, o: f64, d: f64) -> (i32, f64, f64) {
+    if d > 0.0 {
+        (1, (c + 1.0 - o) / d, 1.0 / d)
+    } else if d < 0.0 {
+        (-1, (c - o) / d, -1.0 / d)
+    } else {
+        (0, f64::INFINITY, f64::INFINITY)
+    }
+}
+
 /// Expected number of tentative collisions in a coarse segment above which the DDA
 /// descends to voxel cells.
 const REFINE_TAU: f64 = 4.0;
@@ -152,15 +178,7 @@ impl<'a> Dda<'a> {
         for a in 0..3 {
             let c = p[a].floor().clamp(0.0, f64::from(grid.dims[a] - 1));
             cell[a] = c as i32;
-            if dc[a] > 0.0 {
-                step[a] = 1;
-                t_next[a] = (c + 1.0 - oc[a]) / dc[a];
-                t_delta[a] = 1.0 / dc[a];
-            } else if dc[a] < 0.0 {
-                step[a] = -1;
-                t_next[a] = (c - oc[a]) / dc[a];
-                t_delta[a] = -1.0 / dc[a];
-            }
+            (step[a], t_next[a], t_delta[a]) = axis_start(c, oc[a], dc[a]);
         }
         Dda {
             grid,
@@ -184,13 +202,7 @@ impl<'a> Dda<'a> {
         if self.done {
             return None;
         }
-        let axis = if self.t_next[0] < self.t_next[1] {
-            if self.t_next[0] < self.t_next[2] { 0 } else { 2 }
-        } else if self.t_next[1] < self.t_next[2] {
-            1
-        } else {
-            2
-        };
+        let axis = min_axis(&self.t_next);
         let t_end = self.t_next[axis].min(self.t_max);
         let sigma = self.grid.sigma[self.grid.linear(self.cell[0], self.cell[1], self.cell[2])];
         let segment = MajorantSegment {
@@ -244,15 +256,7 @@ impl FineDda {
         for a in 0..3 {
             let c = p[a].floor();
             cell[a] = c.clamp(-2.0e9, 2.0e9) as i32;
-            if d[a] > 0.0 {
-                step[a] = 1;
-                t_next[a] = (c + 1.0 - o[a]) / d[a];
-                t_delta[a] = 1.0 / d[a];
-            } else if d[a] < 0.0 {
-                step[a] = -1;
-                t_next[a] = (c - o[a]) / d[a];
-                t_delta[a] = -1.0 / d[a];
-            }
+            (step[a], t_next[a], t_delta[a]) = axis_start(c, o[a], d[a]);
         }
         FineDda {
             cell,
@@ -323,13 +327,7 @@ impl FineDda {
             if !(self.t < self.t_max) {
                 return None;
             }
-            let axis = if self.t_next[0] < self.t_next[1] {
-                if self.t_next[0] < self.t_next[2] { 0 } else { 2 }
-            } else if self.t_next[1] < self.t_next[2] {
-                1
-            } else {
-                2
-            };
+            let axis = min_axis(&self.t_next);
             let t_end = self.t_next[axis].min(self.t_max).max(self.t);
             let lo = IVec3::from(self.cell);
             let mut max = 0.0f32;
