@@ -1,5 +1,9 @@
 //! The render loop: tiles in parallel, per-sample random streams, a box-filtered film.
 
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
@@ -61,18 +65,54 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
             })
         })
         .collect();
-    let results: Vec<(Vec<([f32; 4], [f32; 3])>, RenderStats)> = tiles
+    // Pilot pass: sample 0 of every pixel, timing each tile.
+    let pilot: Vec<(Vec<PixelAccum>, RenderStats, f64)> = tiles
         .par_iter()
         .map(|tile| {
+            let started = Instant::now();
             let mut ctx = ThreadContext::new(scene);
-            let mut pixels = Vec::with_capacity(((tile.x1 - tile.x0) * (tile.y1 - tile.y0)) as usize);
-            for y in tile.y0..tile.y1 {
-                for x in tile.x0..tile.x1 {
-                    pixels.push(render_pixel(scene, integrator, settings, x, y, &mut ctx));
-                }
+            let mut acc = vec![PixelAccum::default(); tile.pixel_count()];
+            render_tile(scene, integrator, settings, tile, 0..settings.spp.min(1), &mut acc, &mut ctx);
+            progress(acc.len() as u64 * u64::from(settings.spp.min(1)));
+            (acc, ctx.stats, started.elapsed().as_secs_f64())
+        })
+        .collect();
+    // Main pass: the remaining samples, the most expensive tiles first, handed out one at a
+    // time (longest-processing-time-first list scheduling), so no thread is left with a
+    // long tile at the end. The schedule depends on timings; the image does not: every
+    // pixel accumulates its samples in the order 0, 1, ..., spp - 1.
+    let mut order: Vec<usize> = (0..tiles.len()).collect();
+    order.sort_by(|&a, &b| pilot[b].2.total_cmp(&pilot[a].2).then(a.cmp(&b)));
+    let slots: Vec<Mutex<Option<(Vec<PixelAccum>, RenderStats)>>> =
+        pilot.into_iter().map(|(acc, stats, _)| Mutex::new(Some((acc, stats)))).collect();
+    if settings.spp > 1 {
+        let next = AtomicUsize::new(0);
+        rayon::scope(|scope| {
+            for _ in 0..rayon::current_num_threads() {
+                scope.spawn(|_| {
+                    let mut ctx = ThreadContext::new(scene);
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&tile_idx) = order.get(k) else { break };
+                        let Some(slot) = slots.get(tile_idx) else { break };
+                        let Some((mut acc, mut stats)) = slot.lock().ok().and_then(|mut g| g.take()) else { continue };
+                        ctx.stats = RenderStats::default();
+                        render_tile(scene, integrator, settings, &tiles[tile_idx], 1..settings.spp, &mut acc, &mut ctx);
+                        stats += ctx.stats;
+                        progress(acc.len() as u64 * u64::from(settings.spp - 1));
+                        if let Ok(mut g) = slot.lock() {
+                            *g = Some((acc, stats));
+                        }
+                    }
+                });
             }
-            progress(pixels.len() as u64 * u64::from(settings.spp));
-            (pixels, ctx.stats)
+        });
+    }
+    let results: Vec<(Vec<([f32; 4], [f32; 3])>, RenderStats)> = slots
+        .into_iter()
+        .map(|slot| {
+            let (acc, stats) = slot.into_inner().ok().flatten().unwrap_or_default();
+            (acc.iter().map(|a| a.finish(settings.spp)).collect(), stats)
         })
         .collect();
     let mut rgba = vec![[0.0f32; 4]; (w * h) as usize];
@@ -99,43 +139,80 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
     }
 }
 
-fn render_pixel(
+/// Running sums of one pixel's samples.
+#[derive(Clone, Copy, Debug, Default)]
+struct PixelAccum {
+    sum: DVec3,
+    sum2: DVec3,
+    alpha: f64,
+}
+
+impl PixelAccum {
+    /// Mean RGBA and the variance of the RGB mean over `spp` samples.
+    fn finish(&self, spp: u32) -> ([f32; 4], [f32; 3]) {
+        let n = f64::from(spp.max(1));
+        let mean = self.sum / n;
+        // Unbiased sample variance, divided by n: the variance of the pixel mean.
+        let var = if n > 1.0 { ((self.sum2 - self.sum * mean) / (n - 1.0)).max(DVec3::ZERO) / n } else { DVec3::ZERO };
+        let c: Vec3 = mean.as_vec3();
+        let v: Vec3 = var.as_vec3();
+        ([c.x, c.y, c.z, (self.alpha / n) as f32], [v.x, v.y, v.z])
+    }
+}
+
+impl Tile {
+    fn pixel_count(&self) -> usize {
+        ((self.x1 - self.x0) * (self.y1 - self.y0)) as usize
+    }
+}
+
+/// Adds samples `samples` of every pixel of `tile` to `acc` (row-major within the tile).
+fn render_tile(
+    scene: &Scene,
+    integrator: &dyn Integrator,
+    settings: &RenderSettings,
+    tile: &Tile,
+    samples: std::ops::Range<u32>,
+    acc: &mut [PixelAccum],
+    ctx: &mut ThreadContext<'_>,
+) {
+    let mut k = 0;
+    for y in tile.y0..tile.y1 {
+        for x in tile.x0..tile.x1 {
+            if let Some(a) = acc.get_mut(k) {
+                accumulate_pixel(scene, integrator, settings, x, y, samples.clone(), a, ctx);
+            }
+            k += 1;
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn accumulate_pixel(
     scene: &Scene,
     integrator: &dyn Integrator,
     settings: &RenderSettings,
     x: u32,
     y: u32,
+    samples: std::ops::Range<u32>,
+    acc: &mut PixelAccum,
     ctx: &mut ThreadContext<'_>,
-) -> ([f32; 4], [f32; 3]) {
+) {
     let pixel = u64::from(y) * u64::from(settings.width) + u64::from(x);
-    let mut sum = DVec3::ZERO;
-    let mut sum2 = DVec3::ZERO;
-    let mut alpha = 0.0f64;
-    for s in 0..settings.spp {
+    for s in samples {
         let mut sampler = Sampler::new(settings.seed, pixel, u64::from(s));
         let ray = scene.camera.generate_ray(x, y, sampler.next_f64(), sampler.next_f64());
         let sample = integrator.radiance(scene, ray, &mut sampler, ctx);
         ctx.stats.camera_samples += 1;
         if sample.radiance.is_finite() {
             let v = sample.radiance.as_dvec3();
-            sum += v;
-            sum2 += v * v;
+            acc.sum += v;
+            acc.sum2 += v * v;
         } else {
             // Never written to the image; counted so a regression shows.
             debug_assert!(false, "non-finite radiance at pixel ({x}, {y}) sample {s}");
             ctx.stats.nonfinite_samples += 1;
         }
-        alpha += f64::from(sample.alpha);
+        acc.alpha += f64::from(sample.alpha);
     }
-    let n = f64::from(settings.spp.max(1));
-    let mean = sum / n;
-    // Unbiased sample variance, divided by n: the variance of the pixel mean.
-    let var = if n > 1.0 {
-        ((sum2 - sum * mean) / (n - 1.0)).max(DVec3::ZERO) / n
-    } else {
-        DVec3::ZERO
-    };
-    let c: Vec3 = mean.as_vec3();
-    let v: Vec3 = var.as_vec3();
-    ([c.x, c.y, c.z, (alpha / n) as f32], [v.x, v.y, v.z])
 }
