@@ -95,7 +95,9 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
                         let k = next.fetch_add(1, Ordering::Relaxed);
                         let Some(&tile_idx) = order.get(k) else { break };
                         let Some(slot) = slots.get(tile_idx) else { break };
-                        let Some((mut acc, mut stats)) = slot.lock().ok().and_then(|mut g| g.take()) else { continue };
+                        let Some((mut acc, mut stats)) = slot.lock().ok().and_then(|mut g| g.take()) else {
+                            continue;
+                        };
                         ctx.stats = RenderStats::default();
                         render_tile(scene, integrator, settings, &tiles[tile_idx], 1..settings.spp, &mut acc, &mut ctx);
                         stats += ctx.stats;
@@ -153,7 +155,11 @@ impl PixelAccum {
         let n = f64::from(spp.max(1));
         let mean = self.sum / n;
         // Unbiased sample variance, divided by n: the variance of the pixel mean.
-        let var = if n > 1.0 { ((self.sum2 - self.sum * mean) / (n - 1.0)).max(DVec3::ZERO) / n } else { DVec3::ZERO };
+        let var = if n > 1.0 {
+            ((self.sum2 - self.sum * mean) / (n - 1.0)).max(DVec3::ZERO) / n
+        } else {
+            DVec3::ZERO
+        };
         let c: Vec3 = mean.as_vec3();
         let v: Vec3 = var.as_vec3();
         ([c.x, c.y, c.z, (self.alpha / n) as f32], [v.x, v.y, v.z])

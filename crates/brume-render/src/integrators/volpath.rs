@@ -205,11 +205,11 @@ pub fn transmittance(scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler
         let sigma_t = f64::from(media.sigma_t(scene, acc, t));
         tr *= (1.0 - sigma_t / sigma_maj).max(0.0);
         // Russian roulette on a small running estimate keeps the walk short, unbiased.
-        if tr < 0.05 {
-            if smp.next_f64() < 0.75 {
+        if tr < 0.2 {
+            if smp.next_f64() < 0.5 {
                 tr = 0.0;
             } else {
-                tr /= 0.25;
+                tr /= 0.5;
             }
         }
         if tr > 0.0 {
