@@ -155,13 +155,49 @@ pub struct Dda<'a> {
     o: DVec3,
     d: DVec3,
     fine: Option<Box<FineDda>>,
+    walk: CellWalk,
+    t: f64,
+    t_max: f64,
+    done: bool,
+}
+
+/// The per-axis state of a unit-cell DDA walk.
+#[derive(Clone, Debug)]
+struct CellWalk {
     cell: [i32; 3],
     step: [i32; 3],
     t_next: [f64; 3],
     t_delta: [f64; 3],
-    t: f64,
-    t_max: f64,
-    done: bool,
+}
+
+impl CellWalk {
+    /// Starts in the unit cell containing `p` (each coordinate clamped to `[lo, hi]`) for
+    /// the ray `o + t d` in cell units.
+    fn new(o: DVec3, d: DVec3, p: DVec3, lo: f64, hi: [f64; 3]) -> Self {
+        let mut walk = CellWalk {
+            cell: [0; 3],
+            step: [0; 3],
+            t_next: [f64::INFINITY; 3],
+            t_delta: [f64::INFINITY; 3],
+        };
+        for a in 0..3 {
+            let c = p[a].floor().clamp(lo, hi[a]);
+            walk.cell[a] = c as i32;
+            (walk.step[a], walk.t_next[a], walk.t_delta[a]) = axis_start(c, o[a], d[a]);
+        }
+        walk
+    }
+
+    /// Leaves the current cell: returns it, the axis crossed and the crossing's parameter.
+    #[inline]
+    fn step(&mut self) -> ([i32; 3], usize, f64) {
+        let cell = self.cell;
+        let axis = min_axis(&self.t_next);
+        let t_cross = self.t_next[axis];
+        self.cell[axis] += self.step[axis];
+        self.t_next[axis] += self.t_delta[axis];
+        (cell, axis, t_cross)
+    }
 }
 
 impl<'a> Dda<'a> {
@@ -171,25 +207,14 @@ impl<'a> Dda<'a> {
         let oc = (o - grid.origin.as_dvec3()) * scale;
         let dc = d * scale;
         let p = oc + dc * t_min;
-        let mut cell = [0i32; 3];
-        let mut step = [0i32; 3];
-        let mut t_next = [f64::INFINITY; 3];
-        let mut t_delta = [f64::INFINITY; 3];
-        for a in 0..3 {
-            let c = p[a].floor().clamp(0.0, f64::from(grid.dims[a] - 1));
-            cell[a] = c as i32;
-            (step[a], t_next[a], t_delta[a]) = axis_start(c, oc[a], dc[a]);
-        }
+        let hi = [0, 1, 2].map(|a| f64::from(grid.dims[a] - 1));
         Dda {
             grid,
             refine,
             o,
             d,
             fine: None,
-            cell,
-            step,
-            t_next,
-            t_delta,
+            walk: CellWalk::new(oc, dc, p, 0.0, hi),
             t: t_min,
             t_max,
             done: !(t_min < t_max),
@@ -202,18 +227,16 @@ impl<'a> Dda<'a> {
         if self.done {
             return None;
         }
-        let axis = min_axis(&self.t_next);
-        let t_end = self.t_next[axis].min(self.t_max);
-        let sigma = self.grid.sigma[self.grid.linear(self.cell[0], self.cell[1], self.cell[2])];
+        let (cell, axis, t_cross) = self.walk.step();
+        let t_end = t_cross.min(self.t_max);
+        let sigma = self.grid.sigma[self.grid.linear(cell[0], cell[1], cell[2])];
         let segment = MajorantSegment {
             t_min: self.t,
             t_max: t_end,
             sigma_maj: f64::from(sigma),
         };
         self.t = t_end;
-        self.cell[axis] += self.step[axis];
-        self.t_next[axis] += self.t_delta[axis];
-        if t_end >= self.t_max || self.cell[axis] < 0 || self.cell[axis] >= self.grid.dims[axis] {
+        if t_end >= self.t_max || self.walk.cell[axis] < 0 || self.walk.cell[axis] >= self.grid.dims[axis] {
             self.done = true;
         }
         Some(segment)
@@ -230,10 +253,7 @@ impl<'a> Dda<'a> {
 /// a million null collisions.
 #[derive(Clone, Debug)]
 struct FineDda {
-    cell: [i32; 3],
-    step: [i32; 3],
-    t_next: [f64; 3],
-    t_delta: [f64; 3],
+    walk: CellWalk,
     t: f64,
     t_max: f64,
     /// The lattice cell the pieces on the stack belong to, and its eight corner values
@@ -249,20 +269,8 @@ impl FineDda {
     fn new(o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Self {
         // The cell the ray is in just after t_min.
         let p = o + d * (t_min + (t_max - t_min) * 1e-6);
-        let mut cell = [0i32; 3];
-        let mut step = [0i32; 3];
-        let mut t_next = [f64::INFINITY; 3];
-        let mut t_delta = [f64::INFINITY; 3];
-        for a in 0..3 {
-            let c = p[a].floor();
-            cell[a] = c.clamp(-2.0e9, 2.0e9) as i32;
-            (step[a], t_next[a], t_delta[a]) = axis_start(c, o[a], d[a]);
-        }
         FineDda {
-            cell,
-            step,
-            t_next,
-            t_delta,
+            walk: CellWalk::new(o, d, p, -2.0e9, [2.0e9; 3]),
             t: t_min,
             t_max,
             piece_cell: IVec3::ZERO,
@@ -327,9 +335,9 @@ impl FineDda {
             if !(self.t < self.t_max) {
                 return None;
             }
-            let axis = min_axis(&self.t_next);
-            let t_end = self.t_next[axis].min(self.t_max).max(self.t);
-            let lo = IVec3::from(self.cell);
+            let (cell, _, t_cross) = self.walk.step();
+            let t_end = t_cross.min(self.t_max).max(self.t);
+            let lo = IVec3::from(cell);
             let mut max = 0.0f32;
             let mut min = f32::INFINITY;
             for k in 0..8 {
@@ -343,8 +351,6 @@ impl FineDda {
             self.piece_cell = lo;
             self.stack.push((self.t, t_end, sigma, f64::from(scale * min.max(0.0)), 0));
             self.t = t_end;
-            self.cell[axis] += self.step[axis];
-            self.t_next[axis] += self.t_delta[axis];
         }
     }
 }
