@@ -129,6 +129,13 @@ def main() -> int:
         print(f"| {r['scene']} | {r['variant']} | {r['render_s_median']:.2f} | "
               f"{', '.join(f'{t:.2f}' for t in r['render_s'])} | {r['cpu_s_median']:.2f} | {r['relmse_mean']:.3e} | "
               f"{r['relmse_mean'] - r['ref_noise_relmse']:.3e} | {r['relmse_x_s']:.4f} |")
+    # The figure of merit: Brume's relMSE x seconds over each Mitsuba variant's, per scene.
+    for name in args.scenes:
+        brume = [r for r in rows if r["scene"] == name and r["variant"].startswith("brume")]
+        for r in rows:
+            if brume and r["scene"] == name and not r["variant"].startswith("brume") and r["relmse_x_s"] > 0:
+                print(f"{name}: Brume / Mitsuba {r['variant']} relMSE x s = "
+                      f"{brume[0]['relmse_x_s']:.4f} / {r['relmse_x_s']:.4f} = {brume[0]['relmse_x_s'] / r['relmse_x_s']:.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
     return 0
