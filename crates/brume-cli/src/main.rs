@@ -47,9 +47,16 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            // One line: the context chain joined.
-            let msg: Vec<String> = e.chain().map(ToString::to_string).collect();
-            eprintln!("brume: error: {}", msg.join(": "));
+            // One line: the context chain, leaving out causes a message already quotes.
+            let mut msg = e.to_string();
+            for cause in e.chain().skip(1) {
+                let text = cause.to_string();
+                if !msg.contains(&text) {
+                    msg.push_str(": ");
+                    msg.push_str(&text);
+                }
+            }
+            eprintln!("brume: error: {msg}");
             ExitCode::FAILURE
         }
     }
