@@ -1,6 +1,7 @@
 //! The majorants are conservative: along random rays, the extinction at random points of
 //! every majorant segment never exceeds that segment's majorant (delta and ratio tracking
-//! are unbiased only then). Checked on a plain grid, an affine-mapped one under a scene
+//! are unbiased only then), and never falls below its minorant (delta tracking accepts
+//! collisions below the minorant without a lookup, which is exact only then). Checked on a plain grid, an affine-mapped one under a scene
 //! transform, and the tile/leaf box.
 
 use brume_render::ray_media::RayMedia;
@@ -20,6 +21,7 @@ fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
     let mut acc = medium.accessor();
     let mut s = Sampler::new(2024, 0, 0);
     let (mut points, mut segments, mut max_ratio) = (0u64, 0u64, 0.0f64);
+    let (mut with_minorant, mut min_ratio) = (0u64, 0.0f64);
     let n_rays = if density_scale > 100.0 { 3_000 } else { 20_000 };
     for _ in 0..n_rays {
         // A ray between two random points of the (slightly enlarged) bounds.
@@ -39,10 +41,27 @@ fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
         }
         for seg in media.segments(scene) {
             segments += 1;
-            for _ in 0..8 {
-                let t = seg.t_min + (seg.t_max - seg.t_min) * s.next_f64();
+            if seg.sigma_min > 0.0 {
+                with_minorant += 1;
+            }
+            for k in 0..10 {
+                // Both ends and eight random points.
+                let u = match k {
+                    0 => 0.0,
+                    1 => 1.0,
+                    _ => s.next_f64(),
+                };
+                let t = seg.t_min + (seg.t_max - seg.t_min) * u;
                 let sigma = f64::from(medium.sigma_t(&mut acc, lr.at(t)));
                 points += 1;
+                assert!(
+                    sigma >= seg.sigma_min,
+                    "{name}: sigma_t {sigma} < minorant {} at t = {t}",
+                    seg.sigma_min
+                );
+                if seg.sigma_min > 0.0 {
+                    min_ratio = min_ratio.max(seg.sigma_min / sigma);
+                }
                 assert!(
                     sigma <= seg.sigma_maj * (1.0 + 1e-6) + 1e-9,
                     "{name}: sigma_t {sigma} > majorant {} at t = {t}",
@@ -54,8 +73,11 @@ fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
             }
         }
     }
-    eprintln!("{name}: {points} points on {segments} segments; max sigma_t / majorant = {max_ratio:.4}");
+    eprintln!(
+        "{name}: {points} points on {segments} segments ({with_minorant} with a minorant); max sigma_t / majorant = {max_ratio:.4}, max minorant / sigma_t = {min_ratio:.4}"
+    );
     assert!(points > 20_000, "{name}: too few points ({points})");
+    assert!(with_minorant > 0, "{name}: no segment has a minorant");
     assert!(max_ratio > 0.9, "{name}: the majorant is loose everywhere ({max_ratio})");
 }
 

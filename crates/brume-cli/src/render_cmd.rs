@@ -140,6 +140,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             "max_depth": max_depth, "step": step,
             "load_seconds": load_seconds, "render_seconds": render_seconds,
             "real_collisions": s.real_collisions, "null_collisions": s.null_collisions,
+            "minorant_accepts": s.minorant_accepts, "delta_lookups": s.delta_lookups(),
             "shadow_rays": s.shadow_rays, "shadow_collisions": s.shadow_collisions,
             "nonfinite_samples": s.nonfinite_samples, "nonfinite_voxels": s.nonfinite_voxels,
         });

@@ -6,6 +6,12 @@
 //! values of the voxels `[lo, lo + cell]` (inclusive, i.e. the cell's voxels plus the
 //! one-voxel border on the far side that trilinear interpolation reads). Cells whose
 //! majorant is zero are skipped by the trackers without sampling.
+//!
+//! Each cell also keeps a *minorant*, a lower bound of sigma_t over it (the smallest value
+//! of the same footprint, padded for the renderer's f32 arithmetic; zero for a grid that
+//! holds any non-finite value, since those reconstruct as zero). Ratio tracking uses it as
+//! the control extinction of residual ratio tracking, and delta tracking accepts a
+//! collision whose random number falls below it without looking the density up.
 
 use brume_vdb::{FloatGrid, IVec3};
 use glam::DVec3;
@@ -22,6 +28,17 @@ pub struct MajorantGrid {
     cell: i32,
     dims: [i32; 3],
     sigma: Vec<f32>,
+    sigma_min: Vec<f32>,
+}
+
+/// Relative pad of a minorant against the f32 rounding of a trilinear lookup (a few ulps
+/// of the largest corner value, with margin).
+const MINORANT_PAD: f32 = 1e-5;
+
+/// The minorant of a footprint whose finite values span `range` (at `scale` per unit).
+fn minorant(min: f32, max: f32, scale: f32) -> f32 {
+    let m = min - MINORANT_PAD * max.abs();
+    if m > 0.0 && m.is_finite() { scale * m } else { 0.0 }
 }
 
 fn floor_div(a: i32, b: i32) -> i32 {
@@ -51,7 +68,11 @@ impl MajorantGrid {
         }
         let origin = IVec3::new(floor_div(lo.x, cell), floor_div(lo.y, cell), floor_div(lo.z, cell)) * cell;
         let dims = [0, 1, 2].map(|a| ((hi[a] - origin[a]) + cell - 1).div_euclid(cell).max(1));
-        let mut sigma = Vec::with_capacity((dims[0] * dims[1] * dims[2]) as usize);
+        let n_cells = (dims[0] * dims[1] * dims[2]) as usize;
+        let mut sigma = Vec::with_capacity(n_cells);
+        let mut sigma_min = Vec::with_capacity(n_cells);
+        // Non-finite voxels reconstruct as zero anywhere near them: no minorant at all.
+        let finite = density.nonfinite_count() == 0;
         for x in 0..dims[0] {
             for y in 0..dims[1] {
                 for z in 0..dims[2] {
@@ -67,10 +88,21 @@ impl MajorantGrid {
                         s = floor;
                     }
                     sigma.push(s);
+                    sigma_min.push(if finite {
+                        minorant(range.min, range.max, density_scale).min(s)
+                    } else {
+                        0.0
+                    });
                 }
             }
         }
-        MajorantGrid { origin, cell, dims, sigma }
+        MajorantGrid {
+            origin,
+            cell,
+            dims,
+            sigma,
+            sigma_min,
+        }
     }
 
     /// Cell edge length in voxels.
@@ -106,8 +138,17 @@ impl MajorantGrid {
     /// The majorant segments of the index-space ray `o + t d` over `[t_min, t_max]`.
     /// With `refine` (the density grid and its scale), optically thick cells are walked
     /// voxel cell by voxel cell with exact per-cell majorants (see [`Dda`]).
-    pub fn segments<'a>(&'a self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, refine: Option<(&'a FloatGrid, f32)>) -> Dda<'a> {
-        Dda::new(self, o, d, t_min, t_max, refine)
+    /// `inv_d` is `1 / d` componentwise.
+    pub fn segments<'a>(
+        &'a self,
+        o: DVec3,
+        d: DVec3,
+        inv_d: DVec3,
+        t_min: f64,
+        t_max: f64,
+        refine: Option<(&'a FloatGrid, f32)>,
+    ) -> Dda<'a> {
+        Dda::new(self, o, d, inv_d, t_min, t_max, refine)
     }
 }
 
@@ -123,18 +164,26 @@ fn min_axis(t_next: &[f64; 3]) -> usize {
     }
 }
 
-/// One axis of a DDA starting in cell `c` (unit cells) for the ray `o + t d` on that axis:
-/// the step direction, the parameter of the first boundary crossing, and the parameter
-/// between crossings (infinite along a zero direction component).
+/// One axis of a DDA starting in cell `c` (unit cells) for the ray `o + t d` on that axis
+/// (`inv = 1 / d`): the step direction, the parameter of the first boundary crossing, and
+/// the parameter between crossings (infinite along a zero direction component).
 #[inline]
-fn axis_start(c: f64, o: f64, d: f64) -> (i32, f64, f64) {
+fn axis_start(c: f64, o: f64, d: f64, inv: f64) -> (i32, f64, f64) {
     if d > 0.0 {
-        (1, (c + 1.0 - o) / d, 1.0 / d)
+        (1, (c + 1.0 - o) * inv, inv)
     } else if d < 0.0 {
-        (-1, (c - o) / d, -1.0 / d)
+        (-1, (c - o) * inv, -inv)
     } else {
         (0, f64::INFINITY, f64::INFINITY)
     }
+}
+
+/// `x.floor()` without a libm call on baseline x86-64 (exact for |x| < 2^53; saturating
+/// beyond, NaN to 0; callers clamp the cell anyway).
+#[inline]
+fn fast_floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x { t - 1.0 } else { t }
 }
 
 /// Expected number of tentative collisions in a coarse segment above which the DDA
@@ -173,7 +222,7 @@ struct CellWalk {
 impl CellWalk {
     /// Starts in the unit cell containing `p` (each coordinate clamped to `[lo, hi]`) for
     /// the ray `o + t d` in cell units.
-    fn new(o: DVec3, d: DVec3, p: DVec3, lo: f64, hi: [f64; 3]) -> Self {
+    fn new(o: DVec3, d: DVec3, inv_d: DVec3, p: DVec3, lo: f64, hi: [f64; 3]) -> Self {
         let mut walk = CellWalk {
             cell: [0; 3],
             step: [0; 3],
@@ -181,9 +230,9 @@ impl CellWalk {
             t_delta: [f64::INFINITY; 3],
         };
         for a in 0..3 {
-            let c = p[a].floor().clamp(lo, hi[a]);
+            let c = fast_floor(p[a]).clamp(lo, hi[a]);
             walk.cell[a] = c as i32;
-            (walk.step[a], walk.t_next[a], walk.t_delta[a]) = axis_start(c, o[a], d[a]);
+            (walk.step[a], walk.t_next[a], walk.t_delta[a]) = axis_start(c, o[a], d[a], inv_d[a]);
         }
         walk
     }
@@ -201,8 +250,9 @@ impl CellWalk {
 }
 
 impl<'a> Dda<'a> {
-    fn new(grid: &'a MajorantGrid, o: DVec3, d: DVec3, t_min: f64, t_max: f64, refine: Option<(&'a FloatGrid, f32)>) -> Self {
-        let scale = 1.0 / f64::from(grid.cell);
+    fn new(grid: &'a MajorantGrid, o: DVec3, d: DVec3, inv_d: DVec3, t_min: f64, t_max: f64, refine: Option<(&'a FloatGrid, f32)>) -> Self {
+        let cell = f64::from(grid.cell);
+        let scale = 1.0 / cell;
         // Ray in cell units, relative to the grid origin (a local frame keeps precision).
         let oc = (o - grid.origin.as_dvec3()) * scale;
         let dc = d * scale;
@@ -214,7 +264,7 @@ impl<'a> Dda<'a> {
             o,
             d,
             fine: None,
-            walk: CellWalk::new(oc, dc, p, 0.0, hi),
+            walk: CellWalk::new(oc, dc, inv_d * cell, p, 0.0, hi),
             t: t_min,
             t_max,
             done: !(t_min < t_max),
@@ -229,11 +279,12 @@ impl<'a> Dda<'a> {
         }
         let (cell, axis, t_cross) = self.walk.step();
         let t_end = t_cross.min(self.t_max);
-        let sigma = self.grid.sigma[self.grid.linear(cell[0], cell[1], cell[2])];
+        let i = self.grid.linear(cell[0], cell[1], cell[2]);
         let segment = MajorantSegment {
             t_min: self.t,
             t_max: t_end,
-            sigma_maj: f64::from(sigma),
+            sigma_maj: f64::from(self.grid.sigma[i]),
+            sigma_min: f64::from(self.grid.sigma_min[i]),
         };
         self.t = t_end;
         if t_end >= self.t_max || self.walk.cell[axis] < 0 || self.walk.cell[axis] >= self.grid.dims[axis] {
@@ -263,6 +314,8 @@ struct FineDda {
     /// Pieces of the current cell still to emit, last one first:
     /// (t0, t1, sigma_maj, sigma_min, depth).
     stack: Vec<(f64, f64, f64, f64, u8)>,
+    /// False once a cell of the walk had a non-finite corner (no minorants from then on).
+    finite: bool,
 }
 
 impl FineDda {
@@ -270,12 +323,13 @@ impl FineDda {
         // The cell the ray is in just after t_min.
         let p = o + d * (t_min + (t_max - t_min) * 1e-6);
         FineDda {
-            walk: CellWalk::new(o, d, p, -2.0e9, [2.0e9; 3]),
+            walk: CellWalk::new(o, d, DVec3::ONE / d, p, -2.0e9, [2.0e9; 3]),
             t: t_min,
             t_max,
             piece_cell: IVec3::ZERO,
             corners: [0.0; 8],
             stack: Vec::new(),
+            finite: true,
         }
     }
 
@@ -321,7 +375,7 @@ impl FineDda {
                     let (lo_l, hi_l) = self.box_min_max(local(t0), local(tm));
                     let (lo_r, hi_r) = self.box_min_max(local(tm), local(t1));
                     let bound = |hi: f64| f64::from(scale) * ((hi + pad).max(0.0) * (1.0 + 1e-5));
-                    let floor = |lo: f64| f64::from(scale) * lo.max(0.0);
+                    let floor = |lo: f64| f64::from(scale) * (lo - pad - f64::from(MINORANT_PAD * corner_max)).max(0.0);
                     self.stack.push((tm, t1, bound(hi_r), floor(lo_r), depth + 1));
                     self.stack.push((t0, tm, bound(hi_l), floor(lo_l), depth + 1));
                     continue;
@@ -330,6 +384,7 @@ impl FineDda {
                     t_min: t0,
                     t_max: t1,
                     sigma_maj: sigma,
+                    sigma_min: if self.finite { sigma_min.min(sigma) } else { 0.0 },
                 });
             }
             if !(self.t < self.t_max) {
@@ -340,8 +395,10 @@ impl FineDda {
             let lo = IVec3::from(cell);
             let mut max = 0.0f32;
             let mut min = f32::INFINITY;
+            let mut nonfinite = false;
             for k in 0..8 {
                 let v = density.value(lo + IVec3::new((k >> 2) & 1, (k >> 1) & 1, k & 1));
+                nonfinite |= !v.is_finite();
                 let v = if v.is_finite() { v } else { 0.0 };
                 self.corners[k as usize] = v;
                 max = max.max(v);
@@ -349,7 +406,8 @@ impl FineDda {
             }
             let sigma = f64::from(scale * max);
             self.piece_cell = lo;
-            self.stack.push((self.t, t_end, sigma, f64::from(scale * min.max(0.0)), 0));
+            self.finite &= !nonfinite;
+            self.stack.push((self.t, t_end, sigma, f64::from(minorant(min, max, scale)), 0));
             self.t = t_end;
         }
     }

@@ -48,6 +48,8 @@ pub struct LocalRay {
     pub o: DVec3,
     /// Direction in index space (not normalised: index units per metre).
     pub d: DVec3,
+    /// Its componentwise reciprocal (infinite where a component is zero).
+    pub inv_d: DVec3,
     /// Entry parameter.
     pub t_min: f64,
     /// Exit parameter.
@@ -208,25 +210,28 @@ impl GridMedium {
     pub fn intersect(&self, ray: &Ray, t_max: f64) -> Option<LocalRay> {
         let o = self.world_to_index.transform_point3(ray.o);
         let d = self.world_to_index.transform_vector3(ray.d);
+        let inv_d = DVec3::ONE / d;
+        let ta = (self.bounds_lo - o) * inv_d;
+        let tb = (self.bounds_hi - o) * inv_d;
+        // Slabs with plain comparisons, written so that a NaN (0 · inf: an axis-parallel
+        // ray starting exactly on a bounding plane, where the density is zero) never wins.
         let (mut t0, mut t1) = (0.0f64, t_max);
         for a in 0..3 {
-            if d[a] == 0.0 {
-                if o[a] < self.bounds_lo[a] || o[a] > self.bounds_hi[a] {
-                    return None;
-                }
-                continue;
+            let (near, far) = if ta[a] < tb[a] { (ta[a], tb[a]) } else { (tb[a], ta[a]) };
+            if near > t0 {
+                t0 = near;
             }
-            let inv = 1.0 / d[a];
-            let (mut ta, mut tb) = ((self.bounds_lo[a] - o[a]) * inv, (self.bounds_hi[a] - o[a]) * inv);
-            if ta > tb {
-                std::mem::swap(&mut ta, &mut tb);
+            if far < t1 {
+                t1 = far;
             }
-            t0 = t0.max(ta);
-            t1 = t1.min(tb);
+            if ta[a].is_nan() || tb[a].is_nan() {
+                return None;
+            }
         }
         (t0 < t1).then_some(LocalRay {
             o,
             d,
+            inv_d,
             t_min: t0,
             t_max: t1,
         })
@@ -237,6 +242,7 @@ impl GridMedium {
         self.majorant.segments(
             lr.o,
             lr.d,
+            lr.inv_d,
             lr.t_min,
             lr.t_max,
             if self.emission.is_none() {

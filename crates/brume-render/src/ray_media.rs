@@ -175,6 +175,12 @@ impl RayMedia {
         RayMedia { hits }
     }
 
+    /// Whether the ray crosses exactly one medium.
+    #[inline]
+    pub fn is_single(&self) -> bool {
+        self.hits.len() == 1
+    }
+
     /// Whether the ray crosses no medium.
     #[inline]
     pub fn is_empty(&self) -> bool {

@@ -61,6 +61,12 @@ impl Sampler {
         (hi | lo) as f64 * (1.0 / 9_007_199_254_740_992.0)
     }
 
+    /// A unit-rate exponential: an optical depth to the next tentative collision.
+    #[inline]
+    pub fn optical_depth(&mut self) -> f64 {
+        -(1.0 - self.next_f64()).ln()
+    }
+
     /// An exponentially distributed distance with rate `sigma` (> 0).
     #[inline]
     pub fn exponential(&mut self, sigma: f64) -> f64 {

@@ -11,6 +11,8 @@ pub struct RenderStats {
     pub real_collisions: u64,
     /// Null collisions of delta tracking.
     pub null_collisions: u64,
+    /// Real collisions accepted below the minorant, without a density lookup.
+    pub minorant_accepts: u64,
     /// Shadow rays traced.
     pub shadow_rays: u64,
     /// Tentative collisions of ratio tracking on shadow rays.
@@ -26,6 +28,7 @@ impl AddAssign for RenderStats {
         self.camera_samples += o.camera_samples;
         self.real_collisions += o.real_collisions;
         self.null_collisions += o.null_collisions;
+        self.minorant_accepts += o.minorant_accepts;
         self.shadow_rays += o.shadow_rays;
         self.shadow_collisions += o.shadow_collisions;
         self.nonfinite_samples += o.nonfinite_samples;
@@ -34,6 +37,11 @@ impl AddAssign for RenderStats {
 }
 
 impl RenderStats {
+    /// Density lookups of delta tracking (tentative collisions not accepted by the minorant).
+    pub fn delta_lookups(&self) -> u64 {
+        self.real_collisions + self.null_collisions - self.minorant_accepts
+    }
+
     /// Null collisions per real collision of delta tracking.
     pub fn null_per_real(&self) -> f64 {
         self.null_collisions as f64 / (self.real_collisions.max(1)) as f64

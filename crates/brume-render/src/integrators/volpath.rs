@@ -10,8 +10,12 @@
 //!   handled by weighting, not termination, as in Mitsuba 3's volpath).
 //! - **Emission** `Le` (radiance per metre) is gathered at every tentative collision as
 //!   `beta * Le / sigma_maj`, an unbiased estimate of `∫ T(t) Le(t) dt`.
-//! - Shadow rays by **ratio tracking**: `T ≈ Π (1 - sigma_t / sigma_maj)`, with Russian
-//!   roulette once the running estimate is small (pbrt-v4 §14.2.2); unbiased.
+//!   Where the random number falls below the segment's minorant the collision is real
+//!   whatever the density: no lookup (the same outcome the lookup would give).
+//! - Shadow rays by **residual ratio tracking** (`tracking::ratio_tracking`): the
+//!   minorant's share of the optical depth exactly, the rest by ratio tracking
+//!   `Π (1 - (sigma_t - sigma_min) / (sigma_maj - sigma_min))`, with Russian roulette once
+//!   the running estimate is small (pbrt-v4 §14.2.2); unbiased.
 //! - **Next-event estimation** (`scattering::sample_light`): one light chosen among the
 //!   delta lights, the environment and the emissive surfaces with probability
 //!   proportional to an estimate of its unshadowed contribution at the vertex (Mitsuba
@@ -39,7 +43,7 @@ use crate::lights::{UNIFORM_SPHERE_PDF, power_heuristic};
 use crate::ray_media::RayMedia;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
-use crate::tracking::sample_t_maj;
+use crate::tracking::{ratio_tracking, sample_t_maj};
 
 /// The volumetric path tracer.
 #[derive(Clone, Debug)]
@@ -81,7 +85,16 @@ impl Integrator for VolPath {
             if !media.is_empty() {
                 let stats = &mut ctx.stats;
                 let acc = &mut ctx.accessors;
-                sample_t_maj(media.segments(scene), sampler, |t, sigma_maj, smp| {
+                sample_t_maj(media.segments(scene), sampler, |t, seg, smp| {
+                    let u = smp.next_f64() * seg.sigma_maj;
+                    // Below the minorant the collision is real whatever the density is:
+                    // no lookup (the outcome is the one the lookup would give).
+                    if !emits && u < seg.sigma_min && media.is_single() {
+                        stats.real_collisions += 1;
+                        stats.minorant_accepts += 1;
+                        collision = Some((t, seg.sigma_min as f32));
+                        return ControlFlow::Break(());
+                    }
                     let (sigma_t, emission) = if emits {
                         let c = media.coefficients(scene, acc, t);
                         (c.sigma_t, c.emission)
@@ -90,9 +103,9 @@ impl Integrator for VolPath {
                     };
                     // Gather emission at every tentative collision.
                     if emits {
-                        l += beta * emission / sigma_maj as f32;
+                        l += beta * emission / seg.sigma_maj as f32;
                     }
-                    if smp.next_f64() * sigma_maj < f64::from(sigma_t) {
+                    if u < f64::from(sigma_t) {
                         stats.real_collisions += 1;
                         collision = Some((t, sigma_t));
                         ControlFlow::Break(())
@@ -197,26 +210,11 @@ pub fn transmittance(scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler
     if media.is_empty() {
         return 1.0;
     }
-    let mut tr = 1.0f64;
     let stats = &mut ctx.stats;
     let acc = &mut ctx.accessors;
-    sample_t_maj(media.segments(scene), sampler, |t, sigma_maj, smp| {
+    let tr = ratio_tracking(media.segments(scene), sampler, |t| {
         stats.shadow_collisions += 1;
-        let sigma_t = f64::from(media.sigma_t(scene, acc, t));
-        tr *= (1.0 - sigma_t / sigma_maj).max(0.0);
-        // Russian roulette on a small running estimate keeps the walk short, unbiased.
-        if tr < 0.2 {
-            if smp.next_f64() < 0.5 {
-                tr = 0.0;
-            } else {
-                tr /= 0.5;
-            }
-        }
-        if tr > 0.0 {
-            ControlFlow::Continue(())
-        } else {
-            ControlFlow::Break(())
-        }
+        f64::from(media.sigma_t(scene, acc, t))
     });
     tr as f32
 }
