@@ -358,32 +358,28 @@ impl FloatAccessor<'_> {
                 }
             }
         }
-        // The corners straddle 8³ blocks: resolve each distinct block once.
-        let mut seen = [(IVec3::ZERO, Resolved::Const(0.0f32)); 8];
-        let mut n_seen = 0;
+        // The corners straddle 8³ blocks (on the axes where the base voxel is the last of
+        // its block): resolve each of the (at most 8) distinct blocks once. `bits` has one
+        // bit per straddling axis; corner `k` lies in block `k & bits`.
+        let edge = local.cmpeq(IVec3::splat(LEAF_DIM - 1));
+        let bits = (usize::from(edge.x) << 2) | (usize::from(edge.y) << 1) | usize::from(edge.z);
+        let mut blocks = [Resolved::Const(0.0f32); 8];
+        blocks[0] = self.block(base);
+        let (key, cached) = (self.key, self.cached);
+        for (k, block) in blocks.iter_mut().enumerate().skip(1) {
+            if k & !bits == 0 {
+                *block = self.resolve_via_lower(base.saturating_add(CORNERS[k]));
+            }
+        }
         let mut corners = [0.0f32; 8];
-        for (corner, d) in corners.iter_mut().zip(CORNERS) {
-            let ijk = base.saturating_add(d);
-            let key = ijk & IVec3::splat(!(LEAF_DIM - 1));
-            let block = match seen[..n_seen].iter().find(|(k, _)| *k == key) {
-                Some(&(_, block)) => block,
-                None => {
-                    let block = if key == self.key {
-                        self.cached
-                    } else {
-                        self.resolve_via_lower(ijk)
-                    };
-                    seen[n_seen] = (key, block);
-                    n_seen += 1;
-                    block
-                }
-            };
-            *corner = match block {
+        for (k, corner) in corners.iter_mut().enumerate() {
+            let ijk = base.saturating_add(CORNERS[k]);
+            *corner = match blocks[k & bits] {
                 Resolved::Leaf(leaf_idx) => self.grid.leaf_value(leaf_idx, leaf_offset(ijk)),
                 Resolved::Const(value) => value,
             };
         }
-        (self.key, self.cached) = seen[0];
+        (self.key, self.cached) = (key, cached);
         trilinear(corners, f)
     }
 
