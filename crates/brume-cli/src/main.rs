@@ -4,6 +4,7 @@
 
 mod compare;
 mod info;
+mod memory;
 mod render_cmd;
 
 use std::path::PathBuf;

@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::memory::{self, PeakSampler};
+
 use anyhow::{Context, Result, bail};
 use brume_render::{Integrator, RayMarch, RenderOutput, VolPath, render};
 use brume_scene::IntegratorKind;
@@ -52,6 +54,8 @@ pub struct RenderArgs {
 /// Runs `brume render`.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let t_start = Instant::now();
+    let start_kb = memory::status_kb("RssAnon");
+    let load_memory = PeakSampler::start();
     let desc = brume_scene::load_scene(&args.scene)?;
     let built = brume_scene::build::build_scene(&desc)?;
     for w in &built.warnings {
@@ -109,9 +113,14 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let load_seconds = t_start.elapsed().as_secs_f64();
+    let load_peak_kb = load_memory.stop();
+    let render_memory = PeakSampler::start();
     let t_render = Instant::now();
     let out: RenderOutput = pool.install(|| render(&built.scene, integrator.as_ref(), &settings, &|n| bar.inc(n)));
     let render_seconds = t_render.elapsed().as_secs_f64();
+    let render_peak_kb = render_memory.stop();
+    let grid_bytes: usize = built.scene.media.iter().map(|m| m.density().memory_bytes()).sum();
+    let voxel_bytes: usize = built.scene.media.iter().map(|m| m.density().leaf_count() * 512 * 4).sum();
     bar.finish_and_clear();
 
     write_outputs(&out, &output, args.preview.as_deref(), args.exposure, args.variance)?;
@@ -143,6 +152,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             "minorant_accepts": s.minorant_accepts, "delta_lookups": s.delta_lookups(),
             "shadow_rays": s.shadow_rays, "shadow_collisions": s.shadow_collisions,
             "nonfinite_samples": s.nonfinite_samples, "nonfinite_voxels": s.nonfinite_voxels,
+            "grid_bytes": grid_bytes, "leaf_voxel_bytes": voxel_bytes, "film_bytes": out.film_bytes(),
+            "rss_anon_start_kb": start_kb, "rss_anon_peak_load_kb": load_peak_kb, "rss_anon_peak_render_kb": render_peak_kb,
+            "vm_hwm_kb": memory::status_kb("VmHWM"),
         });
         println!("{json}");
     }

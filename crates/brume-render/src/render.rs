@@ -15,6 +15,9 @@ use crate::stats::RenderStats;
 /// Tile edge in pixels.
 const TILE: u32 = 8;
 
+/// Smallest spp at which the pilot pass (a tile-cost estimate for scheduling) pays.
+const PILOT_MIN_SPP: u32 = 16;
+
 /// Film and sampling settings.
 #[derive(Clone, Copy, Debug)]
 pub struct RenderSettings {
@@ -65,79 +68,105 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
             })
         })
         .collect();
-    // Pilot pass: sample 0 of every pixel, timing each tile.
-    let pilot: Vec<(Vec<PixelAccum>, RenderStats, f64)> = tiles
-        .par_iter()
-        .map(|tile| {
-            let started = Instant::now();
-            let mut ctx = ThreadContext::new(scene);
-            let mut acc = vec![PixelAccum::default(); tile.pixel_count()];
-            render_tile(scene, integrator, settings, tile, 0..settings.spp.min(1), &mut acc, &mut ctx);
-            progress(acc.len() as u64 * u64::from(settings.spp.min(1)));
-            (acc, ctx.stats, started.elapsed().as_secs_f64())
-        })
-        .collect();
-    // Main pass: the remaining samples, the most expensive tiles first, handed out one at a
-    // time (longest-processing-time-first list scheduling), so no thread is left with a
-    // long tile at the end. The schedule depends on timings; the image does not: every
-    // pixel accumulates its samples in the order 0, 1, ..., spp - 1.
+    // Pilot pass (spp >= PILOT_MIN_SPP): time sample 0 of every fourth pixel of each tile,
+    // then discard it (it costs 1/(4·spp) of the render; its image and statistics are not
+    // kept, so nothing of it reaches the output). Below that spp, tiles go in image order.
     let mut order: Vec<usize> = (0..tiles.len()).collect();
-    order.sort_by(|&a, &b| pilot[b].2.total_cmp(&pilot[a].2).then(a.cmp(&b)));
-    let slots: Vec<Mutex<Option<(Vec<PixelAccum>, RenderStats)>>> =
-        pilot.into_iter().map(|(acc, stats, _)| Mutex::new(Some((acc, stats)))).collect();
-    if settings.spp > 1 {
-        let next = AtomicUsize::new(0);
-        rayon::scope(|scope| {
-            for _ in 0..rayon::current_num_threads() {
-                scope.spawn(|_| {
-                    let mut ctx = ThreadContext::new(scene);
-                    loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(&tile_idx) = order.get(k) else { break };
-                        let Some(slot) = slots.get(tile_idx) else { break };
-                        let Some((mut acc, mut stats)) = slot.lock().ok().and_then(|mut g| g.take()) else {
-                            continue;
-                        };
-                        ctx.stats = RenderStats::default();
-                        render_tile(scene, integrator, settings, &tiles[tile_idx], 1..settings.spp, &mut acc, &mut ctx);
-                        stats += ctx.stats;
-                        progress(acc.len() as u64 * u64::from(settings.spp - 1));
-                        if let Ok(mut g) = slot.lock() {
-                            *g = Some((acc, stats));
-                        }
+    if settings.spp >= PILOT_MIN_SPP {
+        let cost: Vec<f64> = tiles
+            .par_iter()
+            .map(|tile| {
+                let started = Instant::now();
+                let mut ctx = ThreadContext::new(scene);
+                let mut acc = PixelAccum::default();
+                for (k, (x, y)) in tile.pixels().enumerate() {
+                    if k % 4 == 0 {
+                        accumulate_pixel(scene, integrator, settings, x, y, 0..1, &mut acc, &mut ctx);
                     }
-                });
-            }
-        });
+                }
+                started.elapsed().as_secs_f64()
+            })
+            .collect();
+        // Longest-processing-time-first list scheduling: the most expensive tiles first,
+        // handed out one at a time, so no thread is left with a long tile at the end.
+        order.sort_by(|&a, &b| cost[b].total_cmp(&cost[a]).then(a.cmp(&b)));
     }
-    let results: Vec<(Vec<([f32; 4], [f32; 3])>, RenderStats)> = slots
-        .into_iter()
-        .map(|slot| {
-            let (acc, stats) = slot.into_inner().ok().flatten().unwrap_or_default();
-            (acc.iter().map(|a| a.finish(settings.spp)).collect(), stats)
-        })
-        .collect();
-    let mut rgba = vec![[0.0f32; 4]; (w * h) as usize];
-    let mut variance = vec![[0.0f32; 3]; (w * h) as usize];
-    let mut stats = RenderStats::default();
-    for (tile, (pixels, tile_stats)) in tiles.iter().zip(results) {
-        let mut k = 0;
-        for y in tile.y0..tile.y1 {
-            for x in tile.x0..tile.x1 {
-                rgba[(y * w + x) as usize] = pixels[k].0;
-                variance[(y * w + x) as usize] = pixels[k].1;
-                k += 1;
-            }
+    // Main pass. The schedule depends on timings; the image does not: every pixel
+    // accumulates its samples in the order 0, 1, ..., spp - 1. A finished tile goes
+    // straight into the image, so the film holds the image and one tile of sums per thread.
+    let image = Mutex::new(Film {
+        width: w,
+        rgba: vec![[0.0f32; 4]; (w * h) as usize],
+        variance: vec![[0.0f32; 3]; (w * h) as usize],
+        stats: RenderStats::default(),
+    });
+    let next = AtomicUsize::new(0);
+    rayon::scope(|scope| {
+        for _ in 0..rayon::current_num_threads() {
+            scope.spawn(|_| {
+                let mut ctx = ThreadContext::new(scene);
+                let mut acc: Vec<PixelAccum> = Vec::with_capacity((TILE * TILE) as usize);
+                loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&tile_idx) = order.get(k) else { break };
+                    let Some(tile) = tiles.get(tile_idx) else { break };
+                    acc.clear();
+                    acc.resize(tile.pixel_count(), PixelAccum::default());
+                    ctx.stats = RenderStats::default();
+                    render_tile(scene, integrator, settings, tile, 0..settings.spp, &mut acc, &mut ctx);
+                    progress(acc.len() as u64 * u64::from(settings.spp));
+                    let stats = ctx.stats;
+                    if let Ok(mut film) = image.lock() {
+                        film.put(tile, &acc, settings.spp, stats);
+                    }
+                }
+            });
         }
-        stats += tile_stats;
-    }
+    });
+    let film = match image.into_inner() {
+        Ok(film) => film,
+        Err(poisoned) => poisoned.into_inner(),
+    };
+    let mut stats = film.stats;
     stats.nonfinite_voxels = scene.media.iter().map(|m| m.density().nonfinite_count()).sum();
     RenderOutput {
         width: w,
         height: h,
-        rgba,
-        variance,
+        rgba: film.rgba,
+        variance: film.variance,
         stats,
+    }
+}
+
+/// The image being filled tile by tile.
+struct Film {
+    width: u32,
+    rgba: Vec<[f32; 4]>,
+    variance: Vec<[f32; 3]>,
+    stats: RenderStats,
+}
+
+impl Film {
+    /// Writes a finished tile (its pixels in row-major order) and adds its statistics.
+    fn put(&mut self, tile: &Tile, acc: &[PixelAccum], spp: u32, stats: RenderStats) {
+        let mut k = 0;
+        for y in tile.y0..tile.y1 {
+            for x in tile.x0..tile.x1 {
+                let i = (y * self.width + x) as usize;
+                if let (Some(a), Some(c), Some(v)) = (acc.get(k), self.rgba.get_mut(i), self.variance.get_mut(i)) {
+                    (*c, *v) = a.finish(spp);
+                }
+                k += 1;
+            }
+        }
+        self.stats += stats;
+    }
+}
+
+impl RenderOutput {
+    /// Bytes held by the image (radiance, alpha and variance).
+    pub fn film_bytes(&self) -> usize {
+        self.rgba.capacity() * std::mem::size_of::<[f32; 4]>() + self.variance.capacity() * std::mem::size_of::<[f32; 3]>()
     }
 }
 
@@ -169,6 +198,11 @@ impl PixelAccum {
 impl Tile {
     fn pixel_count(&self) -> usize {
         ((self.x1 - self.x0) * (self.y1 - self.y0)) as usize
+    }
+
+    /// The tile's pixels in row-major order.
+    fn pixels(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
+        (self.y0..self.y1).flat_map(move |y| (self.x0..self.x1).map(move |x| (x, y)))
     }
 }
 

@@ -194,7 +194,7 @@ pub struct SparseGrid<T> {
     pub(crate) voxel_size: DVec3,
     pub(crate) root: Vec<RootEntry>,
     pub(crate) upper_origins: Vec<IVec3>,
-    pub(crate) upper_table: Vec<u32>,
+    pub(crate) upper_table: RowTables,
     pub(crate) lower_origins: Vec<IVec3>,
     pub(crate) lower_table: Vec<u32>,
     pub(crate) leaf_origins: Vec<IVec3>,
@@ -203,6 +203,76 @@ pub struct SparseGrid<T> {
     pub(crate) tile_values: Vec<T>,
     pub(crate) stats: Stats,
     pub(crate) ranges: Ranges,
+}
+
+/// Slots per row of an upper node's table (one z column of 32 children).
+const ROW: usize = 32;
+
+/// The child tables of upper (32³) internal nodes, stored by rows of 32 slots with
+/// identical rows shared: a node's table is 1,024 row indices (4 kB) instead of 32,768
+/// slots (128 kB), since nearly every row of a real upper node is the same background
+/// tile. A lookup costs one more load, paid only when the accessor changes lower node.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct RowTables {
+    /// Per node, `UPPER_SLOTS / ROW` indices into `rows`.
+    index: Vec<u32>,
+    /// Distinct rows, `ROW` slots each.
+    rows: Vec<u32>,
+}
+
+impl RowTables {
+    /// Appends a node's dense table (`UPPER_SLOTS` slots), sharing rows through `seen`.
+    pub(crate) fn push_node(&mut self, slots: &[u32], seen: &mut std::collections::HashMap<[u32; ROW], u32>) {
+        for chunk in slots.chunks_exact(ROW) {
+            let mut row = [0u32; ROW];
+            row.copy_from_slice(chunk);
+            let next = (self.rows.len() / ROW) as u32;
+            let id = *seen.entry(row).or_insert(next);
+            if id == next {
+                self.rows.extend_from_slice(&row);
+            }
+            self.index.push(id);
+        }
+    }
+
+    /// Slot `n` of node `node`.
+    #[inline]
+    pub(crate) fn get(&self, node: usize, n: usize) -> Option<u32> {
+        let row = *self.index.get(node * (UPPER_SLOTS / ROW) + n / ROW)? as usize;
+        self.rows.get(row * ROW + n % ROW).copied()
+    }
+
+    /// The `UPPER_SLOTS` slots of node `node` in order (none for a missing node).
+    pub(crate) fn node_slots(&self, node: usize) -> impl Iterator<Item = u32> + '_ {
+        let rows = UPPER_SLOTS / ROW;
+        self.index
+            .get(node * rows..(node + 1) * rows)
+            .unwrap_or(&[])
+            .iter()
+            .flat_map(move |&row| {
+                self.rows
+                    .get(row as usize * ROW..(row as usize + 1) * ROW)
+                    .unwrap_or(&[])
+                    .iter()
+                    .copied()
+            })
+    }
+
+    /// Number of nodes.
+    pub(crate) fn node_count(&self) -> usize {
+        self.index.len() / (UPPER_SLOTS / ROW)
+    }
+
+    /// Heap bytes held.
+    pub(crate) fn memory_bytes(&self) -> usize {
+        (self.index.capacity() + self.rows.capacity()) * std::mem::size_of::<u32>()
+    }
+
+    /// Releases spare capacity.
+    pub(crate) fn shrink_to_fit(&mut self) {
+        self.index.shrink_to_fit();
+        self.rows.shrink_to_fit();
+    }
 }
 
 /// What an 8³-aligned block of index space resolves to.
@@ -329,7 +399,8 @@ impl<T: GridValue> SparseGrid<T> {
         use std::mem::size_of;
         self.root.capacity() * size_of::<RootEntry>()
             + (self.upper_origins.capacity() + self.lower_origins.capacity() + self.leaf_origins.capacity()) * size_of::<IVec3>()
-            + (self.upper_table.capacity() + self.lower_table.capacity()) * size_of::<u32>()
+            + self.upper_table.memory_bytes()
+            + self.lower_table.capacity() * size_of::<u32>()
             + (self.leaf_values.capacity() + self.tile_values.capacity()) * size_of::<T>()
             + self.leaf_masks.capacity() * size_of::<[u64; 8]>()
             + (self.ranges.upper.capacity() + self.ranges.lower.capacity() + self.ranges.leaf.capacity()) * size_of::<ValueRange>()
@@ -419,11 +490,7 @@ impl<T: GridValue> SparseGrid<T> {
             RootSlot::Tile(idx) => return Resolved::Const(self.tile_value(idx)),
             RootSlot::Upper(idx) => idx as usize,
         };
-        let slot = self
-            .upper_table
-            .get(upper_idx * UPPER_SLOTS + upper_offset(ijk))
-            .copied()
-            .unwrap_or(MISSING_SLOT);
+        let slot = self.upper_table.get(upper_idx, upper_offset(ijk)).unwrap_or(MISSING_SLOT);
         if slot & TILE_BIT != 0 {
             return Resolved::Const(self.tile_value(slot & !TILE_BIT));
         }

@@ -4,8 +4,8 @@
 use glam::{DVec3, IVec3, Vec3};
 
 use crate::grid::{
-    LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, Resolved, RootSlot, SparseGrid, TILE_BIT, UPPER_DIM, UPPER_SLOTS, ValueRange,
-    leaf_offset, slot_local,
+    LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, Resolved, RootSlot, SparseGrid, TILE_BIT, UPPER_DIM, ValueRange, leaf_offset,
+    slot_local,
 };
 
 /// A float grid (float, half and double files all load as `f32`).
@@ -86,9 +86,9 @@ impl FloatGrid {
     pub(crate) fn compute_ranges(&mut self) {
         // Leaf ranges were gathered while the leaves were decoded (hot in cache).
         let leaf = std::mem::take(&mut self.ranges.leaf);
-        let node_range = |table: &[u32], children: &[ValueRange], tiles: &[f32]| {
+        fn node_range(table: impl IntoIterator<Item = u32>, children: &[ValueRange], tiles: &[f32]) -> ValueRange {
             let mut range = ValueRange::EMPTY;
-            for &slot in table {
+            for slot in table {
                 if slot & TILE_BIT != 0 {
                     if let Some(&value) = tiles.get((slot & !TILE_BIT) as usize) {
                         range.include(value);
@@ -98,16 +98,14 @@ impl FloatGrid {
                 }
             }
             range
-        };
+        }
         let lower: Vec<ValueRange> = self
             .lower_table
             .chunks_exact(LOWER_SLOTS)
-            .map(|t| node_range(t, &leaf, &self.tile_values))
+            .map(|t| node_range(t.iter().copied(), &leaf, &self.tile_values))
             .collect();
-        let upper: Vec<ValueRange> = self
-            .upper_table
-            .chunks_exact(UPPER_SLOTS)
-            .map(|t| node_range(t, &lower, &self.tile_values))
+        let upper: Vec<ValueRange> = (0..self.upper_table.node_count())
+            .map(|i| node_range(self.upper_table.node_slots(i), &lower, &self.tile_values))
             .collect();
         self.ranges = Ranges { upper, lower, leaf };
     }
@@ -173,13 +171,12 @@ impl FloatGrid {
             }
             return;
         }
-        let table = self.upper_table.get(idx * UPPER_SLOTS..(idx + 1) * UPPER_SLOTS).unwrap_or(&[]);
         let (s_lo, s_hi): (IVec3, IVec3) = ((lo - origin) >> 7_i32, (hi - origin) >> 7_i32);
         for sx in s_lo.x..=s_hi.x {
             for sy in s_lo.y..=s_hi.y {
                 for sz in s_lo.z..=s_hi.z {
                     let n = ((sx << 10) | (sy << 5) | sz) as usize;
-                    let Some(&slot) = table.get(n) else { continue };
+                    let Some(slot) = self.upper_table.get(idx, n) else { continue };
                     if slot & TILE_BIT != 0 {
                         range.include(self.tile_value(slot & !TILE_BIT));
                         continue;
@@ -258,11 +255,10 @@ impl FloatGrid {
     /// The blocks of upper node `idx`.
     fn upper_blocks(&self, idx: usize) -> impl Iterator<Item = Block> + '_ {
         let origin = self.upper_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
-        let table = self.upper_table.get(idx * UPPER_SLOTS..(idx + 1) * UPPER_SLOTS).unwrap_or(&[]);
-        table
-            .iter()
+        self.upper_table
+            .node_slots(idx)
             .enumerate()
-            .flat_map(move |(n, &slot)| -> Box<dyn Iterator<Item = Block> + '_> {
+            .flat_map(move |(n, slot)| -> Box<dyn Iterator<Item = Block> + '_> {
                 let child_origin = origin + (slot_local(n, 5) << 7);
                 if slot & TILE_BIT != 0 {
                     Box::new(std::iter::once(self.block(child_origin, LOWER_DIM, false)))

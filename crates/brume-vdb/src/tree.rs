@@ -6,14 +6,16 @@
 //! children in mask order), leaves (value mask only). Buffers: per leaf, in topology order,
 //! the value mask again and the compressed 8³ values.
 
+use std::collections::HashMap;
+
 use glam::{DMat4, IVec3};
 
 use crate::compression::{Codec, read_compressed_values, read_full};
 use crate::cursor::Cursor;
 use crate::error::VdbError;
 use crate::grid::{
-    GridClass, LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, RootEntry, RootSlot, SparseGrid, Stats, TILE_BIT, UPPER_DIM,
-    UPPER_SLOTS, ValueRange, origin_cmp, slot_local,
+    GridClass, LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, RootEntry, RootSlot, RowTables, SparseGrid, Stats, TILE_BIT,
+    UPPER_DIM, UPPER_SLOTS, ValueRange, origin_cmp, slot_local,
 };
 use crate::mask::NodeMask;
 use crate::value::{GridValue, stored_size};
@@ -32,7 +34,11 @@ struct Builder<T> {
     background: T,
     root: Vec<RootEntry>,
     upper_origins: Vec<IVec3>,
-    upper_table: Vec<u32>,
+    upper_table: RowTables,
+    /// The rows of `upper_table` seen so far (shared between nodes).
+    upper_rows: HashMap<[u32; 32], u32>,
+    /// The dense table of the upper node being read.
+    upper_scratch: Vec<u32>,
     lower_origins: Vec<IVec3>,
     lower_table: Vec<u32>,
     leaf_origins: Vec<IVec3>,
@@ -55,7 +61,9 @@ pub(crate) fn read_tree<T: GridValue>(cur: &mut Cursor<'_>, codec: Codec, info: 
         background,
         root: Vec::new(),
         upper_origins: Vec::new(),
-        upper_table: Vec::new(),
+        upper_table: RowTables::default(),
+        upper_rows: HashMap::new(),
+        upper_scratch: Vec::new(),
         lower_origins: Vec::new(),
         lower_table: Vec::new(),
         leaf_origins: Vec::new(),
@@ -69,7 +77,7 @@ pub(crate) fn read_tree<T: GridValue>(cur: &mut Cursor<'_>, codec: Codec, info: 
     let Builder {
         root,
         upper_origins,
-        upper_table,
+        mut upper_table,
         lower_origins,
         lower_table,
         leaf_origins,
@@ -78,6 +86,7 @@ pub(crate) fn read_tree<T: GridValue>(cur: &mut Cursor<'_>, codec: Codec, info: 
         leaf_ranges,
         ..
     } = builder;
+    upper_table.shrink_to_fit();
     let world_to_index = info.index_to_world.inverse();
     Ok(SparseGrid {
         name: info.name,
@@ -158,23 +167,31 @@ impl<T: GridValue> Builder<T> {
         let upper_idx = checked_index(cur, self.upper_origins.len(), "upper nodes")?;
         let (child_mask, value_mask) = self.read_internal_masks_and_tiles(cur, UPPER_SLOTS, "upper internal node")?;
         self.upper_origins.push(origin);
-        let table_start = self.upper_table.len();
-        self.upper_table.resize(table_start + UPPER_SLOTS, TILE_BIT);
+        // The node's dense table is filled here, then stored by shared rows.
+        let mut table = std::mem::take(&mut self.upper_scratch);
+        table.clear();
+        table.resize(UPPER_SLOTS, TILE_BIT);
         let tiles = std::mem::take(&mut self.scratch);
         for (n, &value) in tiles.iter().enumerate() {
             if !child_mask.is_on(n) {
                 let tile_origin = origin + (slot_local(n, 5) << 7);
                 let value_idx = self.push_tile(value);
                 self.add_tile_stats(tile_origin, LOWER_DIM, value, value_mask.is_on(n));
-                self.set_slot(true, table_start + n, TILE_BIT | value_idx);
+                if let Some(slot) = table.get_mut(n) {
+                    *slot = TILE_BIT | value_idx;
+                }
             }
         }
         self.scratch = tiles;
         for n in child_mask.iter_on() {
             let child_origin = origin + (slot_local(n, 5) << 7);
             let lower_idx = self.read_lower(cur, child_origin)?;
-            self.set_slot(true, table_start + n, lower_idx);
+            if let Some(slot) = table.get_mut(n) {
+                *slot = lower_idx;
+            }
         }
+        self.upper_table.push_node(&table, &mut self.upper_rows);
+        self.upper_scratch = table;
         Ok(upper_idx)
     }
 
@@ -191,7 +208,7 @@ impl<T: GridValue> Builder<T> {
                 let tile_origin = origin + (slot_local(n, 4) << 3);
                 let value_idx = self.push_tile(value);
                 self.add_tile_stats(tile_origin, LEAF_DIM, value, value_mask.is_on(n));
-                self.set_slot(false, table_start + n, TILE_BIT | value_idx);
+                self.set_slot(table_start + n, TILE_BIT | value_idx);
             }
         }
         self.scratch = tiles;
@@ -200,7 +217,7 @@ impl<T: GridValue> Builder<T> {
             // Leaf topology is its value mask; the buffers repeat it, and that copy is used.
             cur.bytes(LEAF_VOXELS / 8, "leaf value mask (topology)")?;
             self.leaf_origins.push(origin + (slot_local(n, 4) << 3));
-            self.set_slot(false, table_start + n, leaf_idx);
+            self.set_slot(table_start + n, leaf_idx);
         }
         Ok(lower_idx)
     }
@@ -253,10 +270,9 @@ impl<T: GridValue> Builder<T> {
         (self.tile_values.len() - 1) as u32
     }
 
-    /// Writes a node-table slot (indices are in range by construction).
-    fn set_slot(&mut self, upper: bool, at: usize, value: u32) {
-        let table = if upper { &mut self.upper_table } else { &mut self.lower_table };
-        if let Some(slot) = table.get_mut(at) {
+    /// Writes a lower-node table slot (indices are in range by construction).
+    fn set_slot(&mut self, at: usize, value: u32) {
+        if let Some(slot) = self.lower_table.get_mut(at) {
             *slot = value;
         }
     }
