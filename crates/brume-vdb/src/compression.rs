@@ -152,7 +152,7 @@ pub(crate) fn read_compressed_values<T: GridValue>(
 }
 
 /// Reads `n_bytes` bytes of value data stored with `compression`.
-fn read_data<'a>(cur: &mut Cursor<'a>, compression: Compression, n_bytes: usize) -> Result<Cow<'a, [u8]>, VdbError> {
+fn read_data<'c>(cur: &'c mut Cursor<'_>, compression: Compression, n_bytes: usize) -> Result<Cow<'c, [u8]>, VdbError> {
     if !compression.has(Compression::BLOSC | Compression::ZIP) {
         return Ok(Cow::Borrowed(cur.bytes(n_bytes, "uncompressed values")?));
     }
@@ -174,15 +174,16 @@ fn read_data<'a>(cur: &mut Cursor<'a>, compression: Compression, n_bytes: usize)
     if n_compressed > cur.remaining() {
         return Err(cur.ctx.truncated(size_at, &format!("{kind} chunk"), n_compressed, cur.remaining()));
     }
+    let ctx = cur.ctx;
     let chunk = cur.bytes(n_compressed, "compressed values")?;
     let decoded = if compression.has(Compression::BLOSC) {
         // OpenVDB pads very small inputs before compressing: accept a little more.
-        blosc::decompress(chunk, n_bytes + 256).map_err(|e| cur.ctx.corrupt(size_at, e))?
+        blosc::decompress(chunk, n_bytes + 256).map_err(|e| ctx.corrupt(size_at, e))?
     } else {
-        inflate(chunk, n_bytes).map_err(|e| cur.ctx.corrupt(size_at, e))?
+        inflate(chunk, n_bytes).map_err(|e| ctx.corrupt(size_at, e))?
     };
     if decoded.len() < n_bytes {
-        return Err(cur.ctx.corrupt(
+        return Err(ctx.corrupt(
             size_at,
             format!("{kind} chunk decompressed to {} bytes, expected {n_bytes}", decoded.len()),
         ));

@@ -2,8 +2,16 @@
 //!
 //! Every read checks the remaining length first and fails with [`VdbError::Truncated`]; sizes
 //! read from the file are checked before anything is allocated from them.
+//!
+//! The bytes come from memory ([`VdbFile::from_bytes`](crate::VdbFile::from_bytes)) or are
+//! streamed from the open file through a window of [`WINDOW`] bytes, so decoding a grid never
+//! holds the whole file: the peak while loading is the decoded grid plus the window and the
+//! chunk being decompressed.
 
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
+use std::sync::Mutex;
 
 use crate::error::VdbError;
 
@@ -60,18 +68,102 @@ impl<'a> Ctx<'a> {
     }
 }
 
-/// A position in a byte slice that only moves forward through checked reads.
+/// Bytes read from the file at a time (more when one read asks for more).
+pub(crate) const WINDOW: usize = 1 << 16;
+
+/// Where a file's bytes are: in memory, or in an open file of known length.
+#[derive(Debug)]
+pub(crate) enum Origin {
+    /// The whole file in memory.
+    Memory(Vec<u8>),
+    /// An open file, read on demand (the lock serialises seeks between cursors).
+    File {
+        /// The open file.
+        file: Mutex<File>,
+        /// Its length when opened.
+        len: usize,
+    },
+}
+
+impl Origin {
+    /// The file's length.
+    pub fn len(&self) -> usize {
+        match self {
+            Origin::Memory(data) => data.len(),
+            Origin::File { len, .. } => *len,
+        }
+    }
+
+    /// A cursor at `pos` that may read up to `end` (clamped to the file's length).
+    pub fn cursor<'a>(&'a self, pos: usize, end: usize, ctx: Ctx<'a>) -> Cursor<'a> {
+        let end = end.min(self.len());
+        let src = match self {
+            Origin::Memory(data) => Source::Slice(data),
+            Origin::File { file, .. } => Source::File(FileWindow {
+                file,
+                buf: Vec::new(),
+                start: 0,
+            }),
+        };
+        Cursor { src, pos, end, ctx }
+    }
+}
+
+/// The bytes behind a cursor.
+enum Source<'a> {
+    Slice(&'a [u8]),
+    File(FileWindow<'a>),
+}
+
+/// A window of an open file: `buf` holds the bytes from offset `start`.
+struct FileWindow<'a> {
+    file: &'a Mutex<File>,
+    buf: Vec<u8>,
+    start: usize,
+}
+
+impl FileWindow<'_> {
+    /// Bytes `pos..pos + n` (the caller has checked them against the file's length),
+    /// reading `max(n, WINDOW)` bytes up to `end` when they are not in the window.
+    fn get(&mut self, pos: usize, n: usize, end: usize) -> std::io::Result<&[u8]> {
+        let in_window = pos >= self.start && pos + n <= self.start + self.buf.len();
+        if !in_window {
+            let len = n.max(WINDOW).min(end.saturating_sub(pos)).max(n);
+            self.buf.clear();
+            self.buf.resize(len, 0);
+            self.start = pos;
+            let mut file = self.file.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            file.seek(SeekFrom::Start(pos as u64))?;
+            if let Err(e) = file.read_exact(&mut self.buf) {
+                self.buf.clear();
+                return Err(e);
+            }
+        }
+        let at = pos - self.start;
+        Ok(&self.buf[at..at + n])
+    }
+}
+
+/// A position in the file that only moves forward through checked reads.
 pub(crate) struct Cursor<'a> {
-    data: &'a [u8],
+    src: Source<'a>,
     pos: usize,
+    /// Reads may not pass this offset.
+    end: usize,
     /// The error context.
     pub ctx: Ctx<'a>,
 }
 
 impl<'a> Cursor<'a> {
-    /// A cursor at byte `pos` of `data`.
+    /// A cursor at byte `pos` of `data` (unit tests).
+    #[cfg(test)]
     pub fn new(data: &'a [u8], pos: usize, ctx: Ctx<'a>) -> Self {
-        Cursor { data, pos, ctx }
+        Cursor {
+            src: Source::Slice(data),
+            pos,
+            end: data.len(),
+            ctx,
+        }
     }
 
     /// The current absolute offset.
@@ -81,18 +173,33 @@ impl<'a> Cursor<'a> {
 
     /// Bytes left after the current position.
     pub fn remaining(&self) -> usize {
-        self.data.len().saturating_sub(self.pos)
+        self.end.saturating_sub(self.pos)
     }
 
     /// The next `n` bytes, failing if fewer remain.
-    pub fn bytes(&mut self, n: usize, what: &str) -> Result<&'a [u8], VdbError> {
-        let end = self.pos.checked_add(n);
-        match end.and_then(|end| self.data.get(self.pos..end)) {
-            Some(slice) => {
-                self.pos += n;
-                Ok(slice)
-            }
-            None => Err(self.ctx.truncated(self.pos, what, n, self.remaining())),
+    pub fn bytes(&mut self, n: usize, what: &str) -> Result<&[u8], VdbError> {
+        let pos = self.pos;
+        let Some(stop) = pos.checked_add(n).filter(|&stop| stop <= self.end) else {
+            return Err(self.ctx.truncated(pos, what, n, self.remaining()));
+        };
+        self.pos = stop;
+        let ctx = self.ctx;
+        let end = self.end;
+        match &mut self.src {
+            Source::Slice(data) => data.get(pos..stop).ok_or_else(|| ctx.truncated(pos, what, n, 0)),
+            Source::File(window) => window.get(pos, n, end).map_err(|source| {
+                if source.kind() == std::io::ErrorKind::UnexpectedEof {
+                    ctx.corrupt(
+                        pos,
+                        format!("the file ended inside the {what} ({n} bytes): it shrank after it was opened"),
+                    )
+                } else {
+                    VdbError::Io {
+                        path: ctx.path.to_path_buf(),
+                        source,
+                    }
+                }
+            }),
         }
     }
 

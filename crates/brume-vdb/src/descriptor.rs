@@ -2,7 +2,7 @@
 //! metadata, transform): everything [`crate::VdbFile::open`] reads without decoding trees.
 
 use crate::compression::Compression;
-use crate::cursor::{Ctx, Cursor};
+use crate::cursor::{Ctx, Origin};
 use crate::error::VdbError;
 use crate::grid::GridClass;
 use crate::metadata::{MetaMap, MetaValue};
@@ -107,12 +107,9 @@ pub struct GridHeader {
 }
 
 /// Reads the header and every grid descriptor of `data`.
-pub(crate) fn read_file_header(data: &[u8], ctx: Ctx<'_>) -> Result<(FileHeader, Vec<GridHeader>), VdbError> {
-    let mut cur = Cursor::new(data, 0, ctx);
-    let magic = match data.get(..8) {
-        Some(_) => cur.u64("magic number")?,
-        None => 0,
-    };
+pub(crate) fn read_file_header(origin: &Origin, ctx: Ctx<'_>) -> Result<(FileHeader, Vec<GridHeader>), VdbError> {
+    let mut cur = origin.cursor(0, origin.len(), ctx);
+    let magic = if origin.len() >= 8 { cur.u64("magic number")? } else { 0 };
     if magic != MAGIC {
         return Err(VdbError::NotVdb {
             path: ctx.path.to_path_buf(),
@@ -144,7 +141,7 @@ pub(crate) fn read_file_header(data: &[u8], ctx: Ctx<'_>) -> Result<(FileHeader,
     let mut grids: Vec<GridHeader> = Vec::with_capacity(grid_count);
     let mut pos = cur.pos();
     for _ in 0..grid_count {
-        let grid = read_descriptor(data, pos, ctx)?;
+        let grid = read_descriptor(origin, pos, ctx)?;
         pos = grid.end_pos as usize;
         grids.push(grid);
     }
@@ -160,8 +157,8 @@ pub(crate) fn read_file_header(data: &[u8], ctx: Ctx<'_>) -> Result<(FileHeader,
 }
 
 /// Reads the descriptor at `pos` and its grid's stream header.
-fn read_descriptor(data: &[u8], pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, VdbError> {
-    let mut cur = Cursor::new(data, pos, ctx);
+fn read_descriptor(origin: &Origin, pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, VdbError> {
+    let mut cur = origin.cursor(pos, origin.len(), ctx);
     let unique_name = cur.string("grid name")?;
     let name = unique_name.split('\u{1e}').next().unwrap_or_default().to_owned();
     let grid_ctx = Ctx::grid(ctx.path, &name);
@@ -177,7 +174,7 @@ fn read_descriptor(data: &[u8], pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, 
     let block_pos = cur.i64("block position")?;
     let end_pos = cur.i64("end position")?;
     let after = cur.pos() as i64;
-    let file_len = data.len() as i64;
+    let file_len = origin.len() as i64;
     if (after..=file_len).contains(&grid_pos) && end_pos > file_len {
         return Err(grid_ctx.truncated(
             grid_pos as usize,
@@ -219,8 +216,7 @@ fn read_descriptor(data: &[u8], pos: usize, ctx: Ctx<'_>) -> Result<GridHeader, 
         return Ok(header);
     }
     // The grid's stream header: compression flags, metadata, transform, then the topology.
-    let grid_data = data.get(..end_pos as usize).unwrap_or(data);
-    let mut cur = Cursor::new(grid_data, grid_pos as usize, grid_ctx);
+    let mut cur = origin.cursor(grid_pos as usize, end_pos as usize, grid_ctx);
     let flags_at = cur.pos();
     let flags = cur.u32("compression flags")?;
     if flags & !0x7 != 0 {

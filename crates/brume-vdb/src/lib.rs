@@ -23,8 +23,14 @@
 //!
 //! # Layout
 //! Trees are converted at load into flat arrays (see [`SparseGrid`]): a sorted root table,
-//! upper and lower internal-node slot tables and a flat array of 8³ leaf blocks; tiles stay
-//! tiles. Only the grids asked for are decoded.
+//! upper-node slot tables stored by shared 32-slot rows, dense lower-node slot tables and a
+//! flat array of 8³ leaf blocks; tiles stay tiles. On `cloud.vdb` the grid takes 1.11× its
+//! leaf voxels' bytes. Only the grids asked for are decoded.
+//!
+//! # Streaming
+//! [`VdbFile::open`] keeps the file open and decodes a grid through a 64 kB window of it
+//! (the cursor module), so loading never holds the whole file: the peak is the decoded grid
+//! plus the window and one chunk. A file that shrinks after it was opened is an error.
 
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
@@ -56,7 +62,7 @@ pub use transform::Transform;
 pub use value::GridValue;
 
 use compression::Codec;
-use cursor::{Ctx, Cursor};
+use cursor::Ctx;
 use tree::GridInfo;
 use value::Scalar;
 
@@ -86,28 +92,42 @@ impl Grid {
 #[derive(Debug)]
 pub struct VdbFile {
     path: PathBuf,
-    data: Vec<u8>,
+    origin: cursor::Origin,
     header: FileHeader,
     grids: Vec<GridHeader>,
 }
 
 impl VdbFile {
-    /// Reads the file into memory and parses its header and grid descriptors (and each
-    /// grid's metadata and transform); no tree is decoded.
+    /// Opens the file and parses its header and grid descriptors (and each grid's metadata
+    /// and transform); no tree is decoded. The file stays open: trees are streamed from it
+    /// on request, never read into memory whole.
     pub fn open(path: &Path) -> Result<VdbFile, VdbError> {
-        let data = std::fs::read(path).map_err(|source| VdbError::Io {
+        let io = |source| VdbError::Io {
             path: path.to_path_buf(),
             source,
-        })?;
-        Self::from_bytes(path, data)
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        let len = usize::try_from(len).unwrap_or(usize::MAX);
+        Self::from_origin(
+            path,
+            cursor::Origin::File {
+                file: std::sync::Mutex::new(file),
+                len,
+            },
+        )
     }
 
     /// Parses a VDB file already in memory; `path` names it in errors.
     pub fn from_bytes(path: &Path, data: Vec<u8>) -> Result<VdbFile, VdbError> {
-        let (header, grids) = descriptor::read_file_header(&data, Ctx::file(path))?;
+        Self::from_origin(path, cursor::Origin::Memory(data))
+    }
+
+    fn from_origin(path: &Path, origin: cursor::Origin) -> Result<VdbFile, VdbError> {
+        let (header, grids) = descriptor::read_file_header(&origin, Ctx::file(path))?;
         Ok(VdbFile {
             path: path.to_path_buf(),
-            data,
+            origin,
             header,
             grids,
         })
@@ -221,8 +241,8 @@ impl VdbFile {
             index_to_world: header.transform.index_to_world,
             voxel_size: header.transform.voxel_size(),
         };
-        let grid_data = self.data.get(..tree_source.end_pos as usize).unwrap_or(&self.data);
-        let mut cur = Cursor::new(grid_data, tree_source.topology_pos, ctx);
+        let end = usize::try_from(tree_source.end_pos).unwrap_or(usize::MAX);
+        let mut cur = self.origin.cursor(tree_source.topology_pos, end, ctx);
         if matches!(header.value_type, ValueType::Float | ValueType::Double) {
             let mut grid: FloatGrid = tree::read_tree(&mut cur, codec, info)?;
             grid.compute_ranges();

@@ -1,0 +1,100 @@
+//! `VdbFile::open` streams a grid from the open file through a small window;
+//! `VdbFile::from_bytes` reads it from memory. The two paths must decode every grid of every
+//! readable asset identically (cloud.vdb is 25 windows long, so chunks straddle window
+//! boundaries), and a file cut short after it was opened gives an error, not a panic.
+
+use std::path::{Path, PathBuf};
+
+use brume_vdb::{Grid, IVec3, VdbFile};
+
+fn assets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/assets")
+}
+
+const READABLE: [&str; 11] = [
+    "affine_dev.vdb",
+    "blender_smoke_dev.vdb",
+    "box.vdb",
+    "box_leaves.vdb",
+    "cloud.vdb",
+    "cloud_blosc.vdb",
+    "cloud_half.vdb",
+    "cloud_none.vdb",
+    "cloud_zip.vdb",
+    "fire.vdb",
+    "sphere_ls.vdb",
+];
+
+#[test]
+fn streamed_and_in_memory_grids_are_identical() {
+    let mut grids_checked = 0;
+    for name in READABLE {
+        let path = assets().join(name);
+        let streamed = VdbFile::open(&path).expect("opens");
+        let bytes = std::fs::read(&path).expect("reads");
+        let in_memory = VdbFile::from_bytes(&path, bytes).expect("parses");
+        assert_eq!(streamed.grids().len(), in_memory.grids().len(), "{name}");
+        for header in streamed.grids() {
+            let (a, b) = match (streamed.read_grid(&header.name), in_memory.read_grid(&header.name)) {
+                (Ok(a), Ok(b)) => (a, b),
+                (Err(a), Err(b)) => {
+                    assert_eq!(a.to_string(), b.to_string(), "{name}: {}", header.name);
+                    continue;
+                }
+                (a, b) => panic!("{name}: {}: streamed {:?} vs in memory {:?}", header.name, a.err(), b.err()),
+            };
+            match (a, b) {
+                (Grid::Float(a), Grid::Float(b)) => {
+                    assert_eq!(a.active_voxel_count(), b.active_voxel_count(), "{name}");
+                    assert_eq!(a.memory_bytes(), b.memory_bytes(), "{name}");
+                    let blocks_a: Vec<_> = a.blocks().collect();
+                    let blocks_b: Vec<_> = b.blocks().collect();
+                    assert_eq!(blocks_a, blocks_b, "{name}: blocks differ");
+                    let Some((lo, hi)) = a.active_index_bbox() else { continue };
+                    // Every voxel of the active box (and a one-voxel border), bit for bit.
+                    let (lo, hi) = (lo - IVec3::ONE, hi + IVec3::ONE);
+                    let mut voxels = 0u64;
+                    for x in lo.x..=hi.x {
+                        for y in lo.y..=hi.y {
+                            for z in lo.z..=hi.z {
+                                let ijk = IVec3::new(x, y, z);
+                                assert_eq!(a.value(ijk).to_bits(), b.value(ijk).to_bits(), "{name} at {ijk}");
+                                voxels += 1;
+                            }
+                        }
+                    }
+                    assert!(voxels > 0);
+                    grids_checked += 1;
+                }
+                (Grid::Vec3(a), Grid::Vec3(b)) => {
+                    assert_eq!(a.active_voxel_count(), b.active_voxel_count(), "{name}");
+                    assert_eq!(a.memory_bytes(), b.memory_bytes(), "{name}");
+                    grids_checked += 1;
+                }
+                _ => panic!("{name}: {}: the two paths decoded different value types", header.name),
+            }
+        }
+    }
+    assert!(grids_checked >= 11, "only {grids_checked} grids compared");
+}
+
+#[test]
+fn a_file_cut_short_after_opening_is_an_error() {
+    let dir = brume_tests::scratch_dir("vdb_stream");
+    let path = dir.join("cut.vdb");
+    std::fs::copy(assets().join("cloud.vdb"), &path).expect("copies");
+    let file = VdbFile::open(&path).expect("opens");
+    let len = std::fs::metadata(&path).expect("stat").len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&path)
+        .and_then(|f| f.set_len(len / 2))
+        .expect("truncates");
+    let err = file.read_float_grid("density").expect_err("half the file is gone");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("cut.vdb") && msg.contains("density") && msg.contains("shrank"),
+        "{msg}"
+    );
+    eprintln!("{msg}");
+}
