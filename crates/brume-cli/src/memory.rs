@@ -3,7 +3,7 @@
 //!
 //! `RssAnon` is the memory the renderer itself holds (heap, stacks); the process's total
 //! RSS adds the pages of the executable and shared libraries it has touched, which do not
-//! depend on the scene. A background thread samples `RssAnon` every 2 ms between `start`
+//! depend on the scene. A background thread samples `RssAnon` every 5 ms between `start`
 //! and `stop`, so a phase's peak is seen even though the kernel keeps no per-field peak.
 
 use std::sync::Arc;
@@ -41,7 +41,7 @@ impl PeakSampler {
                         if let Some(kb) = status_kb("RssAnon") {
                             peak.fetch_max(kb, Ordering::Relaxed);
                         }
-                        std::thread::sleep(Duration::from_millis(2));
+                        std::thread::sleep(Duration::from_millis(5));
                     }
                 })
                 .ok()

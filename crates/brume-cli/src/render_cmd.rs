@@ -46,7 +46,8 @@ pub struct RenderArgs {
     /// Also write the per-pixel variance of the mean as channels variance.R/G/B.
     #[arg(long)]
     pub variance: bool,
-    /// Print the statistics line as one JSON object on stdout too.
+    /// Print the statistics line as one JSON object on stdout too, with memory figures
+    /// (peak RssAnon while loading and while rendering, sampled every 5 ms; Linux only).
     #[arg(long)]
     pub stats_json: bool,
 }
@@ -55,7 +56,8 @@ pub struct RenderArgs {
 pub fn run(args: &RenderArgs) -> Result<()> {
     let t_start = Instant::now();
     let start_kb = memory::status_kb("RssAnon");
-    let load_memory = PeakSampler::start();
+    // Memory is sampled only when the statistics are asked for (the sampler polls /proc).
+    let load_memory = args.stats_json.then(PeakSampler::start);
     let desc = brume_scene::load_scene(&args.scene)?;
     let built = brume_scene::build::build_scene(&desc)?;
     for w in &built.warnings {
@@ -113,12 +115,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let load_seconds = t_start.elapsed().as_secs_f64();
-    let load_peak_kb = load_memory.stop();
-    let render_memory = PeakSampler::start();
+    let load_peak_kb = load_memory.and_then(PeakSampler::stop);
+    let render_memory = args.stats_json.then(PeakSampler::start);
     let t_render = Instant::now();
     let out: RenderOutput = pool.install(|| render(&built.scene, integrator.as_ref(), &settings, &|n| bar.inc(n)));
     let render_seconds = t_render.elapsed().as_secs_f64();
-    let render_peak_kb = render_memory.stop();
+    let render_peak_kb = render_memory.and_then(PeakSampler::stop);
     let grid_bytes: usize = built.scene.media.iter().map(|m| m.density().memory_bytes()).sum();
     let voxel_bytes: usize = built.scene.media.iter().map(|m| m.density().leaf_count() * 512 * 4).sum();
     bar.finish_and_clear();
