@@ -27,8 +27,8 @@ pub struct MajorantGrid {
     origin: IVec3,
     cell: i32,
     dims: [i32; 3],
-    sigma: Vec<f32>,
-    sigma_min: Vec<f32>,
+    /// Per cell, x slowest: (majorant, minorant).
+    cells: Vec<[f32; 2]>,
 }
 
 /// Relative pad of a minorant against the f32 rounding of a trilinear lookup (a few ulps
@@ -69,8 +69,7 @@ impl MajorantGrid {
         let origin = IVec3::new(floor_div(lo.x, cell), floor_div(lo.y, cell), floor_div(lo.z, cell)) * cell;
         let dims = [0, 1, 2].map(|a| ((hi[a] - origin[a]) + cell - 1).div_euclid(cell).max(1));
         let n_cells = (dims[0] * dims[1] * dims[2]) as usize;
-        let mut sigma = Vec::with_capacity(n_cells);
-        let mut sigma_min = Vec::with_capacity(n_cells);
+        let mut cells = Vec::with_capacity(n_cells);
         // Non-finite voxels reconstruct as zero anywhere near them: no minorant at all.
         let finite = density.nonfinite_count() == 0;
         for x in 0..dims[0] {
@@ -87,22 +86,16 @@ impl MajorantGrid {
                     if floor > 0.0 && s < floor && needs_floor(c_lo, c_hi) {
                         s = floor;
                     }
-                    sigma.push(s);
-                    sigma_min.push(if finite {
+                    let m = if finite {
                         minorant(range.min, range.max, density_scale).min(s)
                     } else {
                         0.0
-                    });
+                    };
+                    cells.push([s, m]);
                 }
             }
         }
-        MajorantGrid {
-            origin,
-            cell,
-            dims,
-            sigma,
-            sigma_min,
-        }
+        MajorantGrid { origin, cell, dims, cells }
     }
 
     /// Cell edge length in voxels.
@@ -117,7 +110,7 @@ impl MajorantGrid {
 
     /// The largest majorant of the grid.
     pub fn max_sigma(&self) -> f32 {
-        self.sigma.iter().copied().fold(0.0, f32::max)
+        self.cells.iter().map(|c| c[0]).fold(0.0, f32::max)
     }
 
     /// The majorant of the cell containing index-space point `p` (0 outside the grid).
@@ -127,7 +120,7 @@ impl MajorantGrid {
         if (0..3).any(|a| idx[a] < 0.0 || idx[a] >= f64::from(self.dims[a])) {
             return 0.0;
         }
-        self.sigma[self.linear(idx[0] as i32, idx[1] as i32, idx[2] as i32)]
+        self.cells[self.linear(idx[0] as i32, idx[1] as i32, idx[2] as i32)][0]
     }
 
     #[inline]
@@ -178,12 +171,16 @@ fn axis_start(c: f64, o: f64, d: f64, inv: f64) -> (i32, f64, f64) {
     }
 }
 
-/// `x.floor()` without a libm call on baseline x86-64 (exact for |x| < 2^53; saturating
-/// beyond, NaN to 0; callers clamp the cell anyway).
+/// `x.floor()`: one instruction with SSE4.1 (x86-64-v2 and up); without it, no libm call
+/// (exact for |x| < 2^53; saturating beyond, NaN to 0; callers clamp the cell anyway).
 #[inline]
 fn fast_floor(x: f64) -> f64 {
-    let t = x as i64 as f64;
-    if t > x { t - 1.0 } else { t }
+    if cfg!(any(target_feature = "sse4.1", not(target_arch = "x86_64"))) {
+        x.floor()
+    } else {
+        let t = x as i64 as f64;
+        if t > x { t - 1.0 } else { t }
+    }
 }
 
 /// Expected number of tentative collisions in a coarse segment above which the DDA
@@ -204,10 +201,21 @@ pub struct Dda<'a> {
     o: DVec3,
     d: DVec3,
     fine: Option<Box<FineDda>>,
-    walk: CellWalk,
+    walk: CoarseWalk,
     t: f64,
     t_max: f64,
     done: bool,
+}
+
+/// The coarse level's walk: a linear cell index stepped by per-axis strides, and the
+/// number of boundary crossings left on each axis before the walk leaves the grid.
+#[derive(Clone, Debug)]
+struct CoarseWalk {
+    index: isize,
+    stride: [isize; 3],
+    left: [i32; 3],
+    t_next: [f64; 3],
+    t_delta: [f64; 3],
 }
 
 /// The per-axis state of a unit-cell DDA walk.
@@ -257,14 +265,27 @@ impl<'a> Dda<'a> {
         let oc = (o - grid.origin.as_dvec3()) * scale;
         let dc = d * scale;
         let p = oc + dc * t_min;
-        let hi = [0, 1, 2].map(|a| f64::from(grid.dims[a] - 1));
+        let walk = CellWalk::new(oc, dc, inv_d * cell, p, 0.0, [0, 1, 2].map(|a| f64::from(grid.dims[a] - 1)));
+        let axis_stride = [isize::try_from(grid.dims[1] * grid.dims[2]).unwrap_or(0), grid.dims[2] as isize, 1];
+        let index = grid.linear(walk.cell[0], walk.cell[1], walk.cell[2]) as isize;
+        let coarse = CoarseWalk {
+            index,
+            stride: [0, 1, 2].map(|a| walk.step[a] as isize * axis_stride[a]),
+            left: [0, 1, 2].map(|a| match walk.step[a] {
+                1 => grid.dims[a] - 1 - walk.cell[a],
+                -1 => walk.cell[a],
+                _ => i32::MAX,
+            }),
+            t_next: walk.t_next,
+            t_delta: walk.t_delta,
+        };
         Dda {
             grid,
             refine,
             o,
             d,
             fine: None,
-            walk: CellWalk::new(oc, dc, inv_d * cell, p, 0.0, hi),
+            walk: coarse,
             t: t_min,
             t_max,
             done: !(t_min < t_max),
@@ -277,17 +298,21 @@ impl<'a> Dda<'a> {
         if self.done {
             return None;
         }
-        let (cell, axis, t_cross) = self.walk.step();
-        let t_end = t_cross.min(self.t_max);
-        let i = self.grid.linear(cell[0], cell[1], cell[2]);
+        let w = &mut self.walk;
+        let axis = min_axis(&w.t_next);
+        let t_end = w.t_next[axis].min(self.t_max);
+        let [sigma_maj, sigma_min] = self.grid.cells.get(w.index as usize).copied().unwrap_or([0.0; 2]);
         let segment = MajorantSegment {
             t_min: self.t,
             t_max: t_end,
-            sigma_maj: f64::from(self.grid.sigma[i]),
-            sigma_min: f64::from(self.grid.sigma_min[i]),
+            sigma_maj: f64::from(sigma_maj),
+            sigma_min: f64::from(sigma_min),
         };
         self.t = t_end;
-        if t_end >= self.t_max || self.walk.cell[axis] < 0 || self.walk.cell[axis] >= self.grid.dims[axis] {
+        w.index += w.stride[axis];
+        w.t_next[axis] += w.t_delta[axis];
+        w.left[axis] -= 1;
+        if t_end >= self.t_max || w.left[axis] < 0 {
             self.done = true;
         }
         Some(segment)
@@ -416,11 +441,13 @@ impl FineDda {
 impl Iterator for Dda<'_> {
     type Item = MajorantSegment;
 
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<MajorantSegment> {
-        if let (Some(fine), Some((density, scale))) = (&mut self.fine, self.refine) {
-            if let Some(seg) = fine.next(density, scale, self.o, self.d) {
-                return Some(seg);
+        if let Some(fine) = &mut self.fine {
+            if let Some((density, scale)) = self.refine {
+                if let Some(seg) = fine.next(density, scale, self.o, self.d) {
+                    return Some(seg);
+                }
             }
             self.fine = None;
         }

@@ -138,7 +138,7 @@ pub enum Segments<'s> {
 impl Iterator for Segments<'_> {
     type Item = MajorantSegment;
 
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<MajorantSegment> {
         match self {
             Segments::One(d) => d.next(),
