@@ -98,3 +98,23 @@ fn a_file_cut_short_after_opening_is_an_error() {
     );
     eprintln!("{msg}");
 }
+
+/// The memory budget of a render (issue: peak at most 1.5× the grid's voxel bytes plus the
+/// film) rests on the grid's own overhead staying small: node tables, masks and ranges add
+/// 11% to cloud.vdb's 2.37 MB of leaf voxels (33% before upper tables shared their rows).
+#[test]
+fn grid_memory_stays_near_its_voxel_bytes() {
+    for name in ["cloud.vdb", "cloud_half.vdb", "blender_smoke_dev.vdb"] {
+        let grid = VdbFile::open(&assets().join(name))
+            .expect("opens")
+            .read_float_grid("density")
+            .expect("density");
+        let voxel_bytes = grid.leaf_count() * 512 * 4;
+        let ratio = grid.memory_bytes() as f64 / voxel_bytes as f64;
+        eprintln!(
+            "{name}: {} bytes for {voxel_bytes} bytes of leaf voxels ({ratio:.3}x)",
+            grid.memory_bytes()
+        );
+        assert!(ratio < 1.2, "{name}: the grid takes {ratio:.3}x its voxel bytes");
+    }
+}

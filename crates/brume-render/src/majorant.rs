@@ -265,20 +265,32 @@ impl<'a> Dda<'a> {
         let oc = (o - grid.origin.as_dvec3()) * scale;
         let dc = d * scale;
         let p = oc + dc * t_min;
-        let walk = CellWalk::new(oc, dc, inv_d * cell, p, 0.0, [0, 1, 2].map(|a| f64::from(grid.dims[a] - 1)));
+        let inv = inv_d * cell;
         let axis_stride = [isize::try_from(grid.dims[1] * grid.dims[2]).unwrap_or(0), grid.dims[2] as isize, 1];
-        let index = grid.linear(walk.cell[0], walk.cell[1], walk.cell[2]) as isize;
-        let coarse = CoarseWalk {
-            index,
-            stride: [0, 1, 2].map(|a| walk.step[a] as isize * axis_stride[a]),
-            left: [0, 1, 2].map(|a| match walk.step[a] {
-                1 => grid.dims[a] - 1 - walk.cell[a],
-                -1 => walk.cell[a],
-                _ => i32::MAX,
-            }),
-            t_next: walk.t_next,
-            t_delta: walk.t_delta,
+        let mut coarse = CoarseWalk {
+            index: 0,
+            stride: [0; 3],
+            left: [i32::MAX; 3],
+            t_next: [f64::INFINITY; 3],
+            t_delta: [f64::INFINITY; 3],
         };
+        for a in 0..3 {
+            // The start cell, clamped into the grid (the entry point may round outside).
+            let c = fast_floor(p[a]).clamp(0.0, f64::from(grid.dims[a] - 1));
+            let ci = c as i32;
+            coarse.index += ci as isize * axis_stride[a];
+            if dc[a] > 0.0 {
+                coarse.stride[a] = axis_stride[a];
+                coarse.left[a] = grid.dims[a] - 1 - ci;
+                coarse.t_next[a] = (c + 1.0 - oc[a]) * inv[a];
+                coarse.t_delta[a] = inv[a];
+            } else if dc[a] < 0.0 {
+                coarse.stride[a] = -axis_stride[a];
+                coarse.left[a] = ci;
+                coarse.t_next[a] = (c - oc[a]) * inv[a];
+                coarse.t_delta[a] = -inv[a];
+            }
+        }
         Dda {
             grid,
             refine,

@@ -48,7 +48,8 @@ pub struct LocalRay {
     pub o: DVec3,
     /// Direction in index space (not normalised: index units per metre).
     pub d: DVec3,
-    /// Its componentwise reciprocal (infinite where a component is zero).
+    /// Its componentwise reciprocal, clamped to ±1e300 (so a zero component gives a huge
+    /// finite value: `0 · inv_d` is 0, never NaN).
     pub inv_d: DVec3,
     /// Entry parameter.
     pub t_min: f64,
@@ -210,23 +211,18 @@ impl GridMedium {
     pub fn intersect(&self, ray: &Ray, t_max: f64) -> Option<LocalRay> {
         let o = self.world_to_index.transform_point3(ray.o);
         let d = self.world_to_index.transform_vector3(ray.d);
-        let inv_d = DVec3::ONE / d;
+        // Reciprocals clamped to ±1e300: a zero component gives a huge finite value rather
+        // than infinity, so 0 · inv (a ray on a bounding plane) is 0, never NaN.
+        let inv_d = (DVec3::ONE / d).clamp(DVec3::splat(-1e300), DVec3::splat(1e300));
         let ta = (self.bounds_lo - o) * inv_d;
         let tb = (self.bounds_hi - o) * inv_d;
-        // Slabs with plain comparisons, written so that a NaN (0 · inf: an axis-parallel
-        // ray starting exactly on a bounding plane, where the density is zero) never wins.
-        let (mut t0, mut t1) = (0.0f64, t_max);
-        for a in 0..3 {
-            let (near, far) = if ta[a] < tb[a] { (ta[a], tb[a]) } else { (tb[a], ta[a]) };
-            if near > t0 {
-                t0 = near;
-            }
-            if far < t1 {
-                t1 = far;
-            }
-            if ta[a].is_nan() || tb[a].is_nan() {
-                return None;
-            }
+        let near = ta.min(tb);
+        let far = ta.max(tb);
+        let t0 = near.max_element().max(0.0);
+        let t1 = far.min_element().min(t_max);
+        if !(o + d).is_finite() {
+            // A non-finite ray crosses nothing (and never reaches the DDA).
+            return None;
         }
         (t0 < t1).then_some(LocalRay {
             o,
