@@ -256,16 +256,23 @@ impl GridMedium {
         if d > 0.0 && d.is_finite() { self.density_scale * d } else { 0.0 }
     }
 
-    /// Emitted radiance per metre at density-index-space point `p` (zero without emission).
-    pub fn emission_at(&self, p: Vec3) -> Vec3 {
-        match &self.emission {
-            None => Vec3::ZERO,
-            Some(em) => {
+    /// Emitted radiance per metre at density-index-space point `p` (zero without
+    /// emission), looked up through `acc`, an accessor of the emission grid
+    /// ([`GridMedium::emission_accessor`]).
+    pub fn emission_at(&self, acc: Option<&mut FloatAccessor<'_>>, p: Vec3) -> Vec3 {
+        match (&self.emission, acc) {
+            (Some(em), Some(acc)) => {
                 let q = em.density_to_emission.transform_point3(p.as_dvec3()).as_vec3();
-                let v = em.grid.sample_trilinear(q);
+                let v = acc.sample_trilinear(q);
                 if v > 0.0 && v.is_finite() { em.radiance * v } else { Vec3::ZERO }
             }
+            _ => Vec3::ZERO,
         }
+    }
+
+    /// An accessor for emission lookups, if the medium emits.
+    pub fn emission_accessor(&self) -> Option<FloatAccessor<'_>> {
+        self.emission.as_ref().map(|em| em.grid.accessor())
     }
 
     /// An accessor for density lookups (one per thread and medium).

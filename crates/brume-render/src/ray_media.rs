@@ -15,9 +15,11 @@ use crate::phase::HenyeyGreenstein;
 use crate::scene::Scene;
 use crate::tracking::{MajorantSegment, MergedSegments};
 
-/// Per-thread state: one cached density accessor per medium.
+/// Per-thread state: one cached density accessor per medium, and one emission accessor per
+/// emitting medium.
 pub struct MediaAccessors<'s> {
     accessors: Vec<FloatAccessor<'s>>,
+    emission: Vec<Option<FloatAccessor<'s>>>,
 }
 
 impl<'s> MediaAccessors<'s> {
@@ -25,6 +27,7 @@ impl<'s> MediaAccessors<'s> {
     pub fn new(scene: &'s Scene) -> Self {
         MediaAccessors {
             accessors: scene.media.iter().map(|m| m.accessor()).collect(),
+            emission: scene.media.iter().map(|m| m.emission_accessor()).collect(),
         }
     }
 }
@@ -227,7 +230,7 @@ impl RayMedia {
                 let p = lr.at(t);
                 c.sigma_t += m.sigma_t(&mut acc.accessors[*i], p);
                 if m.emits() {
-                    c.emission += m.emission_at(p);
+                    c.emission += m.emission_at(acc.emission.get_mut(*i).and_then(Option::as_mut), p);
                 }
             }
         }
