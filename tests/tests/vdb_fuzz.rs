@@ -125,6 +125,58 @@ proptest! {
     }
 }
 
+/// What reading every grid of a file gives, as text: each grid's decoded summary or error.
+fn outcome(file: Result<VdbFile, brume_vdb::VdbError>) -> Vec<String> {
+    let file = match file {
+        Err(err) => return vec![err.to_string()],
+        Ok(file) => file,
+    };
+    file.grids()
+        .iter()
+        .map(|header| match file.read_grid(&header.unique_name) {
+            Ok(Grid::Float(grid)) => format!(
+                "{}: float, {} active, {} bytes, {:?}",
+                header.name,
+                grid.active_voxel_count(),
+                grid.memory_bytes(),
+                grid.blocks()
+                    .map(|b| (b.origin, b.range.min.to_bits(), b.range.max.to_bits()))
+                    .collect::<Vec<_>>()
+            ),
+            Ok(Grid::Vec3(grid)) => format!(
+                "{}: vec3, {} active, {} bytes",
+                header.name,
+                grid.active_voxel_count(),
+                grid.memory_bytes()
+            ),
+            Err(err) => err.to_string(),
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// The streamed reader (`VdbFile::open`, a window over the file) and the in-memory one
+    /// (`VdbFile::from_bytes`) must agree on malformed files too: same grids, same errors.
+    #[test]
+    fn streamed_and_in_memory_readers_agree_on_mutated_files(
+        file_idx in 0..FILES.len(),
+        mutations in prop::collection::vec(mutation(), 1..4),
+    ) {
+        let mut data = originals()[file_idx].clone();
+        for m in &mutations {
+            apply(&mut data, m);
+        }
+        let dir = brume_tests::scratch_dir("vdb_fuzz_stream");
+        let path = dir.join(format!("mutated_{}_{:?}.vdb", file_idx, std::thread::current().id()).replace(['(', ')'], ""));
+        std::fs::write(&path, &data).expect("writes the mutated file");
+        let streamed = outcome(VdbFile::open(&path));
+        let in_memory = outcome(VdbFile::from_bytes(&path, data));
+        prop_assert_eq!(streamed, in_memory);
+    }
+}
+
 #[test]
 fn hostile_counts_fail_fast_without_allocating() {
     // box.vdb with 8 bytes set to all ones at many places of the header and topology
