@@ -3,12 +3,12 @@
 //! readable asset identically (cloud.vdb is 25 windows long, so chunks straddle window
 //! boundaries), and a file cut short after it was opened gives an error, not a panic.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use brume_vdb::{Grid, IVec3, VdbFile};
 
 fn assets() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/assets")
+    brume_tests::shared("assets")
 }
 
 const READABLE: [&str; 11] = [
