@@ -5,9 +5,14 @@ use brume_render::{VolPath, render};
 use brume_tests::{build_file, scratch_dir, shared};
 
 fn render_with_threads(path: &std::path::Path, threads: usize) -> Vec<[f32; 4]> {
+    render_with(path, threads, 4)
+}
+
+/// Renders `path` at `spp` on `threads` threads.
+fn render_with(path: &std::path::Path, threads: usize, spp: u32) -> Vec<[f32; 4]> {
     let built = build_file(path);
     let mut settings = built.settings;
-    settings.spp = 4;
+    settings.spp = spp;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
     let integrator = VolPath::new(built.integrator.max_depth);
     pool.install(|| render(&built.scene, &integrator, &settings, &|_| {})).rgba
@@ -24,6 +29,19 @@ fn one_and_two_threads_are_bit_identical() {
     let two = render_with_threads(&scene, 2);
     assert!(one.iter().any(|p| p[0] > 0.0));
     assert_eq!(bits(&one), bits(&two));
+}
+
+/// From 16 spp on, a timed pilot pass orders the tiles (longest first): the order changes
+/// with the timings, the image must not.
+#[test]
+fn pilot_scheduled_renders_are_bit_identical_on_any_thread_count() {
+    let scene = shared("scenes/cloud_sky.toml");
+    let one = render_with(&scene, 1, 16);
+    assert!(one.iter().any(|p| p[0] > 0.0));
+    for threads in [2, 3] {
+        let other = render_with(&scene, threads, 16);
+        assert_eq!(bits(&one), bits(&other), "{threads} threads");
+    }
 }
 
 #[test]
