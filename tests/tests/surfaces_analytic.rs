@@ -52,6 +52,30 @@ file = "FLOOR"
     }
 }
 
+/// Twenty suns of E/20 each (more lights than next-event estimation kept on the stack
+/// once: it used to drop all but 16) give the one sun's closed form ρ E cos θ / π; with the
+/// light chosen by its contribution every sample is exact.
+#[test]
+fn twenty_suns_sum_like_one() {
+    let lights: String = (0..20)
+        .map(|_| "[[lights]]\nkind = \"directional\"\ndirection = [0.6, -0.8, 0.0]\nirradiance = [0.1, 0.15, 0.2]\n\n")
+        .collect();
+    let built = scene(
+        "twenty_suns",
+        LOOK_DOWN,
+        &format!("[integrator]\nmax_depth = 8\n\n{lights}[[meshes]]\nfile = \"FLOOR\"\n"),
+    );
+    assert_eq!(built.scene.lights.len(), 20);
+    let out = render_built(&built, None);
+    let cos = 0.8;
+    for px in &out.rgba {
+        for (c, e) in [2.0, 3.0, 4.0].iter().enumerate() {
+            let expect = 0.5 * e * cos / std::f64::consts::PI;
+            assert!((f64::from(px[c]) - expect).abs() < 1e-5 * expect, "{px:?} vs {expect}");
+        }
+    }
+}
+
 /// A point light of intensity I at height h over the floor: L = ρ I cos θ / (π r²) at each
 /// floor point, ρ I / (π h²) directly below. The expectation of each pixel is the mean of
 /// that closed form over the very camera rays the renderer traced, so the test is exact.

@@ -4,6 +4,7 @@
 use std::f64::consts::{FRAC_1_PI, PI};
 
 use glam::{DVec3, Vec3};
+use smallvec::SmallVec;
 
 use crate::Ray;
 use crate::frame::Frame;
@@ -148,52 +149,56 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
     sampler: &mut Sampler,
     ctx: &mut super::ThreadContext<'_>,
 ) -> (Vec3, LightSelection) {
-    const MAX_LIGHTS: usize = 16;
-    let n_delta = scene.lights.len().min(MAX_LIGHTS);
-    let mut weights = [0.0f64; MAX_LIGHTS + 2];
-    // Each delta light's incident light and scattering value, kept for the chosen one.
-    let mut delta: [Option<(crate::lights::IncidentLight, Vec3)>; MAX_LIGHTS] = [None; MAX_LIGHTS];
+    // Every delta light that reaches `p`: (selection weight, incident light, scattering
+    // value). Any number of lights; no heap allocation up to 8.
+    let mut delta: SmallVec<[(f64, crate::lights::IncidentLight, Vec3); 8]> = SmallVec::new();
     let mut total = 0.0;
-    for (i, light) in scene.lights.iter().take(n_delta).enumerate() {
+    for light in &scene.lights {
         if let Some(inc) = light.incident(p) {
             let f = scat.eval(d_in, inc.wi).value;
-            weights[i] = f64::from((inc.irradiance * f).element_sum());
-            total += weights[i];
-            delta[i] = Some((inc, f));
+            let w = f64::from((inc.irradiance * f).element_sum());
+            total += w;
+            delta.push((w, inc, f));
         }
     }
-    if let Some(env) = scene.environment {
-        weights[n_delta] = f64::from(env.element_sum());
-        total += weights[n_delta];
-    }
-    if let Some(s) = &scene.surfaces {
-        weights[n_delta + 1] = s.emitter_weight(p) * UNIFORM_SPHERE_PDF;
-        total += weights[n_delta + 1];
-    }
+    let n_delta = delta.len();
+    let w_env = scene.environment.map_or(0.0, |env| f64::from(env.element_sum()));
+    total += w_env;
+    let w_area = scene.surfaces.as_ref().map_or(0.0, |s| s.emitter_weight(p) * UNIFORM_SPHERE_PDF);
+    total += w_area;
     if !(total > 0.0 && total.is_finite()) {
         return (Vec3::ZERO, LightSelection::default());
     }
     let sel = LightSelection {
-        env: weights[n_delta] / total,
-        area: weights[n_delta + 1] / total,
+        env: w_env / total,
+        area: w_area / total,
+    };
+    // Candidate `i`: delta light `i` below `n_delta`, then the environment, then the area lights.
+    let weight = |i: usize| match i.checked_sub(n_delta) {
+        None => delta.get(i).map_or(0.0, |d| d.0),
+        Some(0) => w_env,
+        Some(_) => w_area,
     };
     let u = sampler.next_f64() * total;
     let mut acc = 0.0;
     let mut chosen = n_delta + 2;
-    for (i, w) in weights.iter().take(n_delta + 2).enumerate() {
+    for i in 0..n_delta + 2 {
+        let w = weight(i);
         acc += w;
-        if u < acc && *w > 0.0 {
+        if u < acc && w > 0.0 {
             chosen = i;
             break;
         }
     }
     if chosen == n_delta + 2 {
         // Rounding left u beyond the last positive weight: take the last positive one.
-        chosen = weights.iter().take(n_delta + 2).rposition(|w| *w > 0.0).unwrap_or(0);
+        chosen = (0..n_delta + 2).rev().find(|&i| weight(i) > 0.0).unwrap_or(0);
     }
-    let p_choice = weights[chosen] / total;
+    let p_choice = weight(chosen) / total;
     let contribution = if chosen < n_delta {
-        let Some((inc, f)) = delta[chosen] else { return (Vec3::ZERO, sel) };
+        let Some(&(_, inc, f)) = delta.get(chosen) else {
+            return (Vec3::ZERO, sel);
+        };
         if f == Vec3::ZERO {
             return (Vec3::ZERO, sel);
         }
