@@ -20,41 +20,35 @@ fn compare(name: &str, out: &RenderOutput, r: &Reference) -> (brume_tests::stats
     (c.z_test, c.mean_ratio, c.rel_mse)
 }
 
+/// Renders `built` at `SPP` and asserts it passes the z-test against reference `reference`
+/// with an image-mean ratio within `tolerance` of 1.
+fn assert_matches(name: &str, built: &brume_scene::build::BuiltScene, reference_name: &str, tolerance: f64) {
+    let out = render_built(built, Some(SPP));
+    let (zt, ratio, _) = compare(name, &out, &reference(reference_name));
+    assert!(zt.pass(), "{name}: {zt:?}");
+    assert!((ratio - 1.0).abs() < tolerance, "{name}: mean ratio {ratio}");
+}
+
 #[test]
 fn box_absorb_matches_mitsuba() {
-    let built = build_file(&shared("scenes/box_absorb.toml"));
-    let out = render_built(&built, Some(SPP));
-    let (zt, ratio, _) = compare("box_absorb", &out, &reference("box_absorb"));
-    assert!(zt.pass(), "{zt:?}");
-    assert!((ratio - 1.0).abs() < 0.002, "mean ratio {ratio}");
+    assert_matches("box_absorb", &build_file(&shared("scenes/box_absorb.toml")), "box_absorb", 0.002);
 }
 
 #[test]
 fn cloud_sky_matches_mitsuba() {
-    let built = build_file(&shared("scenes/cloud_sky.toml"));
-    let out = render_built(&built, Some(SPP));
-    let (zt, ratio, _) = compare("cloud_sky", &out, &reference("cloud_sky"));
-    assert!(zt.pass(), "{zt:?}");
-    assert!((ratio - 1.0).abs() < 0.005, "mean ratio {ratio}");
+    assert_matches("cloud_sky", &build_file(&shared("scenes/cloud_sky.toml")), "cloud_sky", 0.005);
 }
 
 #[test]
 fn cloud_sun_matches_mitsuba() {
-    let built = build_file(&shared("scenes/cloud_sun.toml"));
-    let out = render_built(&built, Some(SPP));
-    let (zt, ratio, _) = compare("cloud_sun", &out, &reference("cloud_sun"));
-    assert!(zt.pass(), "{zt:?}");
-    assert!((ratio - 1.0).abs() < 0.005, "mean ratio {ratio}");
+    assert_matches("cloud_sun", &build_file(&shared("scenes/cloud_sun.toml")), "cloud_sun", 0.005);
 }
 
 #[test]
 fn cloud_sun_single_scattering_matches_mitsuba() {
     let mut built = build_file(&shared("scenes/cloud_sun.toml"));
     built.integrator.max_depth = 2;
-    let out = render_built(&built, Some(SPP));
-    let (zt, ratio, _) = compare("cloud_sun_ss", &out, &reference("cloud_sun_ss"));
-    assert!(zt.pass(), "{zt:?}");
-    assert!((ratio - 1.0).abs() < 0.005, "mean ratio {ratio}");
+    assert_matches("cloud_sun_ss", &built, "cloud_sun_ss", 0.005);
 }
 
 /// The negative control: the same comparison must reject a render whose density scale is
