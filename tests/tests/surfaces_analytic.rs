@@ -41,9 +41,14 @@ irradiance = [2.0, 3.0, 4.0]
 file = "FLOOR"
 "#,
     );
-    let out = render_built(&built, None);
+    assert_sun_on_floor(&render_built(&built, None).rgba);
+}
+
+/// Every pixel of a render of the floor under a sun of irradiance (2, 3, 4) at cos θ = 0.8
+/// is ρ E cos θ / π (ρ = 0.5), and opaque.
+fn assert_sun_on_floor(rgba: &[[f32; 4]]) {
     let cos = 0.8;
-    for px in &out.rgba {
+    for px in rgba {
         for (c, e) in [2.0, 3.0, 4.0].iter().enumerate() {
             let expect = 0.5 * e * cos / std::f64::consts::PI;
             assert!((f64::from(px[c]) - expect).abs() < 1e-5 * expect, "{px:?} vs {expect}");
@@ -66,14 +71,7 @@ fn twenty_suns_sum_like_one() {
         &format!("[integrator]\nmax_depth = 8\n\n{lights}[[meshes]]\nfile = \"FLOOR\"\n"),
     );
     assert_eq!(built.scene.lights.len(), 20);
-    let out = render_built(&built, None);
-    let cos = 0.8;
-    for px in &out.rgba {
-        for (c, e) in [2.0, 3.0, 4.0].iter().enumerate() {
-            let expect = 0.5 * e * cos / std::f64::consts::PI;
-            assert!((f64::from(px[c]) - expect).abs() < 1e-5 * expect, "{px:?} vs {expect}");
-        }
-    }
+    assert_sun_on_floor(&render_built(&built, None).rgba);
 }
 
 /// A point light of intensity I at height h over the floor: L = ρ I cos θ / (π r²) at each
