@@ -468,15 +468,7 @@ impl Loader<'_> {
         };
         let uvs = match primitive.get(&gltf::Semantic::TexCoords(0)) {
             Some(accessor) => {
-                if accessor.count() != vertex_count {
-                    return Err(cx.invalid(
-                        location,
-                        format!(
-                            "TEXCOORD_0 has {} elements; expected {vertex_count} (the POSITION count)",
-                            accessor.count()
-                        ),
-                    ));
-                }
+                check_count(cx, location, "TEXCOORD_0", &accessor, vertex_count)?;
                 let raw = accessor::read_floats(
                     cx,
                     &mut self.buffers,
@@ -539,15 +531,7 @@ impl Loader<'_> {
         vertex_count: usize,
     ) -> Result<Option<Vec<Vec3>>, GltfError> {
         let cx = self.cx;
-        if accessor.count() != vertex_count {
-            return Err(cx.invalid(
-                location,
-                format!(
-                    "NORMAL has {} elements; expected {vertex_count} (the POSITION count)",
-                    accessor.count()
-                ),
-            ));
-        }
+        check_count(cx, location, "NORMAL", accessor, vertex_count)?;
         let raw = accessor::read_floats(
             cx,
             &mut self.buffers,
@@ -802,4 +786,18 @@ mod tests {
         let v = r * Vec3::new(1.0, 0.0, 1.0);
         assert!((v - Vec3::new(0.0, 1.0, 1.0)).length() < 1e-6, "{v}");
     }
+}
+
+/// A per-vertex attribute must have one element per position.
+fn check_count(cx: &Context, location: &str, attribute: &str, accessor: &gltf::Accessor, vertex_count: usize) -> Result<(), GltfError> {
+    if accessor.count() == vertex_count {
+        return Ok(());
+    }
+    Err(cx.invalid(
+        location,
+        format!(
+            "{attribute} has {} elements; expected {vertex_count} (the POSITION count)",
+            accessor.count()
+        ),
+    ))
 }
