@@ -111,7 +111,8 @@ fn grid_memory_stays_near_its_voxel_bytes() {
             .expect("opens")
             .read_float_grid("density")
             .expect("density");
-        let voxel_bytes = grid.leaf_count() * 512 * 4;
+        let voxel_bytes = grid.leaf_value_bytes();
+        assert_eq!(voxel_bytes, grid.leaf_count() * 512 * 4);
         let ratio = grid.memory_bytes() as f64 / voxel_bytes as f64;
         eprintln!(
             "{name}: {} bytes for {voxel_bytes} bytes of leaf voxels ({ratio:.3}x)",

@@ -30,9 +30,10 @@ pub struct PeakSampler {
 impl PeakSampler {
     /// Starts sampling (a no-op where `/proc` is missing).
     pub fn start() -> Self {
-        let peak = Arc::new(AtomicU64::new(status_kb("RssAnon").unwrap_or(0)));
+        let first = status_kb("RssAnon");
+        let peak = Arc::new(AtomicU64::new(first.unwrap_or(0)));
         let stop = Arc::new(AtomicBool::new(false));
-        let thread = status_kb("RssAnon").and_then(|_| {
+        let thread = first.and_then(|_| {
             let (peak, stop) = (Arc::clone(&peak), Arc::clone(&stop));
             std::thread::Builder::new()
                 .name("brume-memory".into())

@@ -55,8 +55,8 @@ pub struct RenderArgs {
 /// Runs `brume render`.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let t_start = Instant::now();
-    let start_kb = memory::status_kb("RssAnon");
-    // Memory is sampled only when the statistics are asked for (the sampler polls /proc).
+    // Memory is measured only when the statistics are asked for (the sampler polls /proc).
+    let start_kb = args.stats_json.then(|| memory::status_kb("RssAnon")).flatten();
     let load_memory = args.stats_json.then(PeakSampler::start);
     let desc = brume_scene::load_scene(&args.scene)?;
     let built = brume_scene::build::build_scene(&desc)?;
@@ -121,8 +121,6 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let out: RenderOutput = pool.install(|| render(&built.scene, integrator.as_ref(), &settings, &|n| bar.inc(n)));
     let render_seconds = t_render.elapsed().as_secs_f64();
     let render_peak_kb = render_memory.and_then(PeakSampler::stop);
-    let grid_bytes: usize = built.scene.media.iter().map(|m| m.density().memory_bytes()).sum();
-    let voxel_bytes: usize = built.scene.media.iter().map(|m| m.density().leaf_count() * 512 * 4).sum();
     bar.finish_and_clear();
 
     write_outputs(&out, &output, args.preview.as_deref(), args.exposure, args.variance)?;
@@ -144,6 +142,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         s.nonfinite_voxels,
     );
     if args.stats_json {
+        let grid_bytes: usize = built.scene.media.iter().map(|m| m.density().memory_bytes()).sum();
+        let voxel_bytes: usize = built.scene.media.iter().map(|m| m.density().leaf_value_bytes()).sum();
         let json = serde_json::json!({
             "output": output.display().to_string(),
             "width": settings.width, "height": settings.height, "spp": settings.spp, "seed": settings.seed,

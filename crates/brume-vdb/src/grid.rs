@@ -394,6 +394,12 @@ impl<T: GridValue> SparseGrid<T> {
         self.stats.nonfinite_count
     }
 
+    /// Bytes of the leaves' voxel values (`leaf_count() × 512` values): what a render-ready
+    /// grid cannot do without; [`memory_bytes`](Self::memory_bytes) adds the tables.
+    pub fn leaf_value_bytes(&self) -> usize {
+        self.leaf_values.len() * std::mem::size_of::<T>()
+    }
+
     /// Heap memory held by the grid, in bytes.
     pub fn memory_bytes(&self) -> usize {
         use std::mem::size_of;
