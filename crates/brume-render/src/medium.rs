@@ -257,17 +257,13 @@ impl GridMedium {
     }
 
     /// Emitted radiance per metre at density-index-space point `p` (zero without
-    /// emission), looked up through `acc`, an accessor of the emission grid
+    /// emission), looked up through `acc`, this medium's emission accessor
     /// ([`GridMedium::emission_accessor`]).
-    pub fn emission_at(&self, acc: Option<&mut FloatAccessor<'_>>, p: Vec3) -> Vec3 {
-        match (&self.emission, acc) {
-            (Some(em), Some(acc)) => {
-                let q = em.density_to_emission.transform_point3(p.as_dvec3()).as_vec3();
-                let v = acc.sample_trilinear(q);
-                if v > 0.0 && v.is_finite() { em.radiance * v } else { Vec3::ZERO }
-            }
-            _ => Vec3::ZERO,
-        }
+    pub fn emission_at(&self, acc: &mut FloatAccessor<'_>, p: Vec3) -> Vec3 {
+        let Some(em) = &self.emission else { return Vec3::ZERO };
+        let q = em.density_to_emission.transform_point3(p.as_dvec3()).as_vec3();
+        let v = acc.sample_trilinear(q);
+        if v > 0.0 && v.is_finite() { em.radiance * v } else { Vec3::ZERO }
     }
 
     /// An accessor for emission lookups, if the medium emits.

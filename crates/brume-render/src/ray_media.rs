@@ -229,8 +229,9 @@ impl RayMedia {
                 let m = &scene.media[*i];
                 let p = lr.at(t);
                 c.sigma_t += m.sigma_t(&mut acc.accessors[*i], p);
-                if m.emits() {
-                    c.emission += m.emission_at(acc.emission.get_mut(*i).and_then(Option::as_mut), p);
+                // Emitting media (only they) have an emission accessor.
+                if let Some(Some(em_acc)) = acc.emission.get_mut(*i) {
+                    c.emission += m.emission_at(em_acc, p);
                 }
             }
         }

@@ -113,7 +113,7 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
                     acc.clear();
                     acc.resize(tile.pixel_count(), PixelAccum::default());
                     ctx.stats = RenderStats::default();
-                    render_tile(scene, integrator, settings, tile, 0..settings.spp, &mut acc, &mut ctx);
+                    render_tile(scene, integrator, settings, tile, &mut acc, &mut ctx);
                     progress(acc.len() as u64 * u64::from(settings.spp));
                     let stats = ctx.stats;
                     if let Ok(mut film) = image.lock() {
@@ -149,14 +149,10 @@ struct Film {
 impl Film {
     /// Writes a finished tile (its pixels in row-major order) and adds its statistics.
     fn put(&mut self, tile: &Tile, acc: &[PixelAccum], spp: u32, stats: RenderStats) {
-        let mut k = 0;
-        for y in tile.y0..tile.y1 {
-            for x in tile.x0..tile.x1 {
-                let i = (y * self.width + x) as usize;
-                if let (Some(a), Some(c), Some(v)) = (acc.get(k), self.rgba.get_mut(i), self.variance.get_mut(i)) {
-                    (*c, *v) = a.finish(spp);
-                }
-                k += 1;
+        for ((x, y), a) in tile.pixels().zip(acc) {
+            let i = (y * self.width + x) as usize;
+            if let (Some(c), Some(v)) = (self.rgba.get_mut(i), self.variance.get_mut(i)) {
+                (*c, *v) = a.finish(spp);
             }
         }
         self.stats += stats;
@@ -206,24 +202,18 @@ impl Tile {
     }
 }
 
-/// Adds samples `samples` of every pixel of `tile` to `acc` (row-major within the tile).
+/// Adds all `settings.spp` samples of every pixel of `tile` to `acc` (row-major within
+/// the tile).
 fn render_tile(
     scene: &Scene,
     integrator: &dyn Integrator,
     settings: &RenderSettings,
     tile: &Tile,
-    samples: std::ops::Range<u32>,
     acc: &mut [PixelAccum],
     ctx: &mut ThreadContext<'_>,
 ) {
-    let mut k = 0;
-    for y in tile.y0..tile.y1 {
-        for x in tile.x0..tile.x1 {
-            if let Some(a) = acc.get_mut(k) {
-                accumulate_pixel(scene, integrator, settings, x, y, samples.clone(), a, ctx);
-            }
-            k += 1;
-        }
+    for ((x, y), a) in tile.pixels().zip(acc.iter_mut()) {
+        accumulate_pixel(scene, integrator, settings, x, y, 0..settings.spp, a, ctx);
     }
 }
 

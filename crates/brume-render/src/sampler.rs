@@ -66,13 +66,6 @@ impl Sampler {
     pub fn optical_depth(&mut self) -> f64 {
         -(1.0 - self.next_f64()).ln()
     }
-
-    /// An exponentially distributed distance with rate `sigma` (> 0).
-    #[inline]
-    pub fn exponential(&mut self, sigma: f64) -> f64 {
-        // 1 - u lies in (0, 1], so the logarithm is finite.
-        -(1.0 - self.next_f64()).ln() / sigma
-    }
 }
 
 #[cfg(test)]

@@ -84,11 +84,8 @@ where
         let control = seg.sigma_min.clamp(0.0, seg.sigma_maj);
         if control > 0.0 {
             tr *= (-control * (seg.t_max - seg.t_min)).exp();
-            if tr < RATIO_RR_THRESHOLD {
-                if sampler.next_f64() < 0.5 {
-                    return 0.0;
-                }
-                tr *= 2.0;
+            if !roulette(&mut tr, sampler) {
+                return 0.0;
             }
         }
         let residual = seg.sigma_maj - control;
@@ -104,16 +101,26 @@ where
             }
             t = t_next;
             tr *= (1.0 - (sigma_t(t) - control) / residual).max(0.0);
-            if tr < RATIO_RR_THRESHOLD {
-                if !(tr > 0.0) || sampler.next_f64() < 0.5 {
-                    return 0.0;
-                }
-                tr *= 2.0;
+            if !roulette(&mut tr, sampler) {
+                return 0.0;
             }
             tau = sampler.optical_depth();
         }
     }
     tr
+}
+
+/// Russian roulette on a running transmittance estimate: below the threshold it survives
+/// with probability 1/2 and doubles. Returns false when the estimate is (or becomes) zero.
+#[inline]
+fn roulette(tr: &mut f64, sampler: &mut Sampler) -> bool {
+    if *tr < RATIO_RR_THRESHOLD {
+        if !(*tr > 0.0) || sampler.next_f64() < 0.5 {
+            return false;
+        }
+        *tr *= 2.0;
+    }
+    true
 }
 
 /// Merges the segment streams of several overlapping media into one stream whose majorant
