@@ -228,9 +228,10 @@ struct CellWalk {
 }
 
 impl CellWalk {
-    /// Starts in the unit cell containing `p` (each coordinate clamped to `[lo, hi]`) for
-    /// the ray `o + t d` in cell units.
-    fn new(o: DVec3, d: DVec3, inv_d: DVec3, p: DVec3, lo: f64, hi: [f64; 3]) -> Self {
+    /// Starts in the unit cell containing `p` for the ray `o + t d` (each cell coordinate
+    /// clamped to ±2e9, inside `i32`).
+    fn new(o: DVec3, d: DVec3, p: DVec3) -> Self {
+        let inv_d = DVec3::ONE / d;
         let mut walk = CellWalk {
             cell: [0; 3],
             step: [0; 3],
@@ -238,7 +239,7 @@ impl CellWalk {
             t_delta: [f64::INFINITY; 3],
         };
         for a in 0..3 {
-            let c = fast_floor(p[a]).clamp(lo, hi[a]);
+            let c = fast_floor(p[a]).clamp(-2.0e9, 2.0e9);
             walk.cell[a] = c as i32;
             (walk.step[a], walk.t_next[a], walk.t_delta[a]) = axis_start(c, o[a], d[a], inv_d[a]);
         }
@@ -360,7 +361,7 @@ impl FineDda {
         // The cell the ray is in just after t_min.
         let p = o + d * (t_min + (t_max - t_min) * 1e-6);
         FineDda {
-            walk: CellWalk::new(o, d, DVec3::ONE / d, p, -2.0e9, [2.0e9; 3]),
+            walk: CellWalk::new(o, d, p),
             t: t_min,
             t_max,
             piece_cell: IVec3::ZERO,

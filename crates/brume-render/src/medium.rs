@@ -211,6 +211,10 @@ impl GridMedium {
     pub fn intersect(&self, ray: &Ray, t_max: f64) -> Option<LocalRay> {
         let o = self.world_to_index.transform_point3(ray.o);
         let d = self.world_to_index.transform_vector3(ray.d);
+        if !(o + d).is_finite() {
+            // A non-finite ray crosses nothing (and never reaches the DDA).
+            return None;
+        }
         // Reciprocals clamped to ±1e300: a zero component gives a huge finite value rather
         // than infinity, so 0 · inv (a ray on a bounding plane) is 0, never NaN.
         let inv_d = (DVec3::ONE / d).clamp(DVec3::splat(-1e300), DVec3::splat(1e300));
@@ -220,10 +224,6 @@ impl GridMedium {
         let far = ta.max(tb);
         let t0 = near.max_element().max(0.0);
         let t1 = far.min_element().min(t_max);
-        if !(o + d).is_finite() {
-            // A non-finite ray crosses nothing (and never reaches the DDA).
-            return None;
-        }
         (t0 < t1).then_some(LocalRay {
             o,
             d,

@@ -129,7 +129,9 @@ impl FileWindow<'_> {
         let in_window = pos >= self.start && pos + n <= self.start + self.buf.len();
         if !in_window {
             let len = n.max(WINDOW).min(end.saturating_sub(pos)).max(n);
-            self.buf.clear();
+            // Keep what is allocated; only bytes beyond the previous length get zeroed
+            // before `read_exact` overwrites them all.
+            self.buf.truncate(len);
             self.buf.resize(len, 0);
             self.start = pos;
             let mut file = self.file.lock().unwrap_or_else(std::sync::PoisonError::into_inner);

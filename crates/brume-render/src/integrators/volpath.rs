@@ -92,6 +92,8 @@ impl Integrator for VolPath {
                     if !emits && u < seg.sigma_min && media.is_single() {
                         stats.real_collisions += 1;
                         stats.minorant_accepts += 1;
+                        // (The σ_t kept here is read only where media overlap, which
+                        // `is_single` excludes.)
                         collision = Some((t, seg.sigma_min as f32));
                         return ControlFlow::Break(());
                     }
