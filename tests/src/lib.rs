@@ -4,6 +4,9 @@
 
 pub use brume_compare::stats;
 
+mod rng;
+pub use rng::TestRng;
+
 use std::path::{Path, PathBuf};
 
 use brume_render::{RenderOutput, RenderSettings, VolPath, render};

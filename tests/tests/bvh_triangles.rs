@@ -5,38 +5,7 @@ use brume_bvh::{Hit, TriangleBvh, offset_ray_origin};
 use glam::{DVec3, Vec3};
 use std::collections::HashMap;
 
-/// SplitMix64: small, seedable, good enough for test geometry.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-    fn unit_vector(&mut self) -> DVec3 {
-        let z = self.range(-1.0, 1.0);
-        let phi = self.range(0.0, std::f64::consts::TAU);
-        let r = (1.0 - z * z).max(0.0).sqrt();
-        DVec3::new(r * phi.cos(), r * phi.sin(), z)
-    }
-    fn point_in_ball(&mut self, radius: f64) -> DVec3 {
-        loop {
-            let p = DVec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
-            if p.length_squared() < 1.0 {
-                return p * radius;
-            }
-        }
-    }
-}
+use brume_tests::TestRng;
 
 /// Möller–Trumbore in f64 (an independent reference, fine away from edges).
 fn reference_hit(triangle: &[Vec3; 3], o: DVec3, d: DVec3) -> Option<(f64, f64, f64)> {
@@ -55,7 +24,7 @@ fn reference_hit(triangle: &[Vec3; 3], o: DVec3, d: DVec3) -> Option<(f64, f64, 
     (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0).then_some((t, u, v))
 }
 
-fn random_triangles(rng: &mut Rng, count: usize) -> Vec<[Vec3; 3]> {
+fn random_triangles(rng: &mut TestRng, count: usize) -> Vec<[Vec3; 3]> {
     (0..count)
         .map(|_| {
             let centre = rng.point_in_ball(5.0);
@@ -68,7 +37,7 @@ fn random_triangles(rng: &mut Rng, count: usize) -> Vec<[Vec3; 3]> {
 
 #[test]
 fn closest_hit_equals_brute_force_and_reference() {
-    let mut rng = Rng(1);
+    let mut rng = TestRng(1);
     let triangles = random_triangles(&mut rng, 3000);
     let bvh = TriangleBvh::build(triangles.clone());
     assert_eq!(bvh.len(), 3000);
@@ -234,7 +203,7 @@ fn count_holes(bvh: &TriangleBvh, rays: impl Iterator<Item = (DVec3, DVec3)>) ->
 
 #[test]
 fn closed_meshes_have_no_holes() {
-    let mut rng = Rng(7);
+    let mut rng = TestRng(7);
     let (sphere_vertices, sphere_faces) = icosphere(5);
     let (cube_vertices, cube_faces) = grid_cube(48);
     // Near the origin, and far from it (where f32 vertices are coarse).
@@ -294,7 +263,7 @@ fn closed_meshes_have_no_holes() {
 
 #[test]
 fn occluded_agrees_with_intersect() {
-    let mut rng = Rng(3);
+    let mut rng = TestRng(3);
     let bvh = TriangleBvh::build(random_triangles(&mut rng, 2000));
     for _ in 0..50_000 {
         let o = rng.point_in_ball(8.0);
@@ -342,7 +311,7 @@ fn zero_direction_components() {
 /// and find a second surface lying `gap` away, for gaps down to ~10 x the offset.
 #[test]
 fn offset_origins_neither_self_intersect_nor_leak() {
-    let mut rng = Rng(11);
+    let mut rng = TestRng(11);
     for (centre, half_size) in [
         (DVec3::ZERO, 1.0),
         (DVec3::new(0.0, 0.0, 0.0), 2000.0),
@@ -406,7 +375,7 @@ fn offset_origins_neither_self_intersect_nor_leak() {
 fn offset_origins_on_a_curved_mesh() {
     // Random points on an icosphere, rays to either side: outward rays escape, inward rays
     // hit the far side (never their own triangle at t ~ 0).
-    let mut rng = Rng(5);
+    let mut rng = TestRng(5);
     let (vertices, faces) = icosphere(4);
     for (offset, scale) in [(Vec3::ZERO, 1.0f32), (Vec3::new(500.0, 20.0, -80.0), 10.0)] {
         let bvh = TriangleBvh::build(triangles_of(&vertices, &faces, offset, scale));

@@ -1,25 +1,8 @@
 //! brume-bvh volume intervals against a brute-force slab test over every box.
 
 use brume_bvh::{OrientedBox, VolumeBvh};
+use brume_tests::TestRng;
 use glam::{DMat4, DQuat, DVec3};
-
-struct Rng(u64);
-
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-    fn vector(&mut self, half: f64) -> DVec3 {
-        DVec3::new(self.range(-half, half), self.range(-half, half), self.range(-half, half))
-    }
-}
 
 /// The slab test written out independently: the ray in the box frame, then per-axis
 /// entry/exit with explicit handling of parallel axes.
@@ -48,7 +31,7 @@ fn brute_force(boxes: &[OrientedBox], o: DVec3, d: DVec3, t_max: f64) -> Vec<(u3
     out
 }
 
-fn random_boxes(rng: &mut Rng, count: usize, rotated: bool) -> Vec<OrientedBox> {
+fn random_boxes(rng: &mut TestRng, count: usize, rotated: bool) -> Vec<OrientedBox> {
     (0..count)
         .map(|_| {
             let axis = rng.vector(1.0).normalize_or(DVec3::Y);
@@ -72,7 +55,7 @@ fn random_boxes(rng: &mut Rng, count: usize, rotated: bool) -> Vec<OrientedBox> 
 
 #[test]
 fn intervals_equal_brute_force_for_rotated_boxes() {
-    let mut rng = Rng(42);
+    let mut rng = TestRng(42);
     let boxes = random_boxes(&mut rng, 300, true);
     let bvh = VolumeBvh::build(boxes.clone());
     assert_eq!(bvh.len(), 300);
@@ -92,7 +75,7 @@ fn intervals_equal_brute_force_for_rotated_boxes() {
 
 #[test]
 fn zero_direction_components_and_aligned_boxes() {
-    let mut rng = Rng(9);
+    let mut rng = TestRng(9);
     let mut boxes = random_boxes(&mut rng, 200, false);
     // Boxes sharing faces: rays along those faces (zero components, origin on a plane).
     for i in 0..4 {

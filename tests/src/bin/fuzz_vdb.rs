@@ -13,24 +13,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use brume_tests::TestRng;
 use brume_vdb::{Grid, IVec3, VdbFile, Vec3};
-
-/// SplitMix64: small, fast and good enough to drive mutations reproducibly.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        if n == 0 { 0 } else { (self.next() % n as u64) as usize }
-    }
-}
 
 /// The values written over size fields.
 const HUGE: [u64; 8] = [
@@ -45,15 +29,15 @@ const HUGE: [u64; 8] = [
 ];
 
 /// Applies one random mutation to `data`.
-fn mutate(rng: &mut Rng, data: &mut Vec<u8>) {
+fn mutate(rng: &mut TestRng, data: &mut Vec<u8>) {
     if data.is_empty() {
-        data.push(rng.next() as u8);
+        data.push(rng.next_u64() as u8);
         return;
     }
     let at = rng.below(data.len());
     match rng.below(7) {
         0 | 1 => data[at] ^= 1 << rng.below(8),
-        2 => data[at] = [0, 0xFF, 0x7F, 0x80, 1, rng.next() as u8][rng.below(6)],
+        2 => data[at] = [0, 0xFF, 0x7F, 0x80, 1, rng.next_u64() as u8][rng.below(6)],
         3 => data.truncate(at),
         4 => {
             let len = rng.below(512.min(data.len() - at)) + 1;
@@ -178,7 +162,7 @@ fn main() {
     let mut n_grids_ok = 0usize;
     let mut last_report = Instant::now();
     for case in args.first..args.first + args.cases {
-        let mut rng = Rng(args.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ case);
+        let mut rng = TestRng(args.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ case);
         let mut pick = rng.below(total_weight);
         let mut chosen = 0;
         for (idx, asset) in assets.iter().enumerate() {
