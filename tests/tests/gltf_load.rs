@@ -284,23 +284,6 @@ fn non_triangle_modes_are_skipped_with_a_warning() {
     assert!(loaded.warnings[0].contains("mesh 0 primitive 0"));
 }
 
-fn base64(bytes: &[u8]) -> String {
-    const TABLE: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::new();
-    for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
-        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
-        for i in 0..4 {
-            if i <= chunk.len() {
-                out.push(TABLE[((n >> (18 - 6 * i)) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
-}
-
 fn png_2x2(rgb: [[u8; 3]; 4]) -> Vec<u8> {
     let mut bytes = Vec::new();
     {
@@ -314,7 +297,7 @@ fn png_2x2(rgb: [[u8; 3]; 4]) -> Vec<u8> {
 }
 
 fn textured_floor(name: &str, image_bytes: &[u8], mime: &str) -> PathBuf {
-    let uri = format!("data:{mime};base64,{}", base64(image_bytes));
+    let uri = format!("data:{mime};base64,{}", brume_tests::base64(image_bytes));
     floor_variant(name, |json, _| {
         json["images"] = json!([{"uri": uri}]);
         json["samplers"] = json!([{"wrapS": 33071, "wrapT": 33648}]);
