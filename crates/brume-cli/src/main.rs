@@ -2,6 +2,7 @@
 //!
 //! Exit codes: 0 on success, 1 with a one-line message on stderr on any error.
 
+mod budget;
 mod compare;
 mod info;
 mod memory;
