@@ -62,18 +62,24 @@ pub struct ZTest {
 pub const MEAN_Z_CRIT: f64 = 4.0;
 
 impl ZTest {
-    /// Whether no value exceeds the critical z and the image means agree.
+    /// Whether there was at least one value to test, the level was valid, no value exceeds
+    /// the critical z and the image means agree. A test of no values fails: it has shown
+    /// nothing.
     pub fn pass(&self) -> bool {
-        self.failures == 0 && self.mean_z.abs() < MEAN_Z_CRIT
+        self.n > 0 && self.z_crit.is_finite() && self.failures == 0 && self.mean_z.abs() < MEAN_Z_CRIT
     }
 }
 
 /// Per-value z-test of `a` (variance `va`) against `b` (variance `vb`). `rel_floor` adds
 /// `(rel_floor * |b|)^2` to every variance, so that values that are exact on both sides
 /// (an unobstructed environment) compare by relative precision instead of dividing by 0.
+///
+/// A non-finite value or variance, or a negative total variance, gives a non-finite z and
+/// counts as a failure. `alpha` must be in (0, 1); otherwise `z_crit` is NaN and the test
+/// does not pass. With no values (`n` = 0) the test does not pass either.
 pub fn z_test(a: &[f64], va: &[f64], b: &[f64], vb: &[f64], alpha: f64, rel_floor: f64) -> ZTest {
     let n = a.len();
-    let z_crit = sidak_z(n, alpha);
+    let z_crit = if alpha > 0.0 && alpha < 1.0 { sidak_z(n, alpha) } else { f64::NAN };
     let mut failures = 0;
     let mut beyond_3 = 0;
     let mut worst = (0.0, 0, 0.0, 0.0);
@@ -85,7 +91,7 @@ pub fn z_test(a: &[f64], va: &[f64], b: &[f64], vb: &[f64], alpha: f64, rel_floo
         sum_d += a[i] - b[i];
         sum_var += var;
         let az = if z.is_finite() { z.abs() } else { f64::INFINITY };
-        if az > z_crit {
+        if az > z_crit || !az.is_finite() {
             failures += 1;
         }
         if az > 3.0 {
@@ -115,20 +121,6 @@ pub fn rel_mse(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y).powi(2) / (y * y + 1e-2)).sum::<f64>() / a.len().max(1) as f64
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn normal_quantiles() {
-        assert!((z_for_two_sided_p(0.05) - 1.959_964).abs() < 1e-5);
-        assert!((z_for_two_sided_p(0.0027) - 3.0).abs() < 1e-3);
-        // 57600 values at family-wise 1%: 5.22.
-        let z = sidak_z(57_600, 0.01);
-        assert!(z > 5.1 && z < 5.35, "{z}");
-    }
-}
-
 /// A robust per-pixel variance: each value raised to at least the mean of its 3x3
 /// neighbourhood (same channel). A few dozen samples estimate the variance of rare
 /// events (a grazing ray, a thin wisp) as zero when no sample saw them; the
@@ -153,4 +145,49 @@ pub fn robust_variance(var: &[[f32; 3]], width: usize, height: usize) -> Vec<[f3
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_quantiles() {
+        assert!((z_for_two_sided_p(0.05) - 1.959_964).abs() < 1e-5);
+        assert!((z_for_two_sided_p(0.0027) - 3.0).abs() < 1e-3);
+        // 57600 values at family-wise 1%: 5.22.
+        let z = sidak_z(57_600, 0.01);
+        assert!(z > 5.1 && z < 5.35, "{z}");
+    }
+
+    #[test]
+    fn a_z_test_of_nothing_fails() {
+        let zt = z_test(&[], &[], &[], &[], 0.01, 1e-5);
+        assert_eq!(zt.n, 0);
+        assert!(!zt.pass(), "{zt:?}");
+    }
+
+    #[test]
+    fn equal_values_pass_and_a_bad_level_does_not() {
+        let (a, v) = ([1.0, 2.0, 3.0], [0.1, 0.1, 0.1]);
+        assert!(z_test(&a, &v, &a, &v, 0.01, 1e-5).pass());
+        for alpha in [f64::NAN, 0.0, 1.0, 2.0, -0.5] {
+            let zt = z_test(&a, &v, &a, &v, alpha, 1e-5);
+            assert!(!zt.pass(), "alpha {alpha}: {zt:?}");
+        }
+    }
+
+    #[test]
+    fn non_finite_values_and_variances_are_failures() {
+        let b = [1.0, 2.0, 3.0];
+        let v = [0.1, 0.1, 0.1];
+        let zt = z_test(&[f64::NAN, 2.0, 3.0], &v, &b, &v, 0.01, 1e-5);
+        assert_eq!(zt.failures, 1);
+        assert!(!zt.pass());
+        let zt = z_test(&b, &[0.1, f64::NAN, 0.1], &b, &v, 0.01, 1e-5);
+        assert_eq!(zt.failures, 1);
+        // A total variance below zero: sqrt is NaN.
+        let zt = z_test(&b, &[0.1, 0.1, -1.0], &b, &v, 0.01, 1e-5);
+        assert_eq!(zt.failures, 1);
+    }
 }

@@ -17,6 +17,36 @@ pub enum ExrError {
         source: std::io::Error,
     },
 
+    /// The path names a directory, a FIFO, a device or a socket: refused before it is
+    /// opened (opening a FIFO blocks; a device such as `/dev/zero` never ends).
+    #[error("{}: {kind}; expected an EXR file", path.display())]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// "a directory" or "not a regular file (a FIFO, a device or a socket)".
+        kind: &'static str,
+    },
+
+    /// Decoding the file would take more memory than the caller allows; nothing was
+    /// allocated. `needed` is computed from the header ([`crate::ExrHeader::decode_bytes`]).
+    #[error(
+        "{}: {what} needs {} to decode, over the memory limit of {}",
+        path.display(),
+        crate::error::human_bytes(*needed),
+        crate::error::human_bytes(*limit)
+    )]
+    TooLarge {
+        /// The EXR file.
+        path: PathBuf,
+        /// What asks for the memory, e.g. "the header's 60000 x 60000 data window with 4
+        /// channels".
+        what: String,
+        /// Bytes the decode needs (an upper bound).
+        needed: u64,
+        /// The limit given by the caller.
+        limit: u64,
+    },
+
     /// The file is not a readable EXR (bad magic number, truncated, corrupt, unsupported
     /// compression), or the `exr` crate refused to encode the image.
     #[error("{}: {action}: {source}", path.display())]
@@ -72,4 +102,19 @@ pub enum ExrError {
         /// The channel names the image does have.
         available: Vec<String>,
     },
+}
+
+/// A byte count for messages: `14.4 GB (14400000000 bytes)`.
+pub(crate) fn human_bytes(bytes: u64) -> String {
+    let value = bytes as f64;
+    let (scaled, unit) = if value >= 1e12 {
+        (value / 1e12, "TB")
+    } else if value >= 1e9 {
+        (value / 1e9, "GB")
+    } else if value >= 1e6 {
+        (value / 1e6, "MB")
+    } else {
+        (value / 1e3, "kB")
+    };
+    format!("{scaled:.1} {unit} ({bytes} bytes)")
 }
