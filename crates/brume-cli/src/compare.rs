@@ -27,8 +27,9 @@ pub struct CompareArgs {
     /// Family-wise significance level of the Sidak-corrected z-test.
     #[arg(long, default_value_t = 0.01)]
     pub alpha: f64,
-    /// Write a false-colour difference image (red: test brighter, blue: darker; scaled to
-    /// the critical z with variances, to 10% relative difference without).
+    /// Write a false-colour difference image, a .png (red: test brighter, blue: darker;
+    /// scaled to the critical z with variances, to 10% relative difference without). Never
+    /// one of the images compared.
     #[arg(long)]
     pub diff: Option<PathBuf>,
     /// Print one JSON object.
@@ -88,6 +89,13 @@ fn metrics_json(m: &ChannelMetrics) -> serde_json::Value {
 /// Runs `brume compare`: exit 0 when compared, 3 on a failed z-test with
 /// `--require-pass`, 2 on a size mismatch, 1 (via `Err`) on unreadable files.
 pub fn run(args: &CompareArgs) -> Result<ExitCode> {
+    // The diff image goes through the output policy, checked before anything is read: never
+    // one of the images compared.
+    let inputs = brume_exr::Inputs::new([Some(&args.test), Some(&args.reference), args.ref_var.as_ref(), args.test_var.as_ref()].into_iter().flatten());
+    let diff = match &args.diff {
+        Some(path) => Some(brume_exr::OutputFile::check(path, brume_exr::OutputFormat::Png, &inputs).context("--diff")?),
+        None => None,
+    };
     let test = load(&args.test)?;
     let reference = load(&args.reference)?;
     let ref_var = match &args.ref_var {
@@ -125,7 +133,7 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
         ref_var.as_ref().map(|v| v.rgb.as_slice()),
         args.alpha,
     );
-    if let Some(diff) = &args.diff {
+    if let Some(diff) = &diff {
         write_diff(diff, &cmp)?;
     }
     let pass = cmp.z_test.as_ref().is_none_or(brume_compare::ZTest::pass);
@@ -227,7 +235,8 @@ fn print_text(args: &CompareArgs, cmp: &Comparison) {
     }
 }
 
-fn write_diff(path: &Path, cmp: &Comparison) -> Result<()> {
+fn write_diff(output: &brume_exr::OutputFile, cmp: &Comparison) -> Result<()> {
+    let path = output.path();
     let scale = cmp.z_test.as_ref().map_or(0.1, |zt| zt.z_crit);
     let rgb: Vec<[f32; 3]> = cmp
         .z
@@ -245,5 +254,6 @@ fn write_diff(path: &Path, cmp: &Comparison) -> Result<()> {
             [v.max(0.0), 0.1 * (1.0 - v.abs()), (-v).max(0.0)]
         })
         .collect();
-    brume_exr::write_png_preview(path, cmp.size.0, cmp.size.1, &rgb, 0.0).with_context(|| format!("writing {}", path.display()))
+    let bytes = brume_exr::encode_png_preview(path, cmp.size.0, cmp.size.1, &rgb, 0.0).with_context(|| format!("writing {}", path.display()))?;
+    output.write(&bytes).with_context(|| format!("writing {}", path.display()))
 }

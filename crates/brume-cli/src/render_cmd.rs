@@ -3,11 +3,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::budget::Budget;
 use crate::memory::{self, PeakSampler};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
+use brume_exr::{Inputs, OutputFile, OutputFormat};
 use brume_render::{Integrator, RayMarch, RenderOutput, VolPath, render};
-use brume_scene::IntegratorKind;
+use brume_scene::{IntegratorDesc, IntegratorKind, SceneDesc};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -16,27 +18,35 @@ use indicatif::{ProgressBar, ProgressStyle};
 pub struct RenderArgs {
     /// The scene file (.toml or .json).
     pub scene: PathBuf,
-    /// Output EXR (overrides the scene's film.output; default: the scene's name with .exr).
+    /// Output EXR, named .exr (overrides the scene's film.output; default: the scene's name
+    /// with .exr). Never an input of the run, a folder or a device; a symbolic link is
+    /// written through to its target.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
+    /// Let the scene's film.output write outside the scene's folder (an absolute path,
+    /// `..`, or a symbolic link leading out); -o never needs it.
+    #[arg(long)]
+    pub allow_output_outside: bool,
     /// Samples per pixel (overrides film.spp).
     #[arg(long)]
     pub spp: Option<u32>,
     /// Seed of the random streams (overrides film.seed).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Worker threads (default: all cores). The image does not depend on it.
+    /// Worker threads, at least 1 (default: all cores; more than 4 per core is capped with
+    /// a warning). The image does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Also write a tone-mapped sRGB PNG preview here.
+    /// Also write a tone-mapped sRGB PNG preview here (named .png).
     #[arg(long)]
     pub preview: Option<PathBuf>,
-    /// Exposure of the preview in stops.
+    /// Exposure of the preview in stops (finite).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub exposure: f32,
-    /// Override the integrator's max_depth (Mitsuba's convention: 1 = emission seen directly).
-    #[arg(long)]
-    pub max_depth: Option<u32>,
+    /// Override the integrator's max_depth (Mitsuba's convention: 1 = emission seen
+    /// directly, 2 = single scattering; -1 = unlimited, as in the scene file).
+    #[arg(long, allow_negative_numbers = true)]
+    pub max_depth: Option<i64>,
     /// Override the integrator kind: volpath or raymarch.
     #[arg(long, value_parser = ["volpath", "raymarch"])]
     pub integrator: Option<String>,
@@ -46,46 +56,160 @@ pub struct RenderArgs {
     /// Also write the per-pixel variance of the mean as channels variance.R/G/B.
     #[arg(long)]
     pub variance: bool,
+    /// Most memory the film may take, e.g. 512M or 8G (default: half of physical memory);
+    /// a larger film is refused before anything is loaded.
+    #[arg(long, value_name = "SIZE")]
+    pub max_memory: Option<String>,
     /// Print the statistics line as one JSON object on stdout too, with memory figures
     /// (peak RssAnon while loading and while rendering, sampled every 5 ms; Linux only).
     #[arg(long)]
     pub stats_json: bool,
 }
 
-/// Runs `brume render`.
+/// Bytes a pixel costs at the peak of a render and its writes: brume-render's
+/// film (RGBA and variance, f32), under 1 for its tile lists, then while the EXR is encoded
+/// its copy of every channel (4 bytes a sample) and the encoded file in a growing buffer
+/// (up to twice the raw size); `--variance` adds three channels and the planes split out
+/// for them. The PNG preview is encoded after the EXR's buffers are freed and needs less.
+fn film_bytes_per_pixel(variance: bool) -> u64 {
+    const FILM: u64 = 16 + 12 + 1;
+    let channels: u64 = if variance { 7 } else { 4 };
+    let split = if variance { 12 } else { 0 };
+    FILM + split + 3 * 4 * channels
+}
+
+/// Threads per core above which `--threads` is capped (more only adds scheduling cost).
+const MAX_THREADS_PER_CORE: usize = 4;
+
+/// The flags' values, checked before anything is loaded.
+struct Flags {
+    budget: Budget,
+    max_depth: Option<u32>,
+    threads: Option<usize>,
+}
+
+fn check_flags(args: &RenderArgs) -> Result<Flags> {
+    if !args.exposure.is_finite() {
+        bail!("--exposure must be a finite number of stops, got {}", args.exposure);
+    }
+    if args.spp == Some(0) {
+        bail!("--spp must be at least 1");
+    }
+    if let Some(step) = args.step {
+        if !(step > 0.0 && step.is_finite()) {
+            bail!("--step must be a positive, finite number of voxels, got {step}");
+        }
+    }
+    let max_depth = match args.max_depth {
+        None => None,
+        Some(depth) => Some(IntegratorDesc::max_depth_from(depth).ok_or_else(|| {
+            anyhow!("--max-depth must be a path depth of at least 1 (1 = emission only, 2 = single scattering), or -1 for unlimited, got {depth}")
+        })?),
+    };
+    let threads = match args.threads {
+        None => None,
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => {
+            let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+            let cap = cores.saturating_mul(MAX_THREADS_PER_CORE);
+            if n > cap {
+                eprintln!(
+                    "brume: warning: --threads {n} is more than {MAX_THREADS_PER_CORE} threads for each of the {cores} cores: using {cap}"
+                );
+            }
+            Some(n.min(cap))
+        }
+    };
+    let budget = Budget::from_flag(args.max_memory.as_deref()).map_err(anyhow::Error::msg)?;
+    Ok(Flags {
+        budget,
+        max_depth,
+        threads,
+    })
+}
+
+/// The files a render writes, checked by the output policy.
+struct Outputs {
+    exr: OutputFile,
+    preview: Option<OutputFile>,
+}
+
+/// Checks the EXR output (`-o`, else the scene's `film.output`, else the scene's name with
+/// `.exr`) and the `--preview` against the output policy and `inputs`. A `film.output` must
+/// stay in the scene's folder unless `--allow-output-outside`: a scene file from elsewhere
+/// must not choose where to write.
+fn check_outputs(args: &RenderArgs, desc: &SceneDesc, inputs: &[PathBuf]) -> Result<Outputs> {
+    let inputs = Inputs::new(inputs);
+    let scene = args.scene.display();
+    let exr = match (&args.output, &desc.film.output) {
+        (Some(path), _) => OutputFile::check(path, OutputFormat::Exr, &inputs).context("-o")?,
+        (None, Some(path)) => {
+            let folder = args.scene.parent().unwrap_or(Path::new(""));
+            let confine = (!args.allow_output_outside).then_some(folder);
+            OutputFile::check_within(path, OutputFormat::Exr, &inputs, confine).map_err(|error| {
+                let outside = matches!(error, brume_exr::ExrError::Outside { .. });
+                anyhow::Error::new(error).context(if outside {
+                    format!("{scene}: film.output: a scene may only write inside its own folder (pass --allow-output-outside to allow it, or choose the output with -o)")
+                } else {
+                    format!("{scene}: film.output")
+                })
+            })?
+        }
+        (None, None) => OutputFile::check(&args.scene.with_extension("exr"), OutputFormat::Exr, &inputs)
+            .context("the default output (the scene's name with .exr)")?,
+    };
+    let preview = match &args.preview {
+        Some(path) => Some(OutputFile::check(path, OutputFormat::Png, &inputs).context("--preview")?),
+        None => None,
+    };
+    Ok(Outputs { exr, preview })
+}
+
+/// Runs `brume render`: checks the flags, parses the scene, checks the film's memory and
+/// every output, loads the assets, checks the outputs against them, and only then renders.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let t_start = Instant::now();
+    let flags = check_flags(args)?;
     // Memory is measured only when the statistics are asked for (the sampler polls /proc).
     let start_kb = args.stats_json.then(|| memory::status_kb("RssAnon")).flatten();
     let load_memory = args.stats_json.then(PeakSampler::start);
     let desc = brume_scene::load_scene(&args.scene)?;
+    let (width, height) = (desc.film.width, desc.film.height);
+    let per_pixel = film_bytes_per_pixel(args.variance);
+    let film_bytes = u64::from(width).checked_mul(u64::from(height)).and_then(|n| n.checked_mul(per_pixel));
+    flags
+        .budget
+        .check(
+            &format!("the {width} x {height} film ({per_pixel} bytes a pixel for the image, its variance and the EXR encoding)"),
+            film_bytes,
+        )
+        .map_err(|e| anyhow!("{}: {e}", args.scene.display()))?;
+    // The outputs are checked against the files the description names before the assets
+    // are loaded, then against every file read (glTF buffers and images too).
+    let named: Vec<PathBuf> = std::iter::once(desc.source.clone())
+        .chain(desc.volumes.iter().map(|v| v.file.clone()))
+        .chain(desc.meshes.iter().map(|m| m.file.clone()))
+        .collect();
+    check_outputs(args, &desc, &named)?;
     let built = brume_scene::build::build_scene(&desc)?;
+    let outputs = check_outputs(args, &desc, &built.inputs)?;
     for w in &built.warnings {
         eprintln!("brume: warning: {w}");
     }
     let mut settings = built.settings;
     if let Some(spp) = args.spp {
-        if spp == 0 {
-            bail!("--spp must be at least 1");
-        }
         settings.spp = spp;
     }
     if let Some(seed) = args.seed {
         settings.seed = seed;
     }
-    let max_depth = args.max_depth.unwrap_or(built.integrator.max_depth);
-    if max_depth == 0 {
-        bail!("--max-depth must be at least 1");
-    }
+    let max_depth = flags.max_depth.unwrap_or(built.integrator.max_depth);
     let kind = match args.integrator.as_deref() {
         Some("raymarch") => IntegratorKind::RayMarch,
         Some(_) => IntegratorKind::VolPath,
         None => built.integrator.kind,
     };
     let step = args.step.unwrap_or(built.integrator.step);
-    if !(step > 0.0 && step.is_finite()) {
-        bail!("--step must be a positive number of voxels");
-    }
     let integrator: Box<dyn Integrator> = match kind {
         IntegratorKind::VolPath => Box::new(VolPath::new(max_depth)),
         IntegratorKind::RayMarch => Box::new(RayMarch {
@@ -93,17 +217,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             max_depth: max_depth.min(2),
         }),
     };
-    let output = args
-        .output
-        .clone()
-        .or(built.output.clone())
-        .unwrap_or_else(|| args.scene.with_extension("exr"));
+    let output = outputs.exr.path().to_path_buf();
 
     let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = args.threads {
-        if n == 0 {
-            bail!("--threads must be at least 1");
-        }
+    if let Some(n) = flags.threads {
         pool = pool.num_threads(n);
     }
     let pool = pool.build().context("starting the worker threads")?;
@@ -123,7 +240,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let render_peak_kb = render_memory.and_then(PeakSampler::stop);
     bar.finish_and_clear();
 
-    write_outputs(&out, &output, args.preview.as_deref(), args.exposure, args.variance)?;
+    write_outputs(&out, &outputs, args.exposure, args.variance)?;
     let s = &out.stats;
     eprintln!(
         "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}",
@@ -163,26 +280,42 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
-fn write_outputs(out: &RenderOutput, output: &Path, preview: Option<&Path>, exposure: f32, variance: bool) -> Result<()> {
+/// Encodes and stages every output, then commits them: a failure while writing any of them
+/// leaves every target as it was (only a failed rename after the EXR's, which the checks make
+/// very unlikely, would leave the EXR replaced and the preview not).
+fn write_outputs(out: &RenderOutput, outputs: &Outputs, exposure: f32, variance: bool) -> Result<()> {
     let (w, h) = (out.width as usize, out.height as usize);
-    let var: Vec<Vec<f32>> = if variance {
-        (0..3).map(|c| out.variance.iter().map(|v| v[c]).collect()).collect()
-    } else {
-        Vec::new()
+    let exr_path = outputs.exr.path();
+    let writing = |path: &Path| format!("writing {}", path.display());
+    let exr = {
+        let var: Vec<Vec<f32>> = if variance {
+            (0..3).map(|c| out.variance.iter().map(|v| v[c]).collect()).collect()
+        } else {
+            Vec::new()
+        };
+        let extra: Vec<(&str, &[f32])> = if variance {
+            vec![
+                ("variance.R", var[0].as_slice()),
+                ("variance.G", var[1].as_slice()),
+                ("variance.B", var[2].as_slice()),
+            ]
+        } else {
+            Vec::new()
+        };
+        let bytes = brume_exr::encode_exr(exr_path, w, h, &out.rgba, &extra).with_context(|| writing(exr_path))?;
+        outputs.exr.stage(&bytes).with_context(|| writing(exr_path))?
     };
-    let extra: Vec<(&str, &[f32])> = if variance {
-        vec![
-            ("variance.R", var[0].as_slice()),
-            ("variance.G", var[1].as_slice()),
-            ("variance.B", var[2].as_slice()),
-        ]
-    } else {
-        Vec::new()
+    let preview = match &outputs.preview {
+        Some(png) => {
+            let rgb: Vec<[f32; 3]> = out.rgba.iter().map(|p| [p[0], p[1], p[2]]).collect();
+            let bytes = brume_exr::encode_png_preview(png.path(), w, h, &rgb, exposure).with_context(|| writing(png.path()))?;
+            Some((png, png.stage(&bytes).with_context(|| writing(png.path()))?))
+        }
+        None => None,
     };
-    brume_exr::write_exr(output, w, h, &out.rgba, &extra).with_context(|| format!("writing {}", output.display()))?;
-    if let Some(png) = preview {
-        let rgb: Vec<[f32; 3]> = out.rgba.iter().map(|p| [p[0], p[1], p[2]]).collect();
-        brume_exr::write_png_preview(png, w, h, &rgb, exposure).with_context(|| format!("writing {}", png.display()))?;
+    exr.commit().with_context(|| writing(exr_path))?;
+    if let Some((png, staged)) = preview {
+        staged.commit().with_context(|| writing(png.path()))?;
     }
     Ok(())
 }

@@ -1,7 +1,8 @@
-//! Replacing a file without ever leaving it half-written: write a temporary sibling,
-//! flush it to disk, then rename it over the destination (atomic on POSIX file systems).
+//! The pieces of replacing a file without ever leaving it half-written (used by
+//! [`crate::output`]): a temporary sibling, written and flushed to disk, then renamed over
+//! the destination (atomic on POSIX file systems), then the folder flushed.
 
-use std::fs::{self, OpenOptions};
+use std::fs::{File, OpenOptions};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -11,32 +12,9 @@ use crate::ExrError;
 /// Distinguishes temporary files of concurrent writes within one process.
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// Writes `bytes` to `path` atomically. On any failure the destination is untouched and
-/// the temporary file is removed.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), ExrError> {
-    let temp_path = temp_sibling(path)?;
-    if let Err(source) = write_synced(&temp_path, bytes) {
-        let _ = fs::remove_file(&temp_path);
-        return Err(ExrError::Io {
-            path: temp_path,
-            action: "cannot write the temporary file",
-            source,
-        });
-    }
-    if let Err(source) = fs::rename(&temp_path, path) {
-        let _ = fs::remove_file(&temp_path);
-        return Err(ExrError::Io {
-            path: path.to_path_buf(),
-            action: "cannot replace the file with the written temporary file",
-            source,
-        });
-    }
-    Ok(())
-}
-
 /// `dir/.name.PID-N.tmp`: hidden, in the destination's folder (so the rename stays on
 /// one file system), unique per process and call.
-fn temp_sibling(path: &Path) -> Result<PathBuf, ExrError> {
+pub(crate) fn temp_sibling(path: &Path) -> Result<PathBuf, ExrError> {
     let file_name = path.file_name().ok_or_else(|| ExrError::InvalidInput {
         path: path.to_path_buf(),
         reason: "the path has no file name".to_owned(),
@@ -49,10 +27,23 @@ fn temp_sibling(path: &Path) -> Result<PathBuf, ExrError> {
 }
 
 /// Creates `path` (which must not exist), writes `bytes` and flushes them to disk.
-fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+pub(crate) fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let mut file = OpenOptions::new().write(true).create_new(true).open(path)?;
     file.write_all(bytes)?;
     file.sync_all()
+}
+
+/// Flushes the folder holding `path` to disk, so a rename into it survives a crash. A file
+/// system that cannot flush folders (`EINVAL`, unsupported) is not an error.
+pub(crate) fn sync_folder(path: &Path) -> std::io::Result<()> {
+    let folder = match path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() => parent,
+        _ => Path::new("."),
+    };
+    match File::open(folder).and_then(|dir| dir.sync_all()) {
+        Err(error) if matches!(error.kind(), std::io::ErrorKind::InvalidInput | std::io::ErrorKind::Unsupported) => Ok(()),
+        other => other,
+    }
 }
 
 #[cfg(test)]

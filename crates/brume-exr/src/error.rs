@@ -30,6 +30,30 @@ pub enum ExrError {
         source: exr::error::Error,
     },
 
+    /// The output policy ([`crate::OutputFile`]) refuses the path: an input of the run, not
+    /// a regular file, a wrong extension, a dangling link, a missing folder. Nothing was
+    /// written.
+    #[error("{}: refusing to write: {reason}", path.display())]
+    Refused {
+        /// The output path as given.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+
+    /// The path leads outside the folder its writer is confined to
+    /// ([`crate::OutputFile::check_within`]). Nothing was written.
+    #[error("{}: refusing to write outside the folder {}{}", path.display(), folder.display(),
+        if target == path { String::new() } else { format!(" (it leads to {})", target.display()) })]
+    Outside {
+        /// The output path as given.
+        path: PathBuf,
+        /// Where it leads (canonical).
+        target: PathBuf,
+        /// The folder it must stay in.
+        folder: PathBuf,
+    },
+
     /// The PNG encoder failed.
     #[error("{}: cannot encode the PNG image: {source}", path.display())]
     Png {

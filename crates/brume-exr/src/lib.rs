@@ -2,9 +2,11 @@
 //!
 //! This crate owns reading and writing OpenEXR images (linear radiance plus extra
 //! channels such as variance or albedo, never tone-mapped) and writing 8-bit sRGB PNG
-//! previews. Every write goes to a temporary file in the destination folder and is then
-//! renamed over the destination, so an existing file is never left half-written.
-//! Errors name the file.
+//! previews, and the output policy every file Brume writes goes through ([`OutputFile`]:
+//! never an input of the run, a device, a folder or a symbolic link itself; the extension
+//! says the format; the folder checked before any work). Every write goes to a temporary
+//! file beside the destination, flushed, renamed over it, and the folder flushed, so an
+//! existing file is never left half-written. Errors name the file.
 //!
 //! Conventions: pixels are row-major with pixel (0, 0) at the top left; channel data is
 //! `f32`; an image's channels are sorted by name, as EXR stores them.
@@ -14,12 +16,14 @@
 mod atomic;
 mod error;
 mod image;
+mod output;
 mod preview;
 mod read;
 mod write;
 
 pub use error::ExrError;
 pub use image::{Channel, Image};
-pub use preview::{MAGENTA, write_png_preview};
+pub use output::{Inputs, OutputFile, OutputFormat, Staged};
+pub use preview::{MAGENTA, encode_png_preview, write_png_preview};
 pub use read::read_exr;
-pub use write::write_exr;
+pub use write::{encode_exr, write_exr};

@@ -3,15 +3,27 @@
 use std::path::Path;
 
 use crate::ExrError;
-use crate::atomic::write_atomically;
+use crate::output::{Inputs, OutputFile, OutputFormat};
 use crate::write::pixel_count;
 
 /// The colour a preview gives a pixel with any non-finite component, so that NaN and
 /// infinite samples are visible rather than silently black or white.
 pub const MAGENTA: [u8; 3] = [255, 0, 255];
 
-/// Writes an 8-bit sRGB PNG preview of linear RGB radiance to `path`, atomically (a
-/// temporary sibling renamed over `path`).
+/// Writes an 8-bit sRGB PNG preview of linear RGB radiance ([`encode_png_preview`]) to
+/// `path` through the output policy ([`OutputFile`], no inputs): a temporary sibling renamed
+/// over `path`.
+///
+/// # Errors
+/// [`ExrError::Refused`] when the policy refuses `path`; otherwise as
+/// [`encode_png_preview`], and [`ExrError::Io`] if writing fails.
+pub fn write_png_preview(path: &Path, width: usize, height: usize, rgb: &[[f32; 3]], exposure: f32) -> Result<(), ExrError> {
+    let output = OutputFile::check(path, OutputFormat::Png, &Inputs::none())?;
+    output.write(&encode_png_preview(path, width, height, rgb, exposure)?)
+}
+
+/// Encodes an 8-bit sRGB PNG preview of linear RGB radiance (`path` is only named in
+/// errors).
 ///
 /// Each component is scaled by `2^exposure`, clamped to [0, 1], encoded with the sRGB
 /// transfer function and rounded to 8 bits. A pixel with any non-finite component is
@@ -20,9 +32,9 @@ pub const MAGENTA: [u8; 3] = [255, 0, 255];
 ///
 /// # Errors
 /// [`ExrError::InvalidInput`] for a zero size, a buffer that is not `width * height`
-/// long, a side over `u32::MAX` or a non-finite exposure; [`ExrError::Png`] or
-/// [`ExrError::Io`] if encoding or writing fails.
-pub fn write_png_preview(path: &Path, width: usize, height: usize, rgb: &[[f32; 3]], exposure: f32) -> Result<(), ExrError> {
+/// long, a side over `u32::MAX` or a non-finite exposure; [`ExrError::Png`] if encoding
+/// fails.
+pub fn encode_png_preview(path: &Path, width: usize, height: usize, rgb: &[[f32; 3]], exposure: f32) -> Result<Vec<u8>, ExrError> {
     let invalid = |reason: String| ExrError::InvalidInput {
         path: path.to_path_buf(),
         reason,
@@ -58,7 +70,7 @@ pub fn write_png_preview(path: &Path, width: usize, height: usize, rgb: &[[f32; 
         writer.write_image_data(&pixels).map_err(png_error)?;
         writer.finish().map_err(png_error)?;
     }
-    write_atomically(path, &bytes)
+    Ok(bytes)
 }
 
 /// One pixel: exposure gain, clamp, sRGB OETF, 8 bits; non-finite -> [`MAGENTA`].

@@ -9,11 +9,24 @@ use exr::prelude::{
 };
 
 use crate::ExrError;
-use crate::atomic::write_atomically;
+use crate::output::{Inputs, OutputFile, OutputFormat};
 
-/// Writes a linear RGBA image with extra channels to `path`, atomically: the file is
-/// encoded in memory, written to a temporary sibling and renamed over `path`, so an
-/// existing file is either replaced whole or left as it was.
+/// Writes a linear RGBA image with extra channels to `path` through the output policy
+/// ([`OutputFile`], no inputs): the file is encoded in memory by [`encode_exr`], written to a
+/// temporary sibling and renamed over `path`, so an existing file is either replaced whole
+/// or left as it was. A program that reads files checks its outputs against them with
+/// [`OutputFile::check`] before any work, and writes [`encode_exr`]'s bytes through it.
+///
+/// # Errors
+/// [`ExrError::Refused`] when the policy refuses `path`; otherwise as [`encode_exr`], and
+/// [`ExrError::Io`] if writing or renaming fails.
+pub fn write_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], extra: &[(&str, &[f32])]) -> Result<(), ExrError> {
+    let output = OutputFile::check(path, OutputFormat::Exr, &Inputs::none())?;
+    output.write(&encode_exr(path, width, height, rgba, extra)?)
+}
+
+/// Encodes a linear RGBA image with extra channels as the bytes of an EXR file (`path` is
+/// only named in errors).
 ///
 /// `rgba` is row-major, pixel (0, 0) at the top left, `width * height` long. Each extra is
 /// `(name, data)` with `data` of the same length; by convention names are
@@ -22,9 +35,8 @@ use crate::atomic::write_atomically;
 /// are, non-finite ones included.
 ///
 /// # Errors
-/// [`ExrError::InvalidInput`] for bad sizes or names (nothing is written),
-/// [`ExrError::Exr`] if encoding fails, [`ExrError::Io`] if writing or renaming fails.
-pub fn write_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], extra: &[(&str, &[f32])]) -> Result<(), ExrError> {
+/// [`ExrError::InvalidInput`] for bad sizes or names, [`ExrError::Exr`] if encoding fails.
+pub fn encode_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], extra: &[(&str, &[f32])]) -> Result<Vec<u8>, ExrError> {
     let invalid = |reason: String| ExrError::InvalidInput {
         path: path.to_path_buf(),
         reason,
@@ -70,7 +82,7 @@ pub fn write_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], ex
             action: "cannot encode the EXR image",
             source,
         })?;
-    write_atomically(path, bytes.get_ref())
+    Ok(bytes.into_inner())
 }
 
 /// `width * height`, rejecting empty images and sizes that overflow.

@@ -71,13 +71,18 @@ pub struct BuiltScene {
     pub output: Option<PathBuf>,
     /// Non-fatal remarks for the user.
     pub warnings: Vec<String>,
+    /// Every file the scene read: the scene file, its VDB files, its glTF files with their
+    /// external buffers and images (no output of the run may replace them).
+    pub inputs: Vec<PathBuf>,
 }
 
 /// Loads every grid `desc` references and assembles the render scene.
 pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
     let scene_path = desc.source.clone();
     let mut warnings = Vec::new();
-    let surfaces = build_surfaces(desc, &mut warnings)?;
+    let mut inputs = vec![scene_path.clone()];
+    inputs.extend(desc.volumes.iter().map(|vol| vol.file.clone()));
+    let surfaces = build_surfaces(desc, &mut warnings, &mut inputs)?;
     let mut files: BTreeMap<PathBuf, VdbFile> = BTreeMap::new();
     let mut media = Vec::new();
     for vol in &desc.volumes {
@@ -128,6 +133,7 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
         integrator: desc.integrator.clone(),
         output: desc.film.output.clone(),
         warnings,
+        inputs,
     })
 }
 
@@ -235,7 +241,7 @@ fn build_medium(
 }
 
 /// Loads every `[[meshes]]` file and builds the surface BVH; `None` without meshes.
-fn build_surfaces(desc: &SceneDesc, warnings: &mut Vec<String>) -> Result<Option<Surfaces>, BuildError> {
+fn build_surfaces(desc: &SceneDesc, warnings: &mut Vec<String>, inputs: &mut Vec<PathBuf>) -> Result<Option<Surfaces>, BuildError> {
     if desc.meshes.is_empty() {
         return Ok(None);
     }
@@ -249,6 +255,7 @@ fn build_surfaces(desc: &SceneDesc, warnings: &mut Vec<String>) -> Result<Option
             })?;
         let offset = materials.len() as u32;
         warnings.extend(loaded.warnings);
+        inputs.extend(loaded.inputs);
         materials.extend(loaded.materials);
         meshes.extend(loaded.meshes.into_iter().map(|mut mesh| {
             mesh.material += offset;

@@ -84,6 +84,15 @@ impl IntegratorDesc {
     /// The value of `max_depth` that means "no limit" (`-1` in a scene file).
     pub const UNLIMITED_DEPTH: u32 = u32::MAX;
 
+    /// A `max_depth` as written in a scene file or given on the command line: at least 1,
+    /// or `-1` for [`Self::UNLIMITED_DEPTH`]; `None` for anything else.
+    pub fn max_depth_from(value: i64) -> Option<u32> {
+        match value {
+            -1 => Some(Self::UNLIMITED_DEPTH),
+            depth => u32::try_from(depth).ok().filter(|depth| *depth >= 1),
+        }
+    }
+
     /// The integrator used when a scene has no `[integrator]` table: volpath, depth 64.
     pub const DEFAULT: Self = Self {
         kind: IntegratorKind::VolPath,

@@ -17,6 +17,7 @@
 mod accessor;
 mod image;
 
+use std::cell::RefCell;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -97,12 +98,17 @@ pub struct LoadedMeshes {
     pub materials: Vec<Material>,
     /// Non-fatal problems (skipped primitives, undecodable textures), for the CLI to print.
     pub warnings: Vec<String>,
+    /// Every file read: the glTF file, then its external buffers and images in the order
+    /// they were opened (so no output of the run may replace them).
+    pub inputs: Vec<PathBuf>,
 }
 
 /// Where errors are reported from.
 pub(crate) struct Context {
     path: PathBuf,
     key: String,
+    /// The files opened so far ([`LoadedMeshes::inputs`]).
+    opened: RefCell<Vec<PathBuf>>,
 }
 
 impl Context {
@@ -149,6 +155,7 @@ pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Optio
     let cx = Context {
         path: path.to_path_buf(),
         key: key.to_string(),
+        opened: RefCell::new(vec![path.to_path_buf()]),
     };
     let bytes = std::fs::read(path).map_err(|e| cx.read_error("file", path, e))?;
     let folder = path.parent().unwrap_or(Path::new("."));
@@ -164,6 +171,7 @@ pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Optio
             meshes: Vec::new(),
             materials: Vec::new(),
             warnings: Vec::new(),
+            inputs: Vec::new(),
         },
         material_slots: HashMap::new(),
         images: HashMap::new(),
@@ -177,6 +185,7 @@ pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Optio
             .out
             .warnings
             .push(format!("{key} ({}): the file has no scene: nothing to load", cx.file_name()));
+        loader.out.inputs = cx.opened.take();
         return Ok(loader.out);
     };
     let instances = mesh_instances(&cx, &scene, object_to_world)?;
@@ -188,6 +197,7 @@ pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Optio
         let instanced = uses.get(&mesh_index).copied().unwrap_or(0) > 1;
         loader.load_mesh(node_index, mesh_index, transform, instanced)?;
     }
+    loader.out.inputs = cx.opened.take();
     Ok(loader.out)
 }
 
@@ -707,6 +717,7 @@ pub(crate) fn read_uri(cx: &Context, folder: &Path, uri: &str, location: &str) -
     }
     let relative = percent_decode(uri).ok_or_else(|| cx.invalid(location, format!("URI {uri:?} has bad percent-encoding")))?;
     let file = folder.join(relative);
+    cx.opened.borrow_mut().push(file.clone());
     std::fs::read(&file).map_err(|e| cx.read_error(location, &file, e))
 }
 

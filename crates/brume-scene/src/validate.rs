@@ -278,8 +278,7 @@ impl Checker<'_> {
         };
         let max_depth = match integrator.max_depth {
             None => defaults.max_depth,
-            Some(-1) => IntegratorDesc::UNLIMITED_DEPTH,
-            Some(depth) => u32::try_from(depth).ok().filter(|depth| *depth >= 1).ok_or_else(|| {
+            Some(depth) => IntegratorDesc::max_depth_from(depth).ok_or_else(|| {
                 self.invalid(
                     "integrator.max_depth",
                     depth.to_string(),
