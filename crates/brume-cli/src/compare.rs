@@ -91,7 +91,16 @@ fn metrics_json(m: &ChannelMetrics) -> serde_json::Value {
 pub fn run(args: &CompareArgs) -> Result<ExitCode> {
     // The diff image goes through the output policy, checked before anything is read: never
     // one of the images compared.
-    let inputs = brume_exr::Inputs::new([Some(&args.test), Some(&args.reference), args.ref_var.as_ref(), args.test_var.as_ref()].into_iter().flatten());
+    let inputs = brume_exr::Inputs::new(
+        [
+            Some(&args.test),
+            Some(&args.reference),
+            args.ref_var.as_ref(),
+            args.test_var.as_ref(),
+        ]
+        .into_iter()
+        .flatten(),
+    );
     let diff = match &args.diff {
         Some(path) => Some(brume_exr::OutputFile::check(path, brume_exr::OutputFormat::Png, &inputs).context("--diff")?),
         None => None,
@@ -254,6 +263,7 @@ fn write_diff(output: &brume_exr::OutputFile, cmp: &Comparison) -> Result<()> {
             [v.max(0.0), 0.1 * (1.0 - v.abs()), (-v).max(0.0)]
         })
         .collect();
-    let bytes = brume_exr::encode_png_preview(path, cmp.size.0, cmp.size.1, &rgb, 0.0).with_context(|| format!("writing {}", path.display()))?;
+    let bytes =
+        brume_exr::encode_png_preview(path, cmp.size.0, cmp.size.1, &rgb, 0.0).with_context(|| format!("writing {}", path.display()))?;
     output.write(&bytes).with_context(|| format!("writing {}", path.display()))
 }

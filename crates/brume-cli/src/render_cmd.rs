@@ -176,7 +176,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let desc = brume_scene::load_scene(&args.scene)?;
     let (width, height) = (desc.film.width, desc.film.height);
     let per_pixel = film_bytes_per_pixel(args.variance);
-    let film_bytes = u64::from(width).checked_mul(u64::from(height)).and_then(|n| n.checked_mul(per_pixel));
+    let film_bytes = u64::from(width)
+        .checked_mul(u64::from(height))
+        .and_then(|n| n.checked_mul(per_pixel));
     flags
         .budget
         .check(

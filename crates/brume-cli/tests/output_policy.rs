@@ -162,15 +162,24 @@ fn o_at_a_hard_link_to_the_scene_is_refused() {
 fn outputs_at_a_gltf_buffer_the_scene_reads_are_refused() {
     let dir = case("o_gltf_bin", true);
     let scene = scene(&dir, "", FLOOR);
-    let before = snapshot(&dir);
     let bin = dir.join("floor.bin");
+    // Named for their formats, the buffer's hard links pass every check but the inputs
+    // read while building the scene (the glTF's buffers are known only then).
+    let (as_exr, as_png) = (dir.join("buffer.exr"), dir.join("buffer.png"));
+    std::fs::hard_link(&bin, &as_exr).expect("hard link");
+    std::fs::hard_link(&bin, &as_png).expect("hard link");
+    let before = snapshot(&dir);
     let out = run(&["render", s(&scene), "-o", s(&bin)]);
-    assert_refused(&out, &["floor.bin", "input"]);
-    let out = run(&["render", s(&scene), "-o", s(&dir.join("ok.exr")), "--preview", s(&bin)]);
-    assert_refused(&out, &["--preview", "floor.bin", "input"]);
-    assert!(!dir.join("ok.exr").exists(), "the EXR was written before the preview was refused");
+    assert_refused(&out, &["-o", "floor.bin"]);
+    let out = run(&["render", s(&scene), "-o", s(&as_exr)]);
+    assert_refused(&out, &["-o", "buffer.exr", "input", "floor.bin"]);
+    let ok = dir.join("ok.exr");
+    let out = run(&["render", s(&scene), "-o", s(&ok), "--preview", s(&as_png)]);
+    assert_refused(&out, &["--preview", "buffer.png", "input", "floor.bin"]);
+    assert!(!ok.exists(), "the EXR was written before the preview was refused");
+    assert_unchanged(&before);
     // The scene itself renders (the buffer really is read).
-    let out = run(&["render", s(&scene), "-o", s(&dir.join("ok.exr"))]);
+    let out = run(&["render", s(&scene), "-o", s(&ok)]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_unchanged(&before);
 }
@@ -191,17 +200,16 @@ fn film_output_outside_the_scene_folder_needs_the_flag() {
     let other = dir.join("other");
     std::fs::create_dir(&other).expect("mkdir");
     let target = other.join("out.exr");
-    let scene = scene(&dir, &format!("output = {:?}", s(&target)), "");
-    let before = snapshot(&dir);
+    // The scene is in dir/sub; dir/other is outside its folder.
+    let scene = scene_in_sub(&dir, &format!("output = {:?}", s(&target)));
+    let before = [snapshot(&dir), snapshot(&dir.join("sub"))].concat();
     let out = run(&["render", s(&scene)]);
-    assert_refused(&out, &["scene.toml", "film.output", "--allow-output-outside"]);
-    assert!(!target.exists());
-    assert_eq!(std::fs::read_dir(&other).map(Iterator::count).ok(), Some(0), "nothing created outside");
-    // `..` leaving the folder is the same case.
-    let dotdot = scene_in_sub(&dir, r#"output = "../escape.exr""#);
-    let out = run(&["render", s(&dotdot)]);
-    assert_refused(&out, &["film.output", "--allow-output-outside"]);
-    assert!(!dir.join("escape.exr").exists());
+    assert_refused(&out, &["sub/scene.toml", "film.output", "--allow-output-outside", "out.exr"]);
+    assert_eq!(
+        std::fs::read_dir(&other).map(Iterator::count).ok(),
+        Some(0),
+        "nothing created outside"
+    );
 
     let out = run(&["render", s(&scene), "--allow-output-outside"]);
     assert!(out.status.success(), "{}", stderr(&out));
@@ -212,6 +220,18 @@ fn film_output_outside_the_scene_folder_needs_the_flag() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(chosen.is_file());
     assert_unchanged(&before);
+
+    // `..` leaving the folder is the same case; `..` that stays inside is not.
+    let scene = scene_in_sub(&dir, r#"output = "../escape.exr""#);
+    let out = run(&["render", s(&scene)]);
+    assert_refused(&out, &["film.output", "--allow-output-outside"]);
+    assert!(!dir.join("escape.exr").exists());
+    std::fs::create_dir(dir.join("sub/deeper")).expect("mkdir");
+    let scene = scene_in_sub(&dir, r#"output = "deeper/../inside.exr""#);
+    let out = run(&["render", s(&scene)]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(dir.join("sub/inside.exr").is_file());
+    assert_unchanged(&before[..1]);
 }
 
 /// `dir/sub/scene.toml`, reading `../box.vdb`.
@@ -236,7 +256,10 @@ fn o_through_a_symlink_writes_its_target() {
     let inputs: Vec<_> = snapshot(&dir).into_iter().filter(|(p, _)| p != &real).collect();
     let out = run(&["render", s(&scene), "-o", s(&link)]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(std::fs::symlink_metadata(&link).is_ok_and(|m| m.file_type().is_symlink()), "the link stays a link");
+    assert!(
+        std::fs::symlink_metadata(&link).is_ok_and(|m| m.file_type().is_symlink()),
+        "the link stays a link"
+    );
     assert!(brume_exr::read_exr(&real).is_ok_and(|image| (image.width, image.height) == (8, 6)));
     // A dangling link is an error that says so.
     let dangling = dir.join("dangling.exr");
@@ -259,7 +282,10 @@ fn a_fifo_as_o_is_refused_and_kept() {
     let before = snapshot(&dir);
     let out = run(&["render", s(&scene), "-o", s(&fifo)]);
     assert_refused(&out, &["pipe.exr", "FIFO", "not a regular file"]);
-    assert!(std::fs::symlink_metadata(&fifo).is_ok_and(|m| m.file_type().is_fifo()), "the FIFO was replaced");
+    assert!(
+        std::fs::symlink_metadata(&fifo).is_ok_and(|m| m.file_type().is_fifo()),
+        "the FIFO was replaced"
+    );
     assert_unchanged(&before);
 }
 
@@ -336,7 +362,11 @@ fn missing_output_folders_fail_before_rendering() {
     assert_refused(&out, &["--preview", "nodir", "does not exist"]);
     // keep.exr is byte for byte the first render's.
     assert_unchanged(&before);
-    assert_eq!(std::fs::read_dir(&dir).map(Iterator::count).ok(), Some(before.len()), "no file left behind");
+    assert_eq!(
+        std::fs::read_dir(&dir).map(Iterator::count).ok(),
+        Some(before.len()),
+        "no file left behind"
+    );
 }
 
 #[test]
@@ -344,8 +374,16 @@ fn a_non_finite_exposure_is_refused() {
     let dir = case("exposure", false);
     let scene = scene(&dir, "", "");
     let before = snapshot(&dir);
-    for value in ["nan", "inf", "-inf"] {
-        let out = run(&["render", s(&scene), "-o", s(&dir.join("x.exr")), "--preview", s(&dir.join("x.png")), "--exposure", value]);
+    for value in ["--exposure=nan", "--exposure=inf", "--exposure=-inf"] {
+        let out = run(&[
+            "render",
+            s(&scene),
+            "-o",
+            s(&dir.join("x.exr")),
+            "--preview",
+            s(&dir.join("x.png")),
+            value,
+        ]);
         assert_refused(&out, &["--exposure", "finite"]);
     }
     assert!(!dir.join("x.exr").exists());
@@ -365,7 +403,10 @@ fn max_depth_minus_one_means_what_it_means_in_the_scene() {
     let out = run(&["render", s(&file_scene), "-o", s(&by_file)]);
     assert!(out.status.success(), "{}", stderr(&out));
     let flag_bytes = std::fs::read(&by_flag).expect("read");
-    assert!(flag_bytes == std::fs::read(&by_file).expect("read"), "--max-depth -1 and max_depth = -1 differ");
+    assert!(
+        flag_bytes == std::fs::read(&by_file).expect("read"),
+        "--max-depth -1 and max_depth = -1 differ"
+    );
     for bad in ["0", "-2"] {
         let out = run(&["render", s(&file_scene), "-o", s(&by_flag), "--max-depth", bad]);
         assert_refused(&out, &["--max-depth", "-1 for unlimited", bad]);
@@ -384,7 +425,10 @@ fn a_huge_thread_count_is_capped_with_a_warning() {
     assert!(stderr(&out).contains("warning: --threads 100000000"), "{}", stderr(&out));
     let out = run(&["render", s(&scene), "-o", s(&one), "--threads", "1"]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(std::fs::read(&many).ok() == std::fs::read(&one).ok(), "the image depends on the thread count");
+    assert!(
+        std::fs::read(&many).ok() == std::fs::read(&one).ok(),
+        "the image depends on the thread count"
+    );
     let out = run(&["render", s(&scene), "-o", s(&one), "--threads", "0"]);
     assert_refused(&out, &["--threads must be at least 1"]);
     assert_unchanged(&before);
@@ -395,14 +439,25 @@ fn a_film_over_the_memory_budget_is_refused() {
     let dir = case("film_budget", false);
     let big = scene(&dir, "", "").with_file_name("big.toml");
     let text = std::fs::read_to_string(dir.join("scene.toml")).expect("read");
-    std::fs::write(&big, text.replace("width  = 8", "width  = 20000").replace("height = 6", "height = 20000")).expect("write");
+    std::fs::write(
+        &big,
+        text.replace("width  = 8", "width  = 20000").replace("height = 6", "height = 20000"),
+    )
+    .expect("write");
     let before = snapshot(&dir);
     let out = run(&["render", s(&big), "-o", s(&dir.join("big.exr")), "--max-memory", "1G"]);
-    assert_refused(&out, &["big.toml", "20000 x 20000 film", "needs", "--max-memory allows", "1073741824 bytes"]);
+    assert_refused(
+        &out,
+        &["big.toml", "20000 x 20000 film", "needs", "--max-memory allows", "1073741824 bytes"],
+    );
     assert_unchanged(&before);
     // The largest film a scene may ask for is over any default budget (half of physical
     // memory): refused, not an abort.
-    std::fs::write(&big, text.replace("width  = 8", "width  = 65536").replace("height = 6", "height = 65536")).expect("write");
+    std::fs::write(
+        &big,
+        text.replace("width  = 8", "width  = 65536").replace("height = 6", "height = 65536"),
+    )
+    .expect("write");
     let before_default = snapshot(&dir);
     let out = run(&["render", s(&big), "-o", s(&dir.join("big.exr"))]);
     assert_refused(&out, &["65536 x 65536 film", "needs", "default --max-memory"]);

@@ -217,17 +217,13 @@ impl OutputFile {
 
         // Never an input of this run.
         if let Some(input) = inputs.find(&canonical, existing.as_ref().and_then(file_id)) {
-            return Err(refuse(format!(
-                "{} is the input {} of this run",
-                shown(&target),
-                input.display()
-            )));
+            return Err(refuse(format!("{} is the input {} of this run", shown(&target), input.display())));
         }
 
         // The names say what the file holds: the path as given and the file written.
         check_extension(path, format).map_err(refuse)?;
         if target != path {
-            check_extension(&target, format).map_err(|reason| refuse(format!("its link target {reason}")))?;
+            check_extension(&target, format).map_err(|reason| refuse(format!("its link target {}: {reason}", target.display())))?;
         }
 
         let confined = confine.map(|folder| if folder.as_os_str().is_empty() { Path::new(".") } else { folder });
@@ -236,7 +232,7 @@ impl OutputFile {
                 return Err(ExrError::Outside {
                     path: path.to_path_buf(),
                     target: canonical,
-                    folder: folder.to_path_buf(),
+                    folder: fs::canonicalize(folder).unwrap_or_else(|_| folder.to_path_buf()),
                 });
             }
         }
@@ -387,16 +383,8 @@ fn check_extension(path: &Path, format: OutputFormat) -> Result<(), String> {
     let wanted = format.extension();
     match path.extension().and_then(|e| e.to_str()) {
         Some(ext) if ext.eq_ignore_ascii_case(wanted) => Ok(()),
-        Some(ext) => Err(format!(
-            "{} has the extension .{ext} but {} is written: name it .{wanted}",
-            path.display(),
-            format.name()
-        )),
-        None => Err(format!(
-            "{} has no extension but {} is written: name it .{wanted}",
-            path.display(),
-            format.name()
-        )),
+        Some(ext) => Err(format!("the extension .{ext} does not match {} (name it .{wanted})", format.name())),
+        None => Err(format!("no extension, but {} is written (name it .{wanted})", format.name())),
     }
 }
 
