@@ -393,25 +393,41 @@ fn a_non_finite_exposure_is_refused() {
 #[test]
 fn max_depth_minus_one_means_what_it_means_in_the_scene() {
     let dir = case("max_depth", false);
-    let flag_scene = scene(&dir, "", "[integrator]\nmax_depth = 3");
+    // A dense, white, lit box: paths scatter many times, so the depth shows in the image.
+    let scattering = |depth: &str| {
+        let path = scene(
+            &dir,
+            "",
+            &format!(
+                "[integrator]\nmax_depth = {depth}\n\n[[lights]]\nkind = \"directional\"\ndirection = [0.0, -1.0, -0.3]\nirradiance = [3.0, 3.0, 3.0]"
+            ),
+        );
+        let text = std::fs::read_to_string(&path).expect("read");
+        let text = text
+            .replace("albedo        = [0.0, 0.0, 0.0]", "albedo        = [0.95, 0.95, 0.95]")
+            .replace("density_scale = 3.0", "density_scale = 30.0");
+        std::fs::write(&path, text).expect("write");
+        path
+    };
+    let render = |scene: &Path, out: &Path, flags: &[&str]| {
+        let o = run(&[&["render", s(scene), "-o", s(out)], flags].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+        std::fs::read(out).expect("read the render")
+    };
+    let flag_scene = scattering("2");
     let before = snapshot(&dir);
-    let (by_flag, by_file) = (dir.join("flag.exr"), dir.join("file.exr"));
-    let out = run(&["render", s(&flag_scene), "-o", s(&by_flag), "--max-depth", "-1"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    let by_flag = render(&flag_scene, &dir.join("flag.exr"), &["--max-depth", "-1"]);
+    let depth_2 = render(&flag_scene, &dir.join("depth2.exr"), &[]);
     assert_unchanged(&before);
-    let file_scene = scene(&dir, "", "[integrator]\nmax_depth = -1");
-    let out = run(&["render", s(&file_scene), "-o", s(&by_file)]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let flag_bytes = std::fs::read(&by_flag).expect("read");
-    assert!(
-        flag_bytes == std::fs::read(&by_file).expect("read"),
-        "--max-depth -1 and max_depth = -1 differ"
-    );
+    let file_scene = scattering("-1");
+    let by_file = render(&file_scene, &dir.join("file.exr"), &[]);
+    assert!(by_flag == by_file, "--max-depth -1 and max_depth = -1 differ");
+    assert!(by_flag != depth_2, "the depth does not show in this scene: the test proves nothing");
     for bad in ["0", "-2"] {
-        let out = run(&["render", s(&file_scene), "-o", s(&by_flag), "--max-depth", bad]);
+        let out = run(&["render", s(&file_scene), "-o", s(&dir.join("flag.exr")), "--max-depth", bad]);
         assert_refused(&out, &["--max-depth", "-1 for unlimited", bad]);
     }
-    assert!(std::fs::read(&by_flag).expect("read") == flag_bytes);
+    assert!(std::fs::read(dir.join("flag.exr")).expect("read") == by_flag);
 }
 
 #[test]
