@@ -102,8 +102,8 @@ proptest! {
         match VdbFile::from_bytes(&path, data) {
             Err(err) => prop_assert!(err.to_string().contains("mutated")),
             Ok(file) => {
-                for header in file.grids() {
-                    match file.read_grid(&header.unique_name) {
+                for (index, header) in file.grids().iter().enumerate() {
+                    match file.read_grid_at(index) {
                         Ok(Grid::Float(grid)) => {
                             if let Some((lo, _)) = grid.active_index_bbox() {
                                 let _ = grid.value_range(lo, lo + IVec3::splat(9));
@@ -133,7 +133,8 @@ fn outcome(file: Result<VdbFile, brume_vdb::VdbError>) -> Vec<String> {
     };
     file.grids()
         .iter()
-        .map(|header| match file.read_grid(&header.unique_name) {
+        .enumerate()
+        .map(|(index, header)| match file.read_grid_at(index) {
             Ok(Grid::Float(grid)) => format!(
                 "{}: float, {} active, {} bytes, {:?}",
                 header.name,

@@ -12,6 +12,9 @@ use crate::transform::Transform;
 const MAGIC: u64 = 0x5644_4220;
 /// Oldest file version read: 222 introduced per-grid compression and node-mask compression.
 pub(crate) const MIN_VERSION: u32 = 222;
+/// Newest file version read: 224 (multi-pass I/O) is what OpenVDB 6 to 12 write; a later
+/// version may change the layout, so it is refused rather than misread.
+pub(crate) const MAX_VERSION: u32 = 224;
 /// Suffix of tree types saved with `saveFloatAsHalf`.
 const HALF_SUFFIX: &str = "_HalfFloat";
 
@@ -117,7 +120,7 @@ pub(crate) fn read_file_header(origin: &Origin, ctx: Ctx<'_>) -> Result<(FileHea
         });
     }
     let version = cur.u32("file version")?;
-    if version < MIN_VERSION {
+    if !(MIN_VERSION..=MAX_VERSION).contains(&version) {
         return Err(VdbError::UnsupportedVersion {
             path: ctx.path.to_path_buf(),
             version,

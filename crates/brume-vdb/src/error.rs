@@ -27,8 +27,22 @@ pub enum VdbError {
         /// The first eight bytes, little-endian (0 if the file is shorter).
         found: u64,
     },
-    /// The file format version is older than this reader handles.
-    #[error("{}: VDB file format version {version} is not supported (expected 222 or later, written by OpenVDB 3.0 and newer)", .path.display())]
+    /// The path is not a readable regular file (a directory, a FIFO, a link loop, ...):
+    /// refused before opening, so a FIFO never blocks the reader.
+    #[error("{}: cannot read the file: it {problem}", .path.display())]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// What the path is instead.
+        problem: crate::input::FileProblem,
+    },
+    /// The file format version is outside the range this reader handles.
+    #[error(
+        "{}: VDB file format version {version} is not supported (this reader handles versions {}..={}, written by OpenVDB 3.0 to 12)",
+        .path.display(),
+        crate::descriptor::MIN_VERSION,
+        crate::descriptor::MAX_VERSION
+    )]
     UnsupportedVersion {
         /// The file.
         path: PathBuf,
@@ -84,8 +98,24 @@ pub enum VdbError {
         path: PathBuf,
         /// The requested name.
         grid: String,
-        /// The grid names present, comma-separated.
+        /// The grid names present, comma-separated (the first few, then "and N more").
         available: String,
+    },
+    /// Several grids carry the requested name and nothing says which one is meant.
+    #[error(
+        "{}: {count} grids are named '{grid}' (grid indices {indices} in file order); select one as '{grid}[N]', N = 0..{last} (OpenVDB's convention)",
+        .path.display(),
+        last = .count.saturating_sub(1)
+    )]
+    AmbiguousGrid {
+        /// The file.
+        path: PathBuf,
+        /// The requested name.
+        grid: String,
+        /// How many grids carry it.
+        count: usize,
+        /// Their indices among all the file's grids, comma-separated (the first few).
+        indices: String,
     },
     /// The grid exists but holds another value type than the caller asked for.
     #[error("{}: grid '{grid}' is {found}, expected {expected}", .path.display())]
@@ -119,7 +149,9 @@ impl VdbError {
         match self {
             VdbError::Io { path, .. }
             | VdbError::NotVdb { path, .. }
+            | VdbError::NotAFile { path, .. }
             | VdbError::UnsupportedVersion { path, .. }
+            | VdbError::AmbiguousGrid { path, .. }
             | VdbError::Truncated { path, .. }
             | VdbError::Corrupt { path, .. }
             | VdbError::Unsupported { path, .. }

@@ -98,6 +98,9 @@ pub(crate) struct Stats {
     pub active_tile_count: usize,
     /// Stored voxels (leaf voxels, tiles by extent) holding NaN or ±inf.
     pub nonfinite_count: u64,
+    /// Stored voxels (leaf voxels, tiles by extent) finite and below zero (any component for
+    /// vectors).
+    pub negative_count: u64,
 }
 
 impl Stats {
@@ -392,6 +395,13 @@ impl<T: GridValue> SparseGrid<T> {
     /// Number of stored voxels holding NaN or ±inf (leaf voxels, and tiles by extent).
     pub fn nonfinite_count(&self) -> u64 {
         self.stats.nonfinite_count
+    }
+
+    /// Stored voxels (leaf voxels, tiles by extent) holding a finite value below zero (for
+    /// vectors, a negative component); `-inf` is counted by [`Self::nonfinite_count`]. A density or emission grid's renderer clamps them
+    /// to zero.
+    pub fn negative_count(&self) -> u64 {
+        self.stats.negative_count
     }
 
     /// Bytes of the leaves' voxel values (`leaf_count() × 512` values): what a render-ready

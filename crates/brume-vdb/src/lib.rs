@@ -8,7 +8,8 @@
 //! `vdb-rs` stays a test-only oracle on the files it reads correctly.
 //!
 //! # What it reads
-//! File versions 222 and later; file and grid metadata of every type (unknown types kept as
+//! File versions 222 to 224 (OpenVDB 3.0 to 12; other versions are refused, naming the
+//! range); file and grid metadata of every type (unknown types kept as
 //! raw bytes); several grids per file, selected by name; instanced grids; trees
 //! `Tree_float_5_4_3`, `Tree_double_5_4_3`, `Tree_vec3s_5_4_3` (and `_HalfFloat` variants),
 //! with root tiles, internal-node tiles, leaves, inactive values and backgrounds; no, zip and
@@ -41,6 +42,7 @@ mod cursor;
 mod descriptor;
 mod error;
 mod grid;
+pub mod input;
 mod mask;
 mod metadata;
 pub mod report;
@@ -102,12 +104,12 @@ impl VdbFile {
     /// and transform); no tree is decoded. The file stays open: trees are streamed from it
     /// on request, never read into memory whole.
     pub fn open(path: &Path) -> Result<VdbFile, VdbError> {
-        let io = |source| VdbError::Io {
+        // Metadata first: a directory, FIFO or link loop is named as such, and never opened.
+        let (file, metadata) = input::open_regular_file(path).map_err(|problem| VdbError::NotAFile {
             path: path.to_path_buf(),
-            source,
-        };
-        let file = std::fs::File::open(path).map_err(io)?;
-        let len = file.metadata().map_err(io)?.len();
+            problem,
+        })?;
+        let len = metadata.len();
         let len = usize::try_from(len).unwrap_or(usize::MAX);
         Self::from_origin(
             path,
@@ -153,29 +155,98 @@ impl VdbFile {
         &self.grids
     }
 
-    /// The grid named `name` (or whose unique name is `name`).
+    /// The index (in file order) of the grid `name` selects:
+    /// 1. the one grid whose name is `name`; several grids of that name are an
+    ///    [`VdbError::AmbiguousGrid`] error, never a silent choice;
+    /// 2. else the grid whose stored unique name is `name` (`density\x1e1`);
+    /// 3. else, for `base[N]`, the N-th (0-based, file order) grid named `base`. This is
+    ///    OpenVDB's convention (`GridDescriptor::stringAsUniqueName`): OpenVDB writes the
+    ///    first grid of a repeated name as is and the later ones as `base\x1e1`,
+    ///    `base\x1e2`, ..., which `File::readGrid("base[1]")` selects.
+    ///
+    /// # Errors
+    /// [`VdbError::AmbiguousGrid`] or [`VdbError::GridNotFound`] (which lists the names).
+    pub fn find_grid(&self, name: &str) -> Result<usize, VdbError> {
+        let named = |wanted: &str| -> Vec<usize> {
+            self.grids
+                .iter()
+                .enumerate()
+                .filter(|(_, g)| g.name == wanted)
+                .map(|(index, _)| index)
+                .collect()
+        };
+        let exact = named(name);
+        match exact.as_slice() {
+            [one] => return Ok(*one),
+            [] => {}
+            several => {
+                return Err(VdbError::AmbiguousGrid {
+                    path: self.path.clone(),
+                    grid: name.to_owned(),
+                    count: several.len(),
+                    indices: input::capped_list(several, input::LIST_CAP),
+                });
+            }
+        }
+        let unique: Vec<usize> = (0..self.grids.len()).filter(|&i| self.grids[i].unique_name == name).collect();
+        if let [one] = unique.as_slice() {
+            return Ok(*one);
+        }
+        let not_found = |detail: String| VdbError::GridNotFound {
+            path: self.path.clone(),
+            grid: name.to_owned(),
+            available: format!("{}{detail}", input::capped_list(self.grids.iter().map(|g| g.name.as_str()), input::LIST_CAP)),
+        };
+        if let Some((base, n)) = indexed_name(name) {
+            let of_base = named(base);
+            return match of_base.get(n) {
+                Some(index) => Ok(*index),
+                None if !of_base.is_empty() => Err(not_found(format!(
+                    "; '{base}' names {} grids, so N in '{base}[N]' is 0..={}",
+                    of_base.len(),
+                    of_base.len() - 1
+                ))),
+                None => Err(not_found(String::new())),
+            };
+        }
+        Err(not_found(String::new()))
+    }
+
+    /// The header of the grid `name` selects ([`VdbFile::find_grid`]).
     pub fn grid_header(&self, name: &str) -> Result<&GridHeader, VdbError> {
-        self.grids
-            .iter()
-            .find(|g| g.name == name)
-            .or_else(|| self.grids.iter().find(|g| g.unique_name == name))
-            .ok_or_else(|| VdbError::GridNotFound {
-                path: self.path.clone(),
-                grid: name.to_owned(),
-                available: self.grids.iter().map(|g| g.name.as_str()).collect::<Vec<_>>().join(", "),
-            })
+        let index = self.find_grid(name)?;
+        Ok(&self.grids[index])
     }
 
     /// Decodes the tree of the grid named `name` (and no other).
     pub fn read_grid(&self, name: &str) -> Result<Grid, VdbError> {
-        let header = self.grid_header(name)?;
-        self.decode(header)
+        self.read_grid_at(self.find_grid(name)?)
+    }
+
+    /// Decodes the tree of the grid at `index` in [`VdbFile::grids`].
+    pub fn read_grid_at(&self, index: usize) -> Result<Grid, VdbError> {
+        self.decode(self.header_at(index)?)
+    }
+
+    /// The header at `index`; out of range is a [`VdbError::GridNotFound`].
+    fn header_at(&self, index: usize) -> Result<&GridHeader, VdbError> {
+        self.grids.get(index).ok_or_else(|| VdbError::GridNotFound {
+            path: self.path.clone(),
+            grid: format!("#{index}"),
+            available: format!("{} grids", self.grids.len()),
+        })
     }
 
     /// Decodes a float, half or double grid as `f32`; a vec3 grid is an error
     /// (`grid 'x' is vec3s, expected a scalar grid`).
     pub fn read_float_grid(&self, name: &str) -> Result<FloatGrid, VdbError> {
-        let header = self.grid_header(name)?;
+        self.read_float_grid_at(self.find_grid(name)?)
+    }
+
+    /// As [`VdbFile::read_float_grid`], for the grid at `index` in [`VdbFile::grids`]
+    /// (an index out of range is a [`VdbError::GridNotFound`]).
+    pub fn read_float_grid_at(&self, index: usize) -> Result<FloatGrid, VdbError> {
+        let header = self.header_at(index)?;
         if !header.value_type.is_scalar() && !matches!(header.value_type, ValueType::Unsupported(_)) {
             return Err(VdbError::WrongValueType {
                 path: self.path.clone(),
@@ -251,4 +322,15 @@ impl VdbFile {
             Ok(Grid::Vec3(tree::read_tree(&mut cur, codec, info)?))
         }
     }
+}
+
+/// Splits `base[N]` into `base` and `N` (a decimal index).
+fn indexed_name(name: &str) -> Option<(&str, usize)> {
+    let inner = name.strip_suffix(']')?;
+    let open = inner.rfind('[')?;
+    let digits = &inner[open + 1..];
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    Some((&inner[..open], digits.parse().ok()?))
 }

@@ -52,6 +52,8 @@ pub struct GridReport {
     pub compression: String,
     /// Stored voxels holding NaN or ±inf.
     pub nonfinite_voxels: u64,
+    /// Stored voxels holding a finite value below zero (rendered as zero density).
+    pub negative_voxels: u64,
     /// Number of 8³ leaves.
     pub leaf_count: usize,
     /// Number of active tiles.
@@ -71,8 +73,10 @@ pub fn file_report(path: &Path) -> Result<FileReport, VdbError> {
     let grids = file
         .grids()
         .iter()
-        .map(|header| {
-            Ok(match file.read_grid(&header.unique_name)? {
+        .enumerate()
+        .map(|(index, header)| {
+            // By index: grids of one name are each reported, not an ambiguity.
+            Ok(match file.read_grid_at(index)? {
                 Grid::Float(grid) => grid_report(header, &grid, ReportValue::Scalar(f64::from(grid.background()))),
                 Grid::Vec3(grid) => {
                     let bg = grid.background().map(f64::from);
@@ -103,6 +107,7 @@ fn grid_report<T: GridValue>(header: &GridHeader, grid: &SparseGrid<T>, backgrou
         stored_as_half: header.half,
         compression: header.compression.describe(),
         nonfinite_voxels: grid.nonfinite_count(),
+        negative_voxels: grid.negative_count(),
         leaf_count: grid.leaf_count(),
         tile_count: grid.tile_count(),
         memory_bytes: grid.memory_bytes(),
@@ -132,7 +137,7 @@ impl FileReport {
                 ReportValue::Vec3(v) => format!("{v:?}"),
             };
             out.push_str(&format!(
-                "grid '{}'\n  value type:     {}{}\n  class:          {}\n  compression:    {}\n  active voxels:  {}\n  index bbox:     {}\n  world bbox:     {}\n  voxel size:     [{:.6}, {:.6}, {:.6}] ({})\n  background:     {}\n  leaves / tiles: {} / {}\n  non-finite:     {}\n  memory:         {:.2} MiB\n",
+                "grid '{}'\n  value type:     {}{}\n  class:          {}\n  compression:    {}\n  active voxels:  {}\n  index bbox:     {}\n  world bbox:     {}\n  voxel size:     [{:.6}, {:.6}, {:.6}] ({})\n  background:     {}\n  leaves / tiles: {} / {}\n  non-finite:     {}\n  negative:       {}\n  memory:         {:.2} MiB\n",
                 g.name,
                 g.value_type,
                 if g.stored_as_half { " (stored as half)" } else { "" },
@@ -149,6 +154,7 @@ impl FileReport {
                 g.leaf_count,
                 g.tile_count,
                 g.nonfinite_voxels,
+                g.negative_voxels,
                 g.memory_bytes as f64 / (1024.0 * 1024.0),
             ));
         }

@@ -288,6 +288,9 @@ impl<T: GridValue> Builder<T> {
         if !value.is_finite_value() {
             self.stats.nonfinite_count = self.stats.nonfinite_count.saturating_add(voxels);
         }
+        if value.is_negative_value() {
+            self.stats.negative_count = self.stats.negative_count.saturating_add(voxels);
+        }
     }
 
     /// Counts a leaf's active voxels, their bounds and its non-finite values.
@@ -306,6 +309,8 @@ impl<T: GridValue> Builder<T> {
         }
         let n_nonfinite = values.iter().filter(|v| !v.is_finite_value()).count();
         self.stats.nonfinite_count += n_nonfinite as u64;
+        let n_negative = values.iter().filter(|v| v.is_negative_value()).count();
+        self.stats.negative_count += n_negative as u64;
         self.leaf_ranges.push(T::leaf_range(values));
     }
 }

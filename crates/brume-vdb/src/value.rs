@@ -52,6 +52,9 @@ pub trait GridValue: sealed::Sealed + Copy + PartialEq + std::fmt::Debug + Send 
     fn negate(self) -> Self;
     /// Whether every component is finite.
     fn is_finite_value(self) -> bool;
+    /// Whether a component is finite and below zero (`-0.0`, NaN and `-inf` are not: the
+    /// non-finite ones are counted as such).
+    fn is_negative_value(self) -> bool;
     /// Bitwise equality (NaN-safe), used to share identical tile values.
     fn same_bits(self, other: Self) -> bool;
     /// The range of the finite values of a leaf (empty for vectors).
@@ -69,6 +72,9 @@ impl GridValue for f32 {
     }
     fn is_finite_value(self) -> bool {
         self.is_finite()
+    }
+    fn is_negative_value(self) -> bool {
+        self < 0.0 && self.is_finite()
     }
     fn same_bits(self, other: Self) -> bool {
         self.to_bits() == other.to_bits()
@@ -89,6 +95,9 @@ impl GridValue for [f32; 3] {
     }
     fn is_finite_value(self) -> bool {
         self.iter().all(|c| c.is_finite())
+    }
+    fn is_negative_value(self) -> bool {
+        self.iter().any(|c| *c < 0.0 && c.is_finite())
     }
     fn same_bits(self, other: Self) -> bool {
         self.iter().zip(other.iter()).all(|(a, b)| a.to_bits() == b.to_bits())

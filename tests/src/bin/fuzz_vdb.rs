@@ -66,8 +66,8 @@ fn mutate(rng: &mut TestRng, data: &mut Vec<u8>) {
 fn exercise(path: &Path, data: Vec<u8>) -> usize {
     let Ok(file) = VdbFile::from_bytes(path, data) else { return 0 };
     let mut n_ok = 0;
-    for header in file.grids() {
-        match file.read_grid(&header.unique_name) {
+    for index in 0..file.grids().len() {
+        match file.read_grid_at(index) {
             Ok(Grid::Float(grid)) => {
                 n_ok += 1;
                 let _ = grid.active_world_bbox();
