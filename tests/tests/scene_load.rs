@@ -340,3 +340,224 @@ fn transform_scales_then_rotates_about_y_then_translates() {
     assert_eq!(matrix.w_axis.truncate(), DVec3::new(1.0, 2.0, 3.0));
     assert_eq!(TransformDesc::default().to_matrix(), glam::DMat4::IDENTITY);
 }
+
+// ---- Issue 18: shared files decode once; warnings and refusals found while building ----
+
+use brume_scene::build::{BuildError, BuiltScene, build_scene};
+use brume_tests::vdb_repack::{self, PackedGrid};
+
+fn assets(relative: &str) -> PathBuf {
+    shared("assets").join(relative)
+}
+
+/// A scene with a camera on the box, a light and one `[[volumes]]` entry per string of
+/// `volumes` (the text after `file = ...`).
+fn scene_text(volumes: &[String]) -> String {
+    let mut text = String::from(
+        r#"
+[film]
+width = 24
+height = 18
+spp = 4
+seed = 3
+
+[camera]
+position = [0.0, 0.6, 4.0]
+look_at = [0.0, 0.5, 0.0]
+up = [0.0, 1.0, 0.0]
+fov_y = 45.0
+
+[environment]
+radiance = [0.3, 0.4, 0.5]
+
+[[lights]]
+kind = "directional"
+direction = [-0.3, -1.0, -0.2]
+irradiance = [2.0, 2.0, 2.0]
+"#,
+    );
+    for volume in volumes {
+        text.push_str(&format!("\n[[volumes]]\n{volume}\n"));
+    }
+    text
+}
+
+fn volume(file: &Path, translate_x: f64, extra: &str) -> String {
+    format!(
+        "file = {:?}\ndensity_scale = 2.0\nalbedo = [0.8, 0.8, 0.8]\ntransform = {{ translate = [{translate_x}, 0.0, 0.0], scale = 0.5 }}\n{extra}",
+        file.display().to_string()
+    )
+}
+
+fn try_build(dir: &Path, name: &str, text: &str) -> Result<BuiltScene, BuildError> {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
+    let desc = load(&path);
+    build_scene(&desc)
+}
+
+fn build(dir: &Path, name: &str, text: &str) -> BuiltScene {
+    try_build(dir, name, text).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn render(built: &BuiltScene) -> Vec<[f32; 4]> {
+    let integrator = brume_render::VolPath::new(built.integrator.max_depth);
+    brume_render::render(&built.scene, &integrator, &built.settings, &|_| {}).rgba
+}
+
+#[test]
+fn a_thousand_volumes_of_one_file_decode_it_once() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let box_vdb = assets("box.vdb");
+    let volumes: Vec<String> = (0..1000).map(|i| volume(&box_vdb, f64::from(i % 10) * 0.1 - 0.5, "")).collect();
+    let built = build(dir.path(), "thousand", &scene_text(&volumes));
+    assert_eq!(built.scene.media.len(), 1000);
+    assert_eq!(built.grids.files_opened, 1);
+    assert_eq!(built.grids.grids_decoded, 1);
+    let first = built.scene.media[0].density();
+    assert!(built.scene.media.iter().all(|m| std::ptr::eq(m.density(), first)), "one shared grid");
+    // Memory counted once: the bytes of one decoded grid.
+    let single = brume_vdb::VdbFile::open(&box_vdb)
+        .and_then(|f| f.read_float_grid("density"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(built.grids.grid_bytes, single.memory_bytes());
+    assert_eq!(built.grids.leaf_voxel_bytes, single.leaf_value_bytes());
+}
+
+#[test]
+fn one_file_under_several_names_is_opened_once() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let box_vdb = assets("box.vdb");
+    let mut names = vec![box_vdb.clone(), assets("../assets/./box.vdb")];
+    #[cfg(unix)]
+    {
+        let link = dir.path().join("link.vdb");
+        std::os::unix::fs::symlink(&box_vdb, &link).unwrap_or_else(|e| panic!("{e}"));
+        names.push(link);
+    }
+    let volumes: Vec<String> = names.iter().map(|name| volume(name, 0.0, "")).collect();
+    let built = build(dir.path(), "names", &scene_text(&volumes));
+    assert_eq!((built.grids.files_opened, built.grids.grids_decoded), (1, 1));
+}
+
+#[test]
+fn shared_grids_render_the_image_of_separate_copies() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let box_vdb = assets("box.vdb");
+    let copy = dir.path().join("box_copy.vdb");
+    std::fs::copy(&box_vdb, &copy).unwrap_or_else(|e| panic!("{e}"));
+    let shared_grid = build(
+        dir.path(),
+        "shared",
+        &scene_text(&[volume(&box_vdb, -0.4, ""), volume(&box_vdb, 0.4, "")]),
+    );
+    let separate = build(
+        dir.path(),
+        "separate",
+        &scene_text(&[volume(&box_vdb, -0.4, ""), volume(&copy, 0.4, "")]),
+    );
+    assert_eq!(shared_grid.grids.grids_decoded, 1);
+    assert_eq!(separate.grids.grids_decoded, 2);
+    assert_eq!(separate.grids.grid_bytes, 2 * shared_grid.grids.grid_bytes);
+    let (a, b) = (render(&shared_grid), render(&separate));
+    assert!(a.iter().any(|p| p[0] != a[0][0]), "the boxes are visible");
+    assert!(a == b, "sharing a grid changes no pixel");
+}
+
+#[test]
+fn negative_and_non_finite_voxels_are_warned_once_per_grid() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let nan = assets("bad/nan.vdb");
+    let grid = brume_vdb::VdbFile::open(&nan)
+        .and_then(|f| f.read_float_grid("density"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let negative = grid.negative_count();
+    assert!(negative > 0);
+    let built = build(dir.path(), "nan", &scene_text(&[volume(&nan, 0.0, ""), volume(&nan, 1.0, "")]));
+    let about = |word: &str| built.warnings.iter().filter(|w| w.contains(word)).cloned().collect::<Vec<_>>();
+    let negatives = about("negative voxels");
+    assert_eq!(negatives.len(), 1, "{:?}", built.warnings);
+    assert!(
+        negatives[0].contains(&format!("{negative} negative voxels")) && negatives[0].contains("nan.vdb") && negatives[0].contains("zero density"),
+        "{negatives:?}"
+    );
+    assert!(negatives[0].contains("-5e-1"), "the most negative value: {negatives:?}");
+    let nonfinite = about("non-finite voxels");
+    assert_eq!(nonfinite.len(), 1, "{:?}", built.warnings);
+    assert!(nonfinite[0].contains("515 non-finite voxels"), "{nonfinite:?}");
+    // A clean grid gives no warning.
+    let clean = build(dir.path(), "clean", &scene_text(&[volume(&assets("box.vdb"), 0.0, "")]));
+    assert!(clean.warnings.is_empty(), "{:?}", clean.warnings);
+}
+
+#[test]
+fn emission_that_would_overflow_is_refused_at_build_time() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    // Only a grid with values above 1 can overflow (emission_scale × colour fits an f32):
+    // cloud_none.vdb stores raw f32 voxels, so one of its largest values is patched to 4.
+    let original = std::fs::read(assets("cloud_none.vdb")).unwrap_or_else(|e| panic!("{e}"));
+    let file = brume_vdb::VdbFile::from_bytes(Path::new("cloud_none.vdb"), original.clone()).unwrap_or_else(|e| panic!("{e}"));
+    let grid = file.read_float_grid("density").unwrap_or_else(|e| panic!("{e}"));
+    let (lo, hi) = grid.active_index_bbox().unwrap_or_else(|| panic!("empty"));
+    let largest = grid.value_range(lo, hi).max;
+    assert!(largest <= 1.0, "{largest}");
+    let needle = largest.to_le_bytes();
+    let start = file.grids()[0].block_pos as usize;
+    let at = start + original[start..].windows(4).position(|w| w == needle).unwrap_or_else(|| panic!("value not found"));
+    let mut patched = original;
+    patched[at..at + 4].copy_from_slice(&4.0f32.to_le_bytes());
+    let hot = dir.path().join("hot.vdb");
+    std::fs::write(&hot, &patched).unwrap_or_else(|e| panic!("{e}"));
+    let grid = brume_vdb::VdbFile::open(&hot)
+        .and_then(|f| f.read_float_grid("density"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(grid.value_range(lo, hi).max, 4.0, "the patch hit a voxel");
+    // emission_scale × colour = f32::MAX / 2 fits; × 4 it does not.
+    let emission = |scale: f32| format!("emission_grid = \"density\"\nemission_scale = {scale:e}\nemission_color = [1.0, 0.5, 0.1]");
+    let text = scene_text(&[volume(&hot, 0.0, &emission(f32::MAX / 2.0))]);
+    let message = try_build(dir.path(), "overflow", &text).err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(
+        message.contains("volumes[0].emission_grid") && message.contains("hot.vdb") && message.contains("overflows a 32-bit float"),
+        "{message}"
+    );
+    // Eight times less fits: accepted.
+    build(dir.path(), "fits", &scene_text(&[volume(&hot, 0.0, &emission(f32::MAX / 16.0))]));
+}
+
+#[test]
+fn grid_selection_errors_name_the_ambiguity_and_stay_short() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let cloud = vdb_repack::unpack(&std::fs::read(assets("cloud.vdb")).unwrap_or_else(|e| panic!("{e}")));
+    let boxed = vdb_repack::unpack(&std::fs::read(assets("box.vdb")).unwrap_or_else(|e| panic!("{e}")));
+    let twice = dir.path().join("twice.vdb");
+    let grids = [cloud.grids[0].renamed("density"), boxed.grids[0].renamed("density\u{1e}1")];
+    std::fs::write(&twice, vdb_repack::pack(&cloud.header, &grids)).unwrap_or_else(|e| panic!("{e}"));
+    // Named or defaulted, "density" is ambiguous.
+    for extra in ["density_grid = \"density\"", ""] {
+        let text = scene_text(&[volume(&twice, 0.0, extra)]);
+        let message = try_build(dir.path(), "twice", &text).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(
+            message.contains("twice.vdb") && message.contains("2 grids are named 'density'") && message.contains("indices 0, 1"),
+            "{message}"
+        );
+    }
+    // "density[1]" selects the second, as OpenVDB's readGrid does.
+    let text = scene_text(&[volume(&twice, 0.0, "density_grid = \"density[1]\"")]);
+    let built = build(dir.path(), "second", &text);
+    let box_grid = brume_vdb::VdbFile::open(&assets("box.vdb"))
+        .and_then(|f| f.read_float_grid("density"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(built.scene.media[0].density().active_voxel_count(), box_grid.active_voxel_count());
+
+    // 2,000 grids, none named density: the message lists ten.
+    let many = dir.path().join("many.vdb");
+    let grids: Vec<PackedGrid> = (0..2000).map(|i| PackedGrid::listed_only(&format!("g{i}"))).collect();
+    std::fs::write(&many, vdb_repack::pack(&cloud.header, &grids)).unwrap_or_else(|e| panic!("{e}"));
+    for extra in ["", "density_grid = \"smoke\""] {
+        let message = try_build(dir.path(), "many", &scene_text(&[volume(&many, 0.0, extra)]))
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(message.len() < 500 && message.contains("g9 and 1990 more"), "{} bytes: {message}", message.len());
+    }
+}

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use brume_scene::{SceneError, SceneFormat, load_scene, parse_scene_str};
+use brume_scene::{IntegratorDesc, SceneError, SceneFormat, load_scene, parse_scene_str};
 use toml::Value;
 
 fn shared(relative: &str) -> PathBuf {
@@ -195,9 +195,12 @@ fn film_sizes_and_spp_must_be_positive_and_bounded() {
     reject_value("film.width", Value::Integer(-32), "1 ..= 65536");
     reject_value("film.spp", Value::Integer(-4), "1 ..= 4294967295");
     reject_value("film.spp", Value::Integer(1 << 32), "1 ..= 4294967295");
-    // A float where a count belongs: a type error, still at the key.
-    reject_value("film.width", Value::Float(32.5), "i64");
-    reject_value("film.seed", Value::Integer(-1), "u64");
+    // A float with a fractional part where a count belongs: refused at the key.
+    let message = reject_value("film.width", Value::Float(32.5), "a whole number");
+    assert!(message.contains("32.5"), "{message}");
+    reject_value("film.spp", Value::Float(1e300), "whole number");
+    reject_value("integrator.max_depth", Value::Float(2.5), "whole number");
+    reject_value("film.seed", Value::Integer(-1), "whole number");
 }
 
 #[test]
@@ -290,12 +293,13 @@ fn referenced_files_must_exist() {
     let message = reject_value("volumes[0].file", Value::String("no_such_cloud.vdb".into()), "existing file");
     assert!(message.contains("no_such_cloud.vdb"), "{message}");
     reject_value("meshes[0].file", Value::String("no_such_floor.gltf".into()), "existing file");
-    // A folder is not a file.
-    reject_value(
+    // A folder is not a file, and is called a folder.
+    let message = reject_value(
         "volumes[0].file",
         Value::String(shared("assets").display().to_string()),
         "existing file",
     );
+    assert!(message.contains("is a directory") && !message.contains("does not exist"), "{message}");
     reject_value("volumes[0].file", Value::String(String::new()), "non-empty");
     reject_value(
         "meshes[0].file",
@@ -381,7 +385,7 @@ fn unknown_keys_are_rejected_with_their_path() {
 
 #[test]
 fn wrong_types_are_rejected_with_their_path() {
-    reject_value("film.width", Value::String("320".into()), "i64");
+    reject_value("film.width", Value::String("320".into()), "whole number");
     reject_value(
         "camera.position",
         Value::Array(vec![Value::Float(1.0), Value::Float(2.0)]),
@@ -443,4 +447,176 @@ fn files_that_cannot_be_scenes_are_rejected_naming_them() {
     std::fs::write(&binary, [0xff, 0xfe, 0x00, 0x80]).unwrap_or_else(|e| panic!("{e}"));
     let message = load_scene(&binary).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(message.contains("binary.toml"), "{message}");
+}
+
+// ---- Issue 18: what a path is, numbers that overflow their type, tables, counts ----
+
+/// Makes a FIFO at `path` with mkfifo(1); false where it is unavailable.
+fn make_fifo(path: &Path) -> bool {
+    std::process::Command::new("mkfifo")
+        .arg(path)
+        .status()
+        .is_ok_and(|status| status.success())
+}
+
+#[test]
+fn a_scene_path_that_is_not_a_file_says_what_it_is() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let folder = dir.path().join("folder.toml");
+    std::fs::create_dir(&folder).unwrap_or_else(|e| panic!("{e}"));
+    let cases = {
+        let mut cases = vec![(folder, "is a directory"), (dir.path().join("absent.toml"), "does not exist")];
+        #[cfg(unix)]
+        {
+            let (a, b) = (dir.path().join("a.toml"), dir.path().join("b.toml"));
+            std::os::unix::fs::symlink(&b, &a).unwrap_or_else(|e| panic!("{e}"));
+            std::os::unix::fs::symlink(&a, &b).unwrap_or_else(|e| panic!("{e}"));
+            cases.push((a, "symbolic link loop"));
+        }
+        let fifo = dir.path().join("fifo.toml");
+        if make_fifo(&fifo) {
+            // Refused from its metadata: reading it would block until a writer came.
+            cases.push((fifo, "is not a regular file (a FIFO)"));
+        }
+        cases
+    };
+    for (path, what) in cases {
+        let error = load_scene(&path).err().unwrap_or_else(|| panic!("{}: accepted", path.display()));
+        let message = error.to_string();
+        assert!(matches!(error, SceneError::NotAFile { .. }), "{message}");
+        assert!(message.contains(&path.display().to_string()) && message.contains(what), "{message}");
+        if what != "does not exist" {
+            assert!(!message.contains("does not exist"), "{message}");
+        }
+        assert_eq!(error.path(), path);
+    }
+}
+
+#[test]
+fn a_referenced_path_that_is_not_a_file_says_what_it_is() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let mut cases: Vec<(PathBuf, &str)> = vec![(dir.path().to_path_buf(), "is a directory")];
+    #[cfg(unix)]
+    {
+        let (a, b) = (dir.path().join("a.vdb"), dir.path().join("b.vdb"));
+        std::os::unix::fs::symlink(&b, &a).unwrap_or_else(|e| panic!("{e}"));
+        std::os::unix::fs::symlink(&a, &b).unwrap_or_else(|e| panic!("{e}"));
+        cases.push((a, "symbolic link loop"));
+        let dangling = dir.path().join("dangling.vdb");
+        std::os::unix::fs::symlink(dir.path().join("gone.vdb"), &dangling).unwrap_or_else(|e| panic!("{e}"));
+        cases.push((dangling, "which does not exist"));
+    }
+    let fifo = dir.path().join("fifo.vdb");
+    if make_fifo(&fifo) {
+        cases.push((fifo, "is not a regular file (a FIFO)"));
+    }
+    for (path, what) in cases {
+        let message = reject_value("volumes[0].file", Value::String(path.display().to_string()), what);
+        assert!(message.contains(&path.display().to_string()), "{message}");
+    }
+}
+
+#[test]
+fn numbers_that_overflow_their_type_say_so() {
+    // A direction whose length overflows an f64 is not "zero".
+    let message = reject_value("lights[0].direction", float3([1e300, -1e300, 0.0]), "overflows");
+    assert!(message.contains("[1e300, -1e300, 0]") && !message.contains("non-zero direction"), "{message}");
+    reject_value("camera.up", float3([0.0, 1e200, 0.0]), "overflows");
+    let message = reject_value("camera.up", float3([1e-170, 1e-170, 0.0]), "underflows");
+    assert!(!message.contains("non-zero direction"), "{message}");
+    // Points: squared distances must fit an f64.
+    for key in ["camera.position", "camera.look_at", "lights[1].position", "volumes[0].transform.translate"] {
+        reject_value(key, float3([0.0, 2e150, 0.0]), "at most 1e150");
+    }
+    // Colours and scales stored as f32.
+    for key in ["lights[0].irradiance", "lights[1].intensity", "environment.radiance", "volumes[0].emission_color"] {
+        let message = reject_value(key, float3([1.0, 1e39, 0.0]), "32-bit float");
+        assert!(message.contains("1e39"), "{message}");
+    }
+    let message = reject_value("volumes[0].density_scale", Value::Float(1e39), "32-bit float");
+    assert!(message.contains("1e39"), "{message}");
+    reject_value("volumes[0].emission_scale", Value::Float(1e39), "32-bit float");
+    // Each fits, the product the renderer forms does not.
+    let mut scene = base_scene();
+    set(&mut scene, "volumes[0].emission_scale", Value::Float(1e20));
+    set(&mut scene, "volumes[0].emission_color", float3([1e20, 0.0, 0.0]));
+    let message = assert_rejected(&scene, "volumes[0].emission_color", "product with `emission_scale`");
+    assert!(message.contains("1e20"), "{message}");
+    // A scale whose inverse overflows.
+    reject_value("volumes[0].transform.scale", Value::Float(1e-309), "reciprocal");
+    // The largest values that fit are accepted.
+    let mut scene = base_scene();
+    set(&mut scene, "lights[0].direction", float3([1e150, -1e150, 0.0]));
+    set(&mut scene, "environment.radiance", float3([3.4e38, 0.0, 0.0]));
+    set(&mut scene, "camera.position", float3([0.0, 1.0, 1e150]));
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let path = dir.path().join("edge.toml");
+    std::fs::write(&path, toml::to_string(&scene).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
+    load_scene(&path).unwrap_or_else(|e| panic!("{e}"));
+}
+
+#[test]
+fn tables_must_be_tables_not_arrays() {
+    let path = Path::new("dir/arrays.json");
+    // A top-level array is not a scene (it used to say "`[0][0]`: expected i64").
+    for text in ["[[32, 24, 4]]", "[]", "3", "\"scene\""] {
+        let message = parse_scene_str(text, SceneFormat::Json, path)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            message.starts_with("dir/arrays.json:1:") && message.contains("top level") && message.contains("expected a scene"),
+            "{text}: {message}"
+        );
+        assert!(!message.contains("[0]"), "{text}: {message}");
+    }
+    // Nested tables given as arrays of their values (serde would take them in field order).
+    let json = r#"{"film": [32, 24, 4], "camera": {"position": [0, 0, 1], "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y": 40}}"#;
+    let message = parse_scene_str(json, SceneFormat::Json, path).err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(message.contains("`film`") && message.contains("a [film] table"), "{message}");
+    let toml_text = "film = [32, 24, 4]\n";
+    let message = parse_scene_str(toml_text, SceneFormat::Toml, Path::new("a.toml"))
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(message.contains("`film`") && message.contains("a [film] table"), "{message}");
+    reject_value("volumes[0].transform", float3([0.0, 0.0, 0.0]), "a transform table");
+    let mut scene = base_scene();
+    set(&mut scene, "lights", Value::Array(vec![float3([0.0, -1.0, 0.0])]));
+    assert_rejected(&scene, "lights[0]", "a light table");
+}
+
+#[test]
+fn counts_accept_integral_floats() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let integers = base_scene();
+    let mut floats = base_scene();
+    set(&mut floats, "film.width", Value::Float(32.0));
+    set(&mut floats, "film.height", Value::Float(24.0));
+    set(&mut floats, "film.spp", Value::Float(4.0));
+    set(&mut floats, "film.seed", Value::Float(1.0));
+    set(&mut floats, "integrator.max_depth", Value::Float(64.0));
+    let expected = {
+        let path = dir.path().join("integers.toml");
+        std::fs::write(&path, toml::to_string(&integers).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
+        load_scene(&path).unwrap_or_else(|e| panic!("{e}"))
+    };
+    for (extension, text) in [
+        ("json", serde_json::to_string(&floats).unwrap_or_default()),
+        ("toml", toml::to_string(&floats).unwrap_or_default()),
+    ] {
+        assert!(text.contains("32.0"), "{text}");
+        let path = dir.path().join(format!("integers.{extension}"));
+        std::fs::write(&path, &text).unwrap_or_else(|e| panic!("{e}"));
+        let mut scene = load_scene(&path).unwrap_or_else(|e| panic!("{extension}: {e}"));
+        scene.source = expected.source.clone();
+        assert_eq!(scene, expected, "{extension}");
+    }
+    // -1.0 is the unlimited depth, as -1 is.
+    let mut unlimited = base_scene();
+    set(&mut unlimited, "integrator.max_depth", Value::Float(-1.0));
+    let path = dir.path().join("unlimited.json");
+    std::fs::write(&path, serde_json::to_string(&unlimited).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
+    let scene = load_scene(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(scene.integrator.max_depth, IntegratorDesc::UNLIMITED_DEPTH);
 }

@@ -1,8 +1,16 @@
 //! From a validated [`SceneDesc`] to a render-ready [`brume_render::Scene`]: VDB grids are
-//! loaded (only the grids the scene references; each file parsed once), placed in the
-//! world, and checked for what the renderer can't use.
+//! loaded (only the grids the scene references), placed in the world, and checked for
+//! what the renderer can't use.
+//!
+//! **Sharing.** Each distinct VDB file is opened once (files are told apart by identity:
+//! device and inode on Unix, the canonical path elsewhere, so two spellings of a path or
+//! a hard link are one file), and each distinct (file, grid) is decoded once; volumes
+//! that use it share the decoded grid (`Arc`). A scene of 1,000 volumes referencing one
+//! file holds one copy of its grid. [`BuiltScene::grids`] counts the decodes and bytes.
+//! (Each volume still builds its own majorant grid; sharing it between volumes with equal
+//! grid and `density_scale` is future work.)
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -71,6 +79,22 @@ pub struct BuiltScene {
     pub output: Option<PathBuf>,
     /// Non-fatal remarks for the user.
     pub warnings: Vec<String>,
+    /// What loading the grids cost, each distinct grid counted once.
+    pub grids: GridLoadStats,
+}
+
+/// The grids a build decoded: each distinct (file, grid) once, however many volumes
+/// share it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GridLoadStats {
+    /// Distinct VDB files opened.
+    pub files_opened: usize,
+    /// Distinct grids decoded.
+    pub grids_decoded: usize,
+    /// Memory of the decoded grids ([`brume_vdb::SparseGrid::memory_bytes`]), each once.
+    pub grid_bytes: usize,
+    /// Bytes of their leaf voxel values, each grid once.
+    pub leaf_voxel_bytes: usize,
 }
 
 /// Loads every grid `desc` references and assembles the render scene.
@@ -78,10 +102,10 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
     let scene_path = desc.source.clone();
     let mut warnings = Vec::new();
     let surfaces = build_surfaces(desc, &mut warnings)?;
-    let mut files: BTreeMap<PathBuf, VdbFile> = BTreeMap::new();
+    let mut grids = GridCache::new(&scene_path);
     let mut media = Vec::new();
     for vol in &desc.volumes {
-        let medium = build_medium(&scene_path, vol, &mut files, &mut warnings)?;
+        let medium = build_medium(&scene_path, vol, &mut grids, &mut warnings)?;
         match medium {
             Some(m) => media.push(m),
             None => warnings.push(format!(
@@ -128,23 +152,161 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
         integrator: desc.integrator.clone(),
         output: desc.film.output.clone(),
         warnings,
+        grids: grids.stats,
     })
 }
 
-fn open<'f>(scene: &Path, key: &str, path: &Path, files: &'f mut BTreeMap<PathBuf, VdbFile>) -> Result<&'f VdbFile, BuildError> {
-    if !files.contains_key(path) {
-        let f = VdbFile::open(path).map_err(|source| BuildError::Vdb {
-            scene: scene.to_path_buf(),
+/// What a file is, for telling distinct files apart.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum FileId {
+    /// Device and inode (Unix).
+    Inode(u64, u64),
+    /// The canonical path (elsewhere).
+    #[cfg(not(unix))]
+    Canonical(PathBuf),
+}
+
+fn file_id(path: &Path) -> std::io::Result<FileId> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt as _;
+        let metadata = std::fs::metadata(path)?;
+        Ok(FileId::Inode(metadata.dev(), metadata.ino()))
+    }
+    #[cfg(not(unix))]
+    {
+        Ok(FileId::Canonical(std::fs::canonicalize(path)?))
+    }
+}
+
+/// The use a grid is put to, for warnings.
+#[derive(Clone, Copy)]
+enum Role {
+    Density,
+    Emission,
+}
+
+/// The open files and decoded grids of one build, each distinct one once.
+struct GridCache<'s> {
+    scene: &'s Path,
+    files: Vec<VdbFile>,
+    /// Path as written in the scene (resolved) to index in `files`.
+    by_path: BTreeMap<PathBuf, usize>,
+    /// File identity to index in `files`.
+    by_id: BTreeMap<FileId, usize>,
+    /// (file index, grid index) to the decoded grid.
+    grids: BTreeMap<(usize, usize), Arc<FloatGrid>>,
+    /// (file index, grid index, role) already warned about.
+    warned: BTreeSet<(usize, usize, u8)>,
+    stats: GridLoadStats,
+}
+
+impl<'s> GridCache<'s> {
+    fn new(scene: &'s Path) -> Self {
+        GridCache {
+            scene,
+            files: Vec::new(),
+            by_path: BTreeMap::new(),
+            by_id: BTreeMap::new(),
+            grids: BTreeMap::new(),
+            warned: BTreeSet::new(),
+            stats: GridLoadStats::default(),
+        }
+    }
+
+    fn vdb_error(&self, key: &str, source: VdbError) -> BuildError {
+        BuildError::Vdb {
+            scene: self.scene.to_path_buf(),
             key: key.to_string(),
             source,
-        })?;
-        files.insert(path.to_path_buf(), f);
+        }
     }
-    files.get(path).ok_or_else(|| BuildError::Unsupported {
-        scene: scene.to_path_buf(),
-        key: key.to_string(),
-        reason: "internal: file cache".into(),
-    })
+
+    /// The index of the open file at `path`, opening it on first use.
+    fn open(&mut self, key: &str, path: &Path) -> Result<usize, BuildError> {
+        if let Some(&index) = self.by_path.get(path) {
+            return Ok(index);
+        }
+        let id = file_id(path).map_err(|source| {
+            self.vdb_error(
+                key,
+                VdbError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                },
+            )
+        })?;
+        let index = match self.by_id.get(&id) {
+            Some(&index) => index,
+            None => {
+                let file = VdbFile::open(path).map_err(|source| self.vdb_error(key, source))?;
+                self.files.push(file);
+                self.stats.files_opened += 1;
+                let index = self.files.len() - 1;
+                self.by_id.insert(id, index);
+                index
+            }
+        };
+        self.by_path.insert(path.to_path_buf(), index);
+        Ok(index)
+    }
+
+    fn file(&self, index: usize) -> &VdbFile {
+        &self.files[index]
+    }
+
+    /// The scalar grid `name` of file `file`, decoded on first use; a level set is refused.
+    fn grid(&mut self, key: &str, vol: &VolumeDesc, file: usize, name: &str, role: Role, warnings: &mut Vec<String>) -> Result<Arc<FloatGrid>, BuildError> {
+        let vdb = &self.files[file];
+        let index = vdb.find_grid(name).map_err(|source| self.vdb_error(key, source))?;
+        let grid = match self.grids.get(&(file, index)) {
+            Some(grid) => Arc::clone(grid),
+            None => {
+                let grid = vdb.read_float_grid_at(index).map_err(|source| self.vdb_error(key, source))?;
+                self.stats.grids_decoded += 1;
+                self.stats.grid_bytes += grid.memory_bytes();
+                self.stats.leaf_voxel_bytes += grid.leaf_value_bytes();
+                let grid = Arc::new(grid);
+                self.grids.insert((file, index), Arc::clone(&grid));
+                grid
+            }
+        };
+        if matches!(grid.class(), GridClass::LevelSet) {
+            return Err(BuildError::Unusable {
+                scene: self.scene.to_path_buf(),
+                key: key.to_string(),
+                file: vol.file.clone(),
+                reason: format!("grid \"{name}\": level set grids are surfaces, convert to a fog volume"),
+            });
+        }
+        if self.warned.insert((file, index, role as u8)) {
+            let what = match role {
+                Role::Density => "density",
+                Role::Emission => "emission",
+            };
+            let nonfinite = grid.nonfinite_count();
+            if nonfinite > 0 {
+                warnings.push(format!(
+                    "{}: grid \"{name}\": {nonfinite} non-finite voxels are treated as zero {what}",
+                    vol.file.display()
+                ));
+            }
+            let negative = grid.negative_count();
+            if negative > 0 {
+                let min = grid
+                    .active_index_bbox()
+                    .map(|(lo, hi)| grid.value_range(lo, hi).min)
+                    .filter(|min| *min < 0.0)
+                    .map(|min| format!(" (down to {min:e})"))
+                    .unwrap_or_default();
+                warnings.push(format!(
+                    "{}: grid \"{name}\": {negative} negative voxels{min} are treated as zero {what}",
+                    vol.file.display()
+                ));
+            }
+        }
+        Ok(grid)
+    }
 }
 
 /// The density grid's name: as given, else "density", else the file's only scalar grid.
@@ -169,58 +331,35 @@ fn density_grid_name(scene: &Path, vol: &VolumeDesc, file: &VdbFile) -> Result<S
             key: format!("{}.density_grid", vol.key),
             file: vol.file.clone(),
             reason: format!(
-                "no grid named \"density\" and {} scalar grids ({}); name one with density_grid",
+                "no grid named \"density\" and {} scalar grids (the file has: {}); name one with density_grid",
                 scalar.len(),
-                names.join(", ")
+                brume_vdb::input::capped_list(names, brume_vdb::input::LIST_CAP)
             ),
         }),
     }
 }
 
-fn load_scalar(scene: &Path, key: &str, vol: &VolumeDesc, file: &VdbFile, name: &str) -> Result<FloatGrid, BuildError> {
-    let grid = file.read_float_grid(name).map_err(|source| BuildError::Vdb {
-        scene: scene.to_path_buf(),
-        key: key.to_string(),
-        source,
-    })?;
-    if matches!(grid.class(), GridClass::LevelSet) {
-        return Err(BuildError::Unusable {
-            scene: scene.to_path_buf(),
-            key: key.to_string(),
-            file: vol.file.clone(),
-            reason: format!("grid \"{name}\": level set grids are surfaces, convert to a fog volume"),
-        });
-    }
-    Ok(grid)
-}
-
 fn build_medium(
     scene: &Path,
     vol: &VolumeDesc,
-    files: &mut BTreeMap<PathBuf, VdbFile>,
+    grids: &mut GridCache<'_>,
     warnings: &mut Vec<String>,
 ) -> Result<Option<GridMedium>, BuildError> {
-    let file = open(scene, &format!("{}.file", vol.key), &vol.file, files)?;
-    let name = density_grid_name(scene, vol, file)?;
+    let file = grids.open(&format!("{}.file", vol.key), &vol.file)?;
+    let name = density_grid_name(scene, vol, grids.file(file))?;
     let key = format!("{}.density_grid", vol.key);
-    let density = load_scalar(scene, &key, vol, file, &name)?;
-    let nonfinite = density.nonfinite_count();
-    if nonfinite > 0 {
-        warnings.push(format!(
-            "{}: grid \"{name}\": {nonfinite} non-finite voxels are treated as zero density",
-            vol.file.display()
-        ));
-    }
+    let density = grids.grid(&key, vol, file, &name, Role::Density, warnings)?;
     let object_to_world = vol.transform.to_matrix();
     let emission = match &vol.emission_grid {
         None => None,
         Some(em_name) => {
             let key = format!("{}.emission_grid", vol.key);
-            let grid = load_scalar(scene, &key, vol, file, em_name)?;
+            let grid = grids.grid(&key, vol, file, em_name, Role::Emission, warnings)?;
             let radiance = Vec3::from(vol.emission_color) * vol.emission_scale;
+            check_emission_range(scene, &key, vol, em_name, &grid, radiance)?;
             let index_to_world = object_to_world * grid.index_to_world();
             (radiance != Vec3::ZERO).then(|| Emission {
-                grid: Arc::new(grid),
+                grid,
                 radiance,
                 index_to_world,
             })
@@ -231,7 +370,28 @@ fn build_medium(
         albedo: Vec3::from(vol.albedo),
         anisotropy: f64::from(vol.anisotropy),
     };
-    Ok(GridMedium::new(Arc::new(density), object_to_world, &params, emission))
+    Ok(GridMedium::new(density, object_to_world, &params, emission))
+}
+
+/// Refuses an emission whose radiance, `emission_scale × emission_color × value`, overflows
+/// an `f32` for the grid's largest value: every sample there would be dropped as
+/// non-finite, leaving a silently darker image.
+fn check_emission_range(scene: &Path, key: &str, vol: &VolumeDesc, name: &str, grid: &FloatGrid, radiance: Vec3) -> Result<(), BuildError> {
+    let Some((lo, hi)) = grid.active_index_bbox() else { return Ok(()) };
+    let largest = grid.value_range(lo, hi).max;
+    let peak = radiance.max_element() * largest;
+    if largest > 0.0 && !peak.is_finite() {
+        return Err(BuildError::Unusable {
+            scene: scene.to_path_buf(),
+            key: key.to_string(),
+            file: vol.file.clone(),
+            reason: format!(
+                "grid \"{name}\": emission_scale {:e} × emission_color {:?} × the grid's largest value {largest:e} overflows a 32-bit float (at most 3.4e38): every sample there would be dropped; lower emission_scale",
+                vol.emission_scale, vol.emission_color
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// Loads every `[[meshes]]` file and builds the surface BVH; `None` without meshes.

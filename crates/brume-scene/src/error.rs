@@ -4,7 +4,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// Why a scene could not be loaded. Every variant names the scene file; all but
-/// [`SceneError::Read`] and [`SceneError::UnsupportedFormat`] also name the key path
+/// [`SceneError::Read`], [`SceneError::NotAFile`] and [`SceneError::UnsupportedFormat`] also name the key path
 /// (such as `volumes[0].albedo`) and say what was expected.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
@@ -16,6 +16,16 @@ pub enum SceneError {
         /// The underlying I/O error.
         #[source]
         source: std::io::Error,
+    },
+
+    /// The scene path is not a readable regular file: it does not exist, is a directory,
+    /// a FIFO, a symbolic-link loop, ... (checked before opening: a FIFO never blocks).
+    #[error("{}: cannot read the scene file: it {problem}", path.display())]
+    NotAFile {
+        /// The scene path.
+        path: PathBuf,
+        /// What the path is instead.
+        problem: brume_vdb::input::FileProblem,
     },
 
     /// The file name does not end in a scene extension.
@@ -69,9 +79,10 @@ pub enum SceneError {
         expected: String,
     },
 
-    /// A file the scene refers to does not exist (or is not a regular file).
+    /// A file the scene refers to is not a readable regular file: it does not exist, is a
+    /// directory, a FIFO, a symbolic-link loop, ... (`problem` says which).
     #[error(
-        "{}: `{key}`: {} does not exist: expected an existing file (paths are relative to the scene's folder)",
+        "{}: `{key}`: {} {problem}: expected an existing file (paths are relative to the scene's folder)",
         path.display(),
         file.display()
     )]
@@ -82,6 +93,8 @@ pub enum SceneError {
         key: String,
         /// The referenced file, resolved against the scene's folder.
         file: PathBuf,
+        /// What the path is instead of a readable regular file.
+        problem: brume_vdb::input::FileProblem,
     },
 }
 
@@ -90,6 +103,7 @@ impl SceneError {
     pub fn path(&self) -> &Path {
         match self {
             Self::Read { path, .. }
+            | Self::NotAFile { path, .. }
             | Self::UnsupportedFormat { path }
             | Self::Parse { path, .. }
             | Self::Missing { path, .. }
@@ -101,7 +115,7 @@ impl SceneError {
     /// The key path the error is about, when there is one.
     pub fn key(&self) -> Option<&str> {
         match self {
-            Self::Read { .. } | Self::UnsupportedFormat { .. } => None,
+            Self::Read { .. } | Self::NotAFile { .. } | Self::UnsupportedFormat { .. } => None,
             Self::Parse { key, .. } if key.is_empty() => None,
             Self::Parse { key, .. } | Self::Missing { key, .. } | Self::Invalid { key, .. } | Self::MissingFile { key, .. } => Some(key),
         }

@@ -3,8 +3,9 @@
 //! This crate owns the scene-file contract (`docs/scene-format.md`): parsing with key
 //! paths, defaults, resolving paths against the scene's folder, and rejecting every value
 //! the renderer could not give a meaning to — with an error naming the file, the key and
-//! what was expected. It does no rendering and opens no asset files (it only checks they
-//! exist); turning a [`SceneDesc`] into render objects is `build`'s job.
+//! what was expected. It does no rendering and reads no asset files (it only checks they
+//! are readable regular files, saying what a path is otherwise); turning a [`SceneDesc`]
+//! into render objects is `build`'s job, which decodes each distinct (file, grid) once.
 //!
 //! ```no_run
 //! let scene = brume_scene::load_scene(std::path::Path::new("scenes/cloud_sky.toml"))?;

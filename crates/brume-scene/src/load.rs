@@ -4,7 +4,7 @@ use std::path::Path;
 
 use crate::desc::SceneDesc;
 use crate::error::SceneError;
-use crate::raw::RawScene;
+use crate::raw::{MapOnly, RawScene};
 use crate::validate::validate_scene;
 
 /// The two encodings of the scene schema; both load to the same [`SceneDesc`].
@@ -40,6 +40,11 @@ impl SceneFormat {
 /// missing or unacceptable value, or a referenced file that does not exist.
 pub fn load_scene(path: &Path) -> Result<SceneDesc, SceneError> {
     let format = SceneFormat::from_path(path).ok_or_else(|| SceneError::UnsupportedFormat { path: path.to_path_buf() })?;
+    // Metadata first: a directory, FIFO or link loop is named as such, and never opened.
+    brume_vdb::input::check_regular_file(path).map_err(|problem| SceneError::NotAFile {
+        path: path.to_path_buf(),
+        problem,
+    })?;
     let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read {
         path: path.to_path_buf(),
         source,
@@ -64,22 +69,25 @@ pub fn parse_scene_str(text: &str, format: SceneFormat, path_for_errors: &Path) 
 /// Parses TOML into the raw schema, keeping the key path and line of the first problem.
 fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
     let deserializer = toml::Deserializer::parse(text).map_err(|error| toml_error(text, path, String::new(), &error))?;
-    serde_path_to_error::deserialize(deserializer).map_err(|error| {
-        let key = error.path().to_string();
-        toml_error(text, path, key, error.inner())
-    })
+    serde_path_to_error::deserialize(deserializer)
+        .map(|scene: MapOnly<RawScene>| scene.0)
+        .map_err(|error| {
+            let key = error.path().to_string();
+            toml_error(text, path, key, error.inner())
+        })
 }
 
 /// Parses JSON into the raw schema, keeping the key path, line and column of the first
 /// problem. Trailing non-whitespace after the document is an error.
 fn parse_json(text: &str, path: &Path) -> Result<RawScene, SceneError> {
     let mut deserializer = serde_json::Deserializer::from_str(text);
-    let raw: RawScene = serde_path_to_error::deserialize(&mut deserializer).map_err(|error| {
+    // A top-level array or scalar is refused as "expected a scene: a table ...".
+    let raw: MapOnly<RawScene> = serde_path_to_error::deserialize(&mut deserializer).map_err(|error| {
         let key = error.path().to_string();
         json_error(path, key, error.inner())
     })?;
     deserializer.end().map_err(|error| json_error(path, String::new(), &error))?;
-    Ok(raw)
+    Ok(raw.0)
 }
 
 fn toml_error(text: &str, path: &Path, key: String, error: &toml::de::Error) -> SceneError {

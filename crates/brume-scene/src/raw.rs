@@ -2,43 +2,154 @@
 //! optional here, so that the validation pass can say which required key is missing and
 //! what it should hold. Numbers are read as `f64` (TOML and JSON alike) and narrowed
 //! after checking.
+//!
+//! Two rules are enforced here because serde's defaults would blur them:
+//! - a table is a table: serde's derived structs also accept a JSON array (or TOML array)
+//!   of the fields' values in order, which turned a top-level JSON array into "`[0][0]`:
+//!   expected i64". Every table goes through [`Table`], which accepts only maps, so an
+//!   array says "expected a [film] table" (or "a scene" at the top level);
+//! - a count is a whole number: `32` and `32.0` alike (JSON writers often emit floats),
+//!   but `32.5`, NaN, or a float too large to be an exact integer (above 2^53) is refused
+//!   as "expected a whole number".
 
+use std::fmt;
+use std::marker::PhantomData;
+
+use serde::de::value::MapAccessDeserializer;
+use serde::de::{self, DeserializeOwned, Deserializer, MapAccess, Unexpected, Visitor};
 use serde::Deserialize;
+
+/// A table of the schema, deserialised from a map only (see the module docs).
+pub(crate) trait Table: DeserializeOwned {
+    /// What the table is, for "invalid type: ..., expected ..." messages.
+    const EXPECTING: &'static str;
+}
+
+/// `T`, read from a map and from nothing else.
+pub(crate) struct MapOnly<T>(pub T);
+
+impl<'de, T: Table> Deserialize<'de> for MapOnly<T> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct MapVisitor<T>(PhantomData<T>);
+        impl<'de, T: Table> Visitor<'de> for MapVisitor<T> {
+            type Value = T;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(T::EXPECTING)
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<T, A::Error> {
+                T::deserialize(MapAccessDeserializer::new(map))
+            }
+        }
+        deserializer.deserialize_map(MapVisitor(PhantomData)).map(MapOnly)
+    }
+}
+
+/// An optional table (`#[serde(default, deserialize_with = "table")]`; JSON `null` is
+/// "absent").
+fn table<'de, D: Deserializer<'de>, T: Table>(deserializer: D) -> Result<Option<T>, D::Error> {
+    Option::<MapOnly<T>>::deserialize(deserializer).map(|table| table.map(|table| table.0))
+}
+
+/// An optional array of tables.
+fn tables<'de, D: Deserializer<'de>, T: Table>(deserializer: D) -> Result<Option<Vec<T>>, D::Error> {
+    Option::<Vec<MapOnly<T>>>::deserialize(deserializer).map(|items| items.map(|items| items.into_iter().map(|item| item.0).collect()))
+}
+
+/// The largest float that is an exact integer with all smaller ones: 2^53.
+const MAX_EXACT_FLOAT: f64 = 9_007_199_254_740_992.0;
+
+/// A whole number of type `T`, written as an integer or as an integral float.
+struct WholeVisitor<T>(PhantomData<T>);
+
+impl<T: TryFrom<i128>> WholeVisitor<T> {
+    fn fit<E: de::Error>(&self, value: i128, unexpected: Unexpected<'_>) -> Result<T, E> {
+        T::try_from(value).map_err(|_| E::invalid_value(unexpected, &"a whole number in range"))
+    }
+}
+
+impl<'de, T: TryFrom<i128>> Visitor<'de> for WholeVisitor<T> {
+    type Value = T;
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a whole number")
+    }
+    fn visit_i64<E: de::Error>(self, value: i64) -> Result<T, E> {
+        self.fit(i128::from(value), Unexpected::Signed(value))
+    }
+    fn visit_u64<E: de::Error>(self, value: u64) -> Result<T, E> {
+        self.fit(i128::from(value), Unexpected::Unsigned(value))
+    }
+    fn visit_f64<E: de::Error>(self, value: f64) -> Result<T, E> {
+        if value.fract() != 0.0 || !value.is_finite() {
+            return Err(E::invalid_value(Unexpected::Float(value), &"a whole number (no fractional part)"));
+        }
+        if value.abs() > MAX_EXACT_FLOAT {
+            return Err(E::invalid_value(
+                Unexpected::Float(value),
+                &"a whole number written without a decimal point (a float above 2^53 may not be the number written)",
+            ));
+        }
+        // Exact: |value| <= 2^53 and integral.
+        self.fit(value as i128, Unexpected::Float(value))
+    }
+}
+
+/// A whole number of type `T`.
+struct Whole<T>(T);
+
+impl<'de, T: TryFrom<i128>> Deserialize<'de> for Whole<T> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_any(WholeVisitor(PhantomData)).map(Whole)
+    }
+}
+
+/// An optional whole number (`#[serde(default, deserialize_with = "whole")]`; JSON
+/// `null` is "absent").
+fn whole<'de, D: Deserializer<'de>, T: TryFrom<i128>>(deserializer: D) -> Result<Option<T>, D::Error> {
+    Option::<Whole<T>>::deserialize(deserializer).map(|value| value.map(|value| value.0))
+}
 
 /// Three numbers, as written in the file.
 pub(crate) type Triple = [f64; 3];
 
 /// The top level of a scene file.
 #[derive(Debug, Deserialize)]
-#[serde(
-    deny_unknown_fields,
-    expecting = "a scene: tables film, camera, integrator, environment, lights, volumes, meshes"
-)]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawScene {
+    #[serde(default, deserialize_with = "table")]
     pub film: Option<RawFilm>,
+    #[serde(default, deserialize_with = "table")]
     pub camera: Option<RawCamera>,
+    #[serde(default, deserialize_with = "table")]
     pub integrator: Option<RawIntegrator>,
+    #[serde(default, deserialize_with = "table")]
     pub environment: Option<RawEnvironment>,
+    #[serde(default, deserialize_with = "tables")]
     pub lights: Option<Vec<RawLight>>,
+    #[serde(default, deserialize_with = "tables")]
     pub volumes: Option<Vec<RawVolume>>,
+    #[serde(default, deserialize_with = "tables")]
     pub meshes: Option<Vec<RawMesh>>,
 }
 
 /// `[film]`.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a [film] table")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawFilm {
     // Signed and wide, so that a negative or huge count gets the range message.
+    #[serde(default, deserialize_with = "whole")]
     pub width: Option<i64>,
+    #[serde(default, deserialize_with = "whole")]
     pub height: Option<i64>,
+    #[serde(default, deserialize_with = "whole")]
     pub spp: Option<i64>,
+    #[serde(default, deserialize_with = "whole")]
     pub seed: Option<u64>,
     pub output: Option<String>,
 }
 
 /// `[camera]`.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a [camera] table")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawCamera {
     pub position: Option<Triple>,
     pub look_at: Option<Triple>,
@@ -48,16 +159,17 @@ pub(crate) struct RawCamera {
 
 /// `[integrator]`. `max_depth` is signed so that `-1` ("unlimited") parses.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "an [integrator] table")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawIntegrator {
     pub kind: Option<String>,
+    #[serde(default, deserialize_with = "whole")]
     pub max_depth: Option<i64>,
     pub step: Option<f64>,
 }
 
 /// `[environment]`.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "an [environment] table")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawEnvironment {
     pub radiance: Option<Triple>,
 }
@@ -66,7 +178,7 @@ pub(crate) struct RawEnvironment {
 /// keys that do not belong to the entry's `kind` (this keeps key paths and TOML positions
 /// that an internally tagged serde enum would lose).
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a light table (kind = \"directional\" or \"point\")")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawLight {
     pub kind: Option<String>,
     pub direction: Option<Triple>,
@@ -77,7 +189,7 @@ pub(crate) struct RawLight {
 
 /// `transform = { .. }` of a volume or mesh; each key defaults to the identity's.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a transform table { translate, rotate_y, scale }")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawTransform {
     pub translate: Option<Triple>,
     pub rotate_y: Option<f64>,
@@ -86,7 +198,7 @@ pub(crate) struct RawTransform {
 
 /// One `[[volumes]]` entry.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a volume table")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawVolume {
     pub file: Option<String>,
     pub density_grid: Option<String>,
@@ -96,21 +208,65 @@ pub(crate) struct RawVolume {
     pub emission_grid: Option<String>,
     pub emission_scale: Option<f64>,
     pub emission_color: Option<Triple>,
+    #[serde(default, deserialize_with = "table")]
     pub transform: Option<RawTransform>,
 }
 
 /// `material = { .. }` of a mesh.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a material table { base_color }")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawMaterial {
     pub base_color: Option<Triple>,
 }
 
 /// One `[[meshes]]` entry.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a mesh table")]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawMesh {
     pub file: Option<String>,
+    #[serde(default, deserialize_with = "table")]
     pub transform: Option<RawTransform>,
+    #[serde(default, deserialize_with = "table")]
     pub material: Option<RawMaterial>,
+}
+
+impl Table for RawScene {
+    const EXPECTING: &'static str =
+        "a scene: a table (a JSON object) of the tables film, camera, integrator, environment, lights, volumes, meshes";
+}
+
+impl Table for RawFilm {
+    const EXPECTING: &'static str = "a [film] table";
+}
+
+impl Table for RawCamera {
+    const EXPECTING: &'static str = "a [camera] table";
+}
+
+impl Table for RawIntegrator {
+    const EXPECTING: &'static str = "an [integrator] table";
+}
+
+impl Table for RawEnvironment {
+    const EXPECTING: &'static str = "an [environment] table";
+}
+
+impl Table for RawLight {
+    const EXPECTING: &'static str = "a light table (kind = \"directional\" or \"point\")";
+}
+
+impl Table for RawTransform {
+    const EXPECTING: &'static str = "a transform table { translate, rotate_y, scale }";
+}
+
+impl Table for RawVolume {
+    const EXPECTING: &'static str = "a volume table";
+}
+
+impl Table for RawMaterial {
+    const EXPECTING: &'static str = "a material table { base_color }";
+}
+
+impl Table for RawMesh {
+    const EXPECTING: &'static str = "a mesh table";
 }

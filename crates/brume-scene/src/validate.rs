@@ -20,6 +20,13 @@ pub(crate) const MAX_FILM_SIDE: u32 = 65536;
 /// is below this: the camera basis would be numerically meaningless.
 const MIN_UP_SINE: f64 = 1e-6;
 
+/// The largest magnitude of a coordinate or direction component: squared distances and
+/// lengths of vectors made of such numbers fit an `f64` (1e150² · 12 < 1.8e308).
+pub(crate) const MAX_COORDINATE: f64 = 1e150;
+
+/// The largest `f32`, for the message of a value stored in one.
+const F32_MAX_TEXT: &str = "3.4e38";
+
 type Result<T> = std::result::Result<T, SceneError>;
 
 /// Validates a parsed scene; `path` is the scene file, whose folder relative paths use.
@@ -128,33 +135,61 @@ impl Checker<'_> {
         }
     }
 
-    /// A finite point or vector (metres or unitless).
-    fn finite_triple(&self, values: Triple, key: &str) -> Result<[f64; 3]> {
-        if values.iter().all(|value| value.is_finite()) {
+    /// A finite point in metres, each coordinate at most [`MAX_COORDINATE`] in magnitude
+    /// (the renderer squares distances in `f64`).
+    fn point(&self, values: Triple, key: &str) -> Result<[f64; 3]> {
+        if values.iter().all(|value| value.abs() <= MAX_COORDINATE) {
             Ok(values)
         } else {
-            Err(self.invalid(key, show_triple(values), "three finite numbers"))
+            Err(self.invalid(
+                key,
+                show_triple(values),
+                "three finite numbers of magnitude at most 1e150 (a point in metres; squared distances must fit a 64-bit float)",
+            ))
         }
     }
 
-    /// A finite, non-zero direction.
+    /// A finite, non-zero direction whose length fits an `f64` without overflow or
+    /// underflow.
     fn direction(&self, values: Triple, key: &str) -> Result<[f64; 3]> {
-        let values = self.finite_triple(values, key)?;
+        if !values.iter().all(|value| value.is_finite()) {
+            return Err(self.invalid(key, show_triple(values), "three finite numbers (a non-zero direction)"));
+        }
+        let largest = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let length = DVec3::from_array(values).length();
-        if length > 0.0 && length.is_finite() {
-            Ok(values)
-        } else {
+        if largest == 0.0 {
             Err(self.invalid(key, show_triple(values), "a non-zero direction"))
+        } else if largest > MAX_COORDINATE || !length.is_finite() {
+            Err(self.invalid(
+                key,
+                show_triple(values),
+                "a direction whose length fits a 64-bit float (this one's length overflows; keep components at most 1e150 in magnitude)",
+            ))
+        } else if length < 1.0 / MAX_COORDINATE {
+            Err(self.invalid(
+                key,
+                show_triple(values),
+                "a direction whose length fits a 64-bit float (this one's length underflows; make the largest component at least 1e-150)",
+            ))
+        } else {
+            Ok(values)
         }
     }
 
-    /// An RGB quantity of light (radiance, irradiance, intensity, emission): finite, >= 0.
+    /// An RGB quantity of light (radiance, irradiance, intensity, emission): finite, >= 0,
+    /// and representable as the `f32` it is stored in.
     fn light_rgb(&self, values: Triple, key: &str) -> Result<[f32; 3]> {
         let narrowed = values.map(|value| value as f32);
-        if values.iter().all(|value| *value >= 0.0) && narrowed.iter().all(|v| v.is_finite()) {
-            Ok(narrowed)
-        } else {
+        if !values.iter().all(|value| *value >= 0.0 && value.is_finite()) {
             Err(self.invalid(key, show_triple(values), "three finite numbers >= 0 (linear RGB)"))
+        } else if !narrowed.iter().all(|v| v.is_finite()) {
+            Err(self.invalid(
+                key,
+                show_triple(values),
+                &format!("three finite numbers >= 0 that fit a 32-bit float, at most {F32_MAX_TEXT} (linear RGB)"),
+            ))
+        } else {
+            Ok(narrowed)
         }
     }
 
@@ -184,17 +219,18 @@ impl Checker<'_> {
         Ok(self.base.join(relative))
     }
 
-    /// Resolves `relative` and checks that it names an existing regular file.
+    /// Resolves `relative` and checks that it names an existing, readable regular file
+    /// (saying what it is otherwise: missing, a directory, a FIFO, a link loop, ...).
     fn existing_file(&self, relative: &str, key: &str) -> Result<PathBuf> {
         let file = self.resolve(relative, key)?;
-        if file.is_file() {
-            Ok(file)
-        } else {
-            Err(SceneError::MissingFile {
+        match brume_vdb::input::check_regular_file(&file) {
+            Ok(_) => Ok(file),
+            Err(problem) => Err(SceneError::MissingFile {
                 path: self.path.to_path_buf(),
                 key: key.to_owned(),
                 file,
-            })
+                problem,
+            }),
         }
     }
 
@@ -230,9 +266,9 @@ impl Checker<'_> {
     fn camera(&self, camera: RawCamera) -> Result<CameraDesc> {
         let point = "three finite numbers (a point in metres)";
         let position = self.required(camera.position, "camera.position", point)?;
-        let position = self.finite_triple(position, "camera.position")?;
+        let position = self.point(position, "camera.position")?;
         let look_at = self.required(camera.look_at, "camera.look_at", point)?;
-        let look_at = self.finite_triple(look_at, "camera.look_at")?;
+        let look_at = self.point(look_at, "camera.look_at")?;
         let up = self.required(camera.up, "camera.up", "a non-zero direction")?;
         let up = self.direction(up, "camera.up")?;
         let fov_expected = "a vertical field of view in degrees, strictly between 0 and 180";
@@ -243,6 +279,7 @@ impl Checker<'_> {
 
         let view = DVec3::from_array(look_at) - DVec3::from_array(position);
         let view_length = view.length();
+        // Both points are within 1e150 of the origin: the length cannot overflow.
         if !(view_length > 0.0 && view_length.is_finite()) {
             return Err(self.invalid(
                 "camera.look_at",
@@ -330,7 +367,7 @@ impl Checker<'_> {
                 let intensity_key = format!("{prefix}.intensity");
                 let intensity = self.required(light.intensity, &intensity_key, rgb_expected)?;
                 Ok(LightDesc::Point {
-                    position: self.finite_triple(position, &position_key)?,
+                    position: self.point(position, &position_key)?,
                     intensity: self.light_rgb(intensity, &intensity_key)?,
                 })
             }
@@ -361,7 +398,7 @@ impl Checker<'_> {
             return Ok(TransformDesc::IDENTITY);
         };
         let translate = match transform.translate {
-            Some(translate) => self.finite_triple(translate, &format!("{prefix}.transform.translate"))?,
+            Some(translate) => self.point(translate, &format!("{prefix}.transform.translate"))?,
             None => TransformDesc::IDENTITY.translate,
         };
         let rotate_y = match transform.rotate_y {
@@ -369,12 +406,13 @@ impl Checker<'_> {
             None => TransformDesc::IDENTITY.rotate_y,
         };
         let scale = match transform.scale {
-            Some(scale) if scale > 0.0 && scale.is_finite() => scale,
+            // The renderer inverts the transform: the reciprocal must be finite too.
+            Some(scale) if scale > 0.0 && scale.is_finite() && (1.0 / scale).is_finite() => scale,
             Some(scale) => {
                 return Err(self.invalid(
                     &format!("{prefix}.transform.scale"),
                     show(scale),
-                    "a positive, finite uniform scale",
+                    "a positive, finite uniform scale whose reciprocal is finite too (at least 5.6e-309)",
                 ));
             }
             None => TransformDesc::IDENTITY.scale,
@@ -397,6 +435,14 @@ impl Checker<'_> {
         let density_scale = self.required(volume.density_scale, &sub("density_scale"), scale_expected)?;
         if !(density_scale >= 0.0 && density_scale.is_finite()) {
             return Err(self.invalid(&sub("density_scale"), show(density_scale), scale_expected));
+        }
+        // The renderer stores it as an f32.
+        if !(density_scale as f32).is_finite() {
+            return Err(self.invalid(
+                &sub("density_scale"),
+                show(density_scale),
+                &format!("a finite number >= 0 that fits a 32-bit float, at most {F32_MAX_TEXT} (extinction per unit density, 1/m)"),
+            ));
         }
 
         let albedo = self.required(volume.albedo, &sub("albedo"), "three numbers in [0, 1] (linear RGB)")?;
@@ -426,6 +472,13 @@ impl Checker<'_> {
         let emission_scale = match volume.emission_scale {
             None => 1.0,
             Some(scale) if scale >= 0.0 && (scale as f32).is_finite() => scale as f32,
+            Some(scale) if scale >= 0.0 && scale.is_finite() => {
+                return Err(self.invalid(
+                    &sub("emission_scale"),
+                    show(scale),
+                    &format!("a finite number >= 0 that fits a 32-bit float, at most {F32_MAX_TEXT}"),
+                ));
+            }
             Some(scale) => {
                 return Err(self.invalid(&sub("emission_scale"), show(scale), "a finite number >= 0"));
             }
@@ -434,6 +487,18 @@ impl Checker<'_> {
             None => [1.0; 3],
             Some(color) => self.light_rgb(color, &sub("emission_color"))?,
         };
+        // The renderer multiplies them in f32: the product must not overflow (the grid's
+        // values are checked against it when the grid is loaded).
+        if emission_color.iter().any(|c| !(c * emission_scale).is_finite()) {
+            return Err(self.invalid(
+                &sub("emission_color"),
+                show_triple(volume.emission_color.unwrap_or([1.0; 3])),
+                &format!(
+                    "a colour whose product with `emission_scale` = {} fits a 32-bit float (at most {F32_MAX_TEXT})",
+                    show(volume.emission_scale.unwrap_or(1.0))
+                ),
+            ));
+        }
 
         let transform = self.transform(volume.transform, &key)?;
         Ok(VolumeDesc {
