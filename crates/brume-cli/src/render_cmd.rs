@@ -141,9 +141,15 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         s.nonfinite_samples,
         s.nonfinite_voxels,
     );
+    if s.nonfinite_samples > 0 {
+        eprintln!(
+            "brume: warning: {} of {total} samples were dropped (counted as zero): their radiance was NaN or infinite, an overflow of 32-bit floats (emission, light or density values too large); the image is darker there",
+            s.nonfinite_samples
+        );
+    }
     if args.stats_json {
-        let grid_bytes: usize = built.scene.media.iter().map(|m| m.density().memory_bytes()).sum();
-        let voxel_bytes: usize = built.scene.media.iter().map(|m| m.density().leaf_value_bytes()).sum();
+        // Shared grids counted once.
+        let (grid_bytes, voxel_bytes) = (built.grids.grid_bytes, built.grids.leaf_voxel_bytes);
         let json = serde_json::json!({
             "output": output.display().to_string(),
             "width": settings.width, "height": settings.height, "spp": settings.spp, "seed": settings.seed,
