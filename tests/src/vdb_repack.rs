@@ -80,7 +80,10 @@ impl Reader<'_> {
 
 /// Splits a valid VDB file (panics on a malformed one: inputs are the shared assets).
 pub fn unpack(data: &[u8]) -> UnpackedVdb {
-    let mut r = Reader { data, pos: 8 + 4 + 8 + 1 + 36 };
+    let mut r = Reader {
+        data,
+        pos: 8 + 4 + 8 + 1 + 36,
+    };
     let meta_count = r.u32();
     for _ in 0..meta_count {
         let _name = r.string();

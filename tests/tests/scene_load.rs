@@ -415,7 +415,10 @@ fn a_thousand_volumes_of_one_file_decode_it_once() {
     assert_eq!(built.grids.files_opened, 1);
     assert_eq!(built.grids.grids_decoded, 1);
     let first = built.scene.media[0].density();
-    assert!(built.scene.media.iter().all(|m| std::ptr::eq(m.density(), first)), "one shared grid");
+    assert!(
+        built.scene.media.iter().all(|m| std::ptr::eq(m.density(), first)),
+        "one shared grid"
+    );
     // Memory counted once: the bytes of one decoded grid.
     let single = brume_vdb::VdbFile::open(&box_vdb)
         .and_then(|f| f.read_float_grid("density"))
@@ -478,7 +481,9 @@ fn negative_and_non_finite_voxels_are_warned_once_per_grid() {
     let negatives = about("negative voxels");
     assert_eq!(negatives.len(), 1, "{:?}", built.warnings);
     assert!(
-        negatives[0].contains(&format!("{negative} negative voxels")) && negatives[0].contains("nan.vdb") && negatives[0].contains("zero density"),
+        negatives[0].contains(&format!("{negative} negative voxels"))
+            && negatives[0].contains("nan.vdb")
+            && negatives[0].contains("zero density"),
         "{negatives:?}"
     );
     assert!(negatives[0].contains("-5e-1"), "the most negative value: {negatives:?}");
@@ -503,7 +508,11 @@ fn emission_that_would_overflow_is_refused_at_build_time() {
     assert!(largest <= 1.0, "{largest}");
     let needle = largest.to_le_bytes();
     let start = file.grids()[0].block_pos as usize;
-    let at = start + original[start..].windows(4).position(|w| w == needle).unwrap_or_else(|| panic!("value not found"));
+    let at = start
+        + original[start..]
+            .windows(4)
+            .position(|w| w == needle)
+            .unwrap_or_else(|| panic!("value not found"));
     let mut patched = original;
     patched[at..at + 4].copy_from_slice(&4.0f32.to_le_bytes());
     let hot = dir.path().join("hot.vdb");
@@ -515,7 +524,10 @@ fn emission_that_would_overflow_is_refused_at_build_time() {
     // emission_scale × colour = f32::MAX / 2 fits; × 4 it does not.
     let emission = |scale: f32| format!("emission_grid = \"density\"\nemission_scale = {scale:e}\nemission_color = [1.0, 0.5, 0.1]");
     let text = scene_text(&[volume(&hot, 0.0, &emission(f32::MAX / 2.0))]);
-    let message = try_build(dir.path(), "overflow", &text).err().map(|e| e.to_string()).unwrap_or_default();
+    let message = try_build(dir.path(), "overflow", &text)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
     assert!(
         message.contains("volumes[0].emission_grid") && message.contains("hot.vdb") && message.contains("overflows a 32-bit float"),
         "{message}"
@@ -535,7 +547,10 @@ fn grid_selection_errors_name_the_ambiguity_and_stay_short() {
     // Named or defaulted, "density" is ambiguous.
     for extra in ["density_grid = \"density\"", ""] {
         let text = scene_text(&[volume(&twice, 0.0, extra)]);
-        let message = try_build(dir.path(), "twice", &text).err().map(|e| e.to_string()).unwrap_or_default();
+        let message = try_build(dir.path(), "twice", &text)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(
             message.contains("twice.vdb") && message.contains("2 grids are named 'density'") && message.contains("indices 0, 1"),
             "{message}"
@@ -558,6 +573,10 @@ fn grid_selection_errors_name_the_ambiguity_and_stay_short() {
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();
-        assert!(message.len() < 500 && message.contains("g9 and 1990 more"), "{} bytes: {message}", message.len());
+        assert!(
+            message.len() < 500 && message.contains("g9 and 1990 more"),
+            "{} bytes: {message}",
+            message.len()
+        );
     }
 }

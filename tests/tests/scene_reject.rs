@@ -299,7 +299,10 @@ fn referenced_files_must_exist() {
         Value::String(shared("assets").display().to_string()),
         "existing file",
     );
-    assert!(message.contains("is a directory") && !message.contains("does not exist"), "{message}");
+    assert!(
+        message.contains("is a directory") && !message.contains("does not exist"),
+        "{message}"
+    );
     reject_value("volumes[0].file", Value::String(String::new()), "non-empty");
     reject_value(
         "meshes[0].file",
@@ -520,16 +523,29 @@ fn a_referenced_path_that_is_not_a_file_says_what_it_is() {
 fn numbers_that_overflow_their_type_say_so() {
     // A direction whose length overflows an f64 is not "zero".
     let message = reject_value("lights[0].direction", float3([1e300, -1e300, 0.0]), "overflows");
-    assert!(message.contains("[1e300, -1e300, 0]") && !message.contains("non-zero direction"), "{message}");
+    assert!(
+        message.contains("[1e300, -1e300, 0]") && !message.contains("non-zero direction"),
+        "{message}"
+    );
     reject_value("camera.up", float3([0.0, 1e200, 0.0]), "overflows");
     let message = reject_value("camera.up", float3([1e-170, 1e-170, 0.0]), "underflows");
     assert!(!message.contains("non-zero direction"), "{message}");
     // Points: squared distances must fit an f64.
-    for key in ["camera.position", "camera.look_at", "lights[1].position", "volumes[0].transform.translate"] {
+    for key in [
+        "camera.position",
+        "camera.look_at",
+        "lights[1].position",
+        "volumes[0].transform.translate",
+    ] {
         reject_value(key, float3([0.0, 2e150, 0.0]), "at most 1e150");
     }
     // Colours and scales stored as f32.
-    for key in ["lights[0].irradiance", "lights[1].intensity", "environment.radiance", "volumes[0].emission_color"] {
+    for key in [
+        "lights[0].irradiance",
+        "lights[1].intensity",
+        "environment.radiance",
+        "volumes[0].emission_color",
+    ] {
         let message = reject_value(key, float3([1.0, 1e39, 0.0]), "32-bit float");
         assert!(message.contains("1e39"), "{message}");
     }
@@ -572,7 +588,10 @@ fn tables_must_be_tables_not_arrays() {
     }
     // Nested tables given as arrays of their values (serde would take them in field order).
     let json = r#"{"film": [32, 24, 4], "camera": {"position": [0, 0, 1], "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y": 40}}"#;
-    let message = parse_scene_str(json, SceneFormat::Json, path).err().map(|e| e.to_string()).unwrap_or_default();
+    let message = parse_scene_str(json, SceneFormat::Json, path)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
     assert!(message.contains("`film`") && message.contains("a [film] table"), "{message}");
     let toml_text = "film = [32, 24, 4]\n";
     let message = parse_scene_str(toml_text, SceneFormat::Toml, Path::new("a.toml"))

@@ -324,7 +324,10 @@ fn thousands_of_grids_give_one_short_line() {
     let same: Vec<PackedGrid> = (0..2000).map(|_| PackedGrid::listed_only("density")).collect();
     let file = VdbFile::from_bytes(Path::new("same.vdb"), vdb_repack::pack(&header, &same)).expect("valid");
     let text = file.read_float_grid("density").expect_err("ambiguous").to_string();
-    assert!(text.len() < 400 && text.contains("2000 grids") && text.contains("9 and 1990 more"), "{text}");
+    assert!(
+        text.len() < 400 && text.contains("2000 grids") && text.contains("9 and 1990 more"),
+        "{text}"
+    );
 }
 
 #[test]

@@ -256,7 +256,15 @@ impl<'s> GridCache<'s> {
     }
 
     /// The scalar grid `name` of file `file`, decoded on first use; a level set is refused.
-    fn grid(&mut self, key: &str, vol: &VolumeDesc, file: usize, name: &str, role: Role, warnings: &mut Vec<String>) -> Result<Arc<FloatGrid>, BuildError> {
+    fn grid(
+        &mut self,
+        key: &str,
+        vol: &VolumeDesc,
+        file: usize,
+        name: &str,
+        role: Role,
+        warnings: &mut Vec<String>,
+    ) -> Result<Arc<FloatGrid>, BuildError> {
         let vdb = &self.files[file];
         let index = vdb.find_grid(name).map_err(|source| self.vdb_error(key, source))?;
         let grid = match self.grids.get(&(file, index)) {

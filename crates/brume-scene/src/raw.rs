@@ -15,9 +15,9 @@
 use std::fmt;
 use std::marker::PhantomData;
 
+use serde::Deserialize;
 use serde::de::value::MapAccessDeserializer;
 use serde::de::{self, DeserializeOwned, Deserializer, MapAccess, Unexpected, Visitor};
-use serde::Deserialize;
 
 /// A table of the schema, deserialised from a map only (see the module docs).
 pub(crate) trait Table: DeserializeOwned {

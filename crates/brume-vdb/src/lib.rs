@@ -195,7 +195,10 @@ impl VdbFile {
         let not_found = |detail: String| VdbError::GridNotFound {
             path: self.path.clone(),
             grid: name.to_owned(),
-            available: format!("{}{detail}", input::capped_list(self.grids.iter().map(|g| g.name.as_str()), input::LIST_CAP)),
+            available: format!(
+                "{}{detail}",
+                input::capped_list(self.grids.iter().map(|g| g.name.as_str()), input::LIST_CAP)
+            ),
         };
         if let Some((base, n)) = indexed_name(name) {
             let of_base = named(base);
