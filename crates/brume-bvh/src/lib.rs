@@ -1,7 +1,9 @@
 //! brume-bvh: ray queries against the scene's triangles and volume bounds.
 //!
-//! Two hierarchies, both obvhs compressed wide BVHs (CWBVH8, PLOC-built), both immutable
-//! and `Send + Sync` once built:
+//! Two hierarchies, both obvhs compressed wide BVHs (CWBVH8), both immutable and
+//! `Send + Sync` once built. Both are built by our own PLOC clustering with a guarantee of
+//! progress (O(n log n) on any input, coincident or nested boxes included: see
+//! [`BuildStats`] and the `build` module), then obvhs's reinsertion and CWBVH conversion:
 //!
 //! * [`TriangleBvh`] over world-space triangles: closest hit ([`TriangleBvh::intersect`])
 //!   and any hit ([`TriangleBvh::occluded`]);
@@ -42,11 +44,13 @@
 
 #![forbid(unsafe_code)]
 
+mod build;
 mod offset;
 mod traversal;
 mod triangle;
 mod volume;
 
+pub use build::BuildStats;
 pub use offset::offset_ray_origin;
 pub use triangle::{Hit, TriangleBvh};
 pub use volume::{OrientedBox, VolumeBvh};

@@ -5,11 +5,10 @@
 // `!(a < b)` is deliberate throughout: it is true for NaN, which must be rejected.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use std::time::Duration;
+use glam::{DVec3, UVec2, Vec3};
+use obvhs::{aabb::Aabb, cwbvh::CwBvh};
 
-use glam::{DVec3, UVec2, Vec3, Vec3A};
-use obvhs::{BvhBuildParams, aabb::Aabb, cwbvh::CwBvh, cwbvh::builder::build_cwbvh};
-
+use crate::build::{BuildStats, triangle_box};
 use crate::traversal::{NodeRay, intersect_node};
 
 /// Coordinates at or beyond this magnitude (metres) are rejected with the non-finite ones:
@@ -42,6 +41,7 @@ pub struct TriangleBvh {
     len: usize,
     /// Id -> position in `triangles`, `u32::MAX` for skipped triangles.
     position_of_id: Vec<u32>,
+    stats: BuildStats,
 }
 
 impl TriangleBvh {
@@ -57,15 +57,10 @@ impl TriangleBvh {
                 continue;
             }
             let Ok(id) = u32::try_from(id) else { break };
-            let [a, b, c] = triangle.map(Vec3A::from);
-            boxes.push(Aabb::new(a.min(b).min(c), a.max(b).max(c)));
+            boxes.push(triangle_box(triangle));
             kept_ids.push(id);
         }
-        let bvh = if boxes.is_empty() {
-            CwBvh::default()
-        } else {
-            build_cwbvh(&boxes, build_params(), &mut Duration::default())
-        };
+        let (bvh, stats) = crate::build::build(&boxes);
         // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
         let mut ordered = Vec::with_capacity(bvh.primitive_indices.len());
         let mut ids = Vec::with_capacity(bvh.primitive_indices.len());
@@ -82,7 +77,13 @@ impl TriangleBvh {
             ids,
             len,
             position_of_id,
+            stats,
         }
+    }
+
+    /// What the build did (work counters; see [`BuildStats`]).
+    pub fn build_stats(&self) -> BuildStats {
+        self.stats
     }
 
     /// Number of triangles given to [`Self::build`] (skipped ones included).
@@ -192,11 +193,6 @@ impl TriangleBvh {
         }
         best
     }
-}
-
-fn build_params() -> BvhBuildParams {
-    // Pre-splitting would put a triangle in several leaves; the medium preset does not.
-    BvhBuildParams::medium_build()
 }
 
 fn is_hittable(triangle: &[Vec3; 3]) -> bool {

@@ -5,10 +5,8 @@
 // `!(a < b)` is deliberate throughout: it is true for NaN, which must be rejected.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use std::time::Duration;
-
 use glam::{DMat4, DVec3, UVec2, Vec3A};
-use obvhs::{BvhBuildParams, aabb::Aabb, cwbvh::CwBvh, cwbvh::builder::build_cwbvh};
+use obvhs::{aabb::Aabb, cwbvh::CwBvh};
 
 use crate::traversal::{NodeRay, f32_down, f32_up, intersect_node};
 
@@ -108,12 +106,7 @@ impl VolumeBvh {
             ));
             kept.push(id);
         }
-        let bvh = if bounds.is_empty() {
-            CwBvh::default()
-        } else {
-            // Few primitives (one per volume): build quality is what matters.
-            build_cwbvh(&bounds, BvhBuildParams::slow_build(), &mut Duration::default())
-        };
+        let (bvh, _) = crate::build::build(&bounds);
         let mut ordered = Vec::with_capacity(kept.len());
         let mut ids = Vec::with_capacity(kept.len());
         for &index in &bvh.primitive_indices {
