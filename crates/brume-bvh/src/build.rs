@@ -139,11 +139,11 @@ fn best_partner(clusters: &[Bvh2Node], i: usize, radius: usize) -> usize {
     let mut best_cost = f32::INFINITY;
     let mut best_rank = (usize::MAX, usize::MAX, usize::MAX);
     let aabb = clusters[i].aabb();
-    for j in begin..end {
+    for (j, other) in clusters.iter().enumerate().take(end).skip(begin) {
         if j == i {
             continue;
         }
-        let cost = merge_cost(aabb, clusters[j].aabb());
+        let cost = merge_cost(aabb, other.aabb());
         let rank = pair_rank(i, j);
         // Costs are finite for finite boxes, so `<` and `==` make a total order (a NaN cost
         // is never preferred; the progress guarantee does not depend on the order).
