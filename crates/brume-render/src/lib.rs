@@ -9,6 +9,7 @@
 pub mod camera;
 pub mod frame;
 pub mod integrators;
+pub mod light_tree;
 pub mod lights;
 pub mod majorant;
 pub mod medium;

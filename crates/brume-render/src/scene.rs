@@ -3,6 +3,7 @@
 use glam::Vec3;
 
 use crate::camera::Camera;
+use crate::light_tree::{LIGHT_TREE_MIN_LIGHTS, LightTree};
 use crate::lights::Light;
 use crate::medium::GridMedium;
 use crate::surfaces::Surfaces;
@@ -23,6 +24,11 @@ pub struct Scene {
     /// A BVH over the media's oriented bounds, for scenes with many volumes (with a few,
     /// testing each medium's box directly is faster).
     pub volume_bvh: Option<brume_bvh::VolumeBvh>,
+    /// A light tree over the point lights, for scenes with many of them (from
+    /// [`LIGHT_TREE_MIN_LIGHTS`] on); with fewer, next-event estimation weighs every light by
+    /// its exact contribution. Must be rebuilt ([`Scene::build_light_tree`]) if `lights`
+    /// changes.
+    pub light_tree: Option<LightTree>,
 }
 
 /// From this many media on, [`Scene::new`] builds a volume BVH.
@@ -38,11 +44,21 @@ impl Scene {
             media,
             surfaces,
             volume_bvh: None,
+            light_tree: None,
         };
         if scene.media.len() >= VOLUME_BVH_MIN_MEDIA {
             scene.build_volume_bvh();
         }
+        let points = scene.lights.iter().filter(|l| matches!(l, Light::Point { .. })).count();
+        if points >= LIGHT_TREE_MIN_LIGHTS {
+            scene.build_light_tree();
+        }
         scene
+    }
+
+    /// Builds (or rebuilds) the light tree over the point lights, whatever their number.
+    pub fn build_light_tree(&mut self) {
+        self.light_tree = LightTree::build(&self.lights);
     }
 
     /// Builds (or rebuilds) the BVH over the media's oriented bounds.

@@ -8,6 +8,7 @@ use smallvec::SmallVec;
 
 use crate::Ray;
 use crate::frame::Frame;
+use crate::light_tree::Receiver;
 use crate::lights::{UNIFORM_SPHERE_PDF, power_heuristic, uniform_sphere};
 use crate::ray_media::PhaseMix;
 use crate::sampler::Sampler;
@@ -100,6 +101,25 @@ impl Scattering<'_> {
         }
     }
 
+    /// What the light tree needs to know of this vertex.
+    pub fn receiver(&self) -> Receiver {
+        match self {
+            Scattering::Phase(_) => Receiver::Medium,
+            Scattering::Lambert { n_shade, .. } => Receiver::Surface(*n_shade),
+        }
+    }
+
+    /// A typical value of the scattering function per channel (channel mean), cosine
+    /// excluded: what turns the light tree's `Φ cos / d²` into the scale of the other
+    /// candidates' `E · f`. The phase function's mean over the sphere is `1 / 4π`; the
+    /// Lambertian's is `albedo / π`. Zero only where nothing scatters.
+    pub fn mean_value(&self) -> f64 {
+        match self {
+            Scattering::Phase(_) => UNIFORM_SPHERE_PDF,
+            Scattering::Lambert { albedo, .. } => f64::from(albedo.element_sum()) * FRAC_1_PI / 3.0,
+        }
+    }
+
     /// Where shadow and continuation rays start: the point itself in a medium, just off
     /// the surface (on the side of `wi`) at a surface.
     pub fn origin(&self, p: DVec3, wi: DVec3) -> DVec3 {
@@ -136,7 +156,9 @@ pub trait ShadowTransmittance {
 
 /// Next-event estimation at `p` for a path travelling along `d_in`: one light chosen with
 /// probability proportional to an estimate of its unshadowed contribution (delta lights:
-/// `E · f`; environment: `L_env`; emissive surfaces: their power over squared distance),
+/// `E · f`; environment: `L_env`; emissive surfaces: their power over squared distance;
+/// with a [`crate::light_tree::LightTree`], the point lights as one candidate weighed by the
+/// tree's importance, then one of them by a walk down the tree, in O(log N)),
 /// so every light that can contribute has a non-zero probability and the estimate is
 /// unbiased. The environment and area lights are combined with BSDF/phase sampling by the
 /// power heuristic. Returns the contribution (not yet multiplied by the throughput).
@@ -149,19 +171,29 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
     sampler: &mut Sampler,
     ctx: &mut super::ThreadContext<'_>,
 ) -> (Vec3, LightSelection) {
-    // Every delta light that reaches `p`: (selection weight, incident light, scattering
-    // value). Any number of lights; no heap allocation up to 8.
+    // Every delta light weighed one by one that reaches `p`: (selection weight, incident
+    // light, scattering value) — all of them, or with a light tree the lights not in it.
+    // No heap allocation up to 8.
+    let tree = scene.light_tree.as_ref();
     let mut delta: SmallVec<[(f64, crate::lights::IncidentLight, Vec3); 8]> = SmallVec::new();
     let mut total = 0.0;
-    for light in &scene.lights {
+    let mut weigh = |light: &crate::lights::Light| {
         if let Some(inc) = light.incident(p) {
             let f = scat.eval(d_in, inc.wi).value;
             let w = f64::from((inc.irradiance * f).element_sum());
             total += w;
             delta.push((w, inc, f));
         }
+    };
+    match tree {
+        None => scene.lights.iter().for_each(&mut weigh),
+        Some(tree) => tree.other_lights().iter().filter_map(|&i| scene.lights.get(i)).for_each(&mut weigh),
     }
     let n_delta = delta.len();
+    // The tree's lights as one candidate (zero without a tree: `total` is then unchanged).
+    let receiver = scat.receiver();
+    let w_tree = tree.map_or(0.0, |tree| tree.importance(p, receiver) * scat.mean_value());
+    total += w_tree;
     let w_env = scene.environment.map_or(0.0, |env| f64::from(env.element_sum()));
     total += w_env;
     let w_area = scene.surfaces.as_ref().map_or(0.0, |s| s.emitter_weight(p) * UNIFORM_SPHERE_PDF);
@@ -173,16 +205,18 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
         env: w_env / total,
         area: w_area / total,
     };
-    // Candidate `i`: delta light `i` below `n_delta`, then the environment, then the area lights.
+    // Candidate `i`: delta light `i` below `n_delta`, then the light tree, the environment
+    // and the area lights.
     let weight = |i: usize| match i.checked_sub(n_delta) {
         None => delta.get(i).map_or(0.0, |d| d.0),
-        Some(0) => w_env,
+        Some(0) => w_tree,
+        Some(1) => w_env,
         Some(_) => w_area,
     };
     let u = sampler.next_f64() * total;
     let mut acc = 0.0;
-    let mut chosen = n_delta + 2;
-    for i in 0..n_delta + 2 {
+    let mut chosen = n_delta + 3;
+    for i in 0..n_delta + 3 {
         let w = weight(i);
         acc += w;
         if u < acc && w > 0.0 {
@@ -190,76 +224,133 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
             break;
         }
     }
-    if chosen == n_delta + 2 {
+    if chosen == n_delta + 3 {
         // Rounding left u beyond the last positive weight: take the last positive one.
-        chosen = (0..n_delta + 2).rev().find(|&i| weight(i) > 0.0).unwrap_or(0);
+        chosen = (0..n_delta + 3).rev().find(|&i| weight(i) > 0.0).unwrap_or(0);
     }
     let p_choice = weight(chosen) / total;
     let contribution = if chosen < n_delta {
         let Some(&(_, inc, f)) = delta.get(chosen) else {
             return (Vec3::ZERO, sel);
         };
-        if f == Vec3::ZERO {
-            return (Vec3::ZERO, sel);
-        }
-        let o = scat.origin(p, inc.wi);
-        let t_max = if inc.distance.is_finite() {
-            (inc.distance - (o - p).length()).max(0.0)
-        } else {
-            f64::INFINITY
-        };
-        let tr = tracker.shadow(scene, &Ray { o, d: inc.wi }, t_max, sampler, ctx);
-        inc.irradiance * f * (tr / p_choice as f32)
+        delta_contribution(tracker, scene, p, scat, inc, f, p_choice, sampler, ctx)
     } else if chosen == n_delta {
-        let Some(env) = scene.environment else { return (Vec3::ZERO, sel) };
-        let wi = uniform_sphere(sampler.next_f64(), sampler.next_f64());
-        let pdf_light = UNIFORM_SPHERE_PDF * p_choice;
-        let e = scat.eval(d_in, wi);
-        if e.value == Vec3::ZERO {
+        // One point light from the tree, with the probability of the walk that chose it.
+        let Some(chosen) = tree.and_then(|tree| tree.sample(p, receiver, sampler.next_f64())) else {
             return (Vec3::ZERO, sel);
-        }
-        let tr = tracker.shadow(
-            scene,
-            &Ray {
-                o: scat.origin(p, wi),
-                d: wi,
-            },
-            f64::INFINITY,
-            sampler,
-            ctx,
-        );
-        env * e.value * (tr * (power_heuristic(pdf_light, e.pdf) / pdf_light) as f32)
+        };
+        let Some(inc) = scene.lights.get(chosen.light).and_then(|light| light.incident(p)) else {
+            return (Vec3::ZERO, sel);
+        };
+        let f = scat.eval(d_in, inc.wi).value;
+        delta_contribution(tracker, scene, p, scat, inc, f, p_choice * chosen.probability, sampler, ctx)
+    } else if chosen == n_delta + 1 {
+        env_contribution(tracker, scene, p, d_in, scat, p_choice, sampler, ctx)
     } else {
-        let Some(surfaces) = &scene.surfaces else {
-            return (Vec3::ZERO, sel);
-        };
-        let Some(es) = surfaces.sample_emitter(p, sampler.next_f64(), sampler.next_f64(), sampler.next_f64()) else {
-            return (Vec3::ZERO, sel);
-        };
-        if es.le == Vec3::ZERO {
-            return (Vec3::ZERO, sel);
-        }
-        let to = es.p - p;
-        let dist2 = to.length_squared();
-        if !(dist2 > 0.0) {
-            return (Vec3::ZERO, sel);
-        }
-        let wi = to / dist2.sqrt();
-        let cos_light = es.n.dot(-wi).abs();
-        if !(cos_light > 0.0) {
-            return (Vec3::ZERO, sel);
-        }
-        let e = scat.eval(d_in, wi);
-        if e.value == Vec3::ZERO {
-            return (Vec3::ZERO, sel);
-        }
-        let pdf_light = p_choice * es.pdf_area * dist2 / cos_light;
-        let o = scat.origin(p, wi);
-        let q = Surfaces::offset(es.p, es.n, o - es.p);
-        let seg = q - o;
-        let len = seg.length();
-        let tr = tracker.shadow(scene, &Ray { o, d: seg / len }, len, sampler, ctx);
-        es.le * e.value * (tr * (power_heuristic(pdf_light, e.pdf) / pdf_light) as f32)
+        area_contribution(tracker, scene, p, d_in, scat, p_choice, sampler, ctx)
     };
     (contribution, sel)
+}
+
+/// The contribution of delta light `inc` (scattering value `f`) chosen with probability
+/// `p_choice`.
+#[allow(clippy::too_many_arguments)]
+fn delta_contribution<T: ShadowTransmittance + ?Sized>(
+    tracker: &T,
+    scene: &Scene,
+    p: DVec3,
+    scat: &Scattering<'_>,
+    inc: crate::lights::IncidentLight,
+    f: Vec3,
+    p_choice: f64,
+    sampler: &mut Sampler,
+    ctx: &mut super::ThreadContext<'_>,
+) -> Vec3 {
+    if f == Vec3::ZERO {
+        return Vec3::ZERO;
+    }
+    let o = scat.origin(p, inc.wi);
+    let t_max = if inc.distance.is_finite() {
+        (inc.distance - (o - p).length()).max(0.0)
+    } else {
+        f64::INFINITY
+    };
+    let tr = tracker.shadow(scene, &Ray { o, d: inc.wi }, t_max, sampler, ctx);
+    inc.irradiance * f * (tr / p_choice as f32)
+}
+
+/// The environment's contribution (MIS-weighted), chosen with probability `p_choice`.
+#[allow(clippy::too_many_arguments)]
+fn env_contribution<T: ShadowTransmittance + ?Sized>(
+    tracker: &T,
+    scene: &Scene,
+    p: DVec3,
+    d_in: DVec3,
+    scat: &Scattering<'_>,
+    p_choice: f64,
+    sampler: &mut Sampler,
+    ctx: &mut super::ThreadContext<'_>,
+) -> Vec3 {
+    let Some(env) = scene.environment else { return Vec3::ZERO };
+    let wi = uniform_sphere(sampler.next_f64(), sampler.next_f64());
+    let pdf_light = UNIFORM_SPHERE_PDF * p_choice;
+    let e = scat.eval(d_in, wi);
+    if e.value == Vec3::ZERO {
+        return Vec3::ZERO;
+    }
+    let tr = tracker.shadow(
+        scene,
+        &Ray {
+            o: scat.origin(p, wi),
+            d: wi,
+        },
+        f64::INFINITY,
+        sampler,
+        ctx,
+    );
+    env * e.value * (tr * (power_heuristic(pdf_light, e.pdf) / pdf_light) as f32)
+}
+
+/// The emissive surfaces' contribution (MIS-weighted), chosen with probability `p_choice`.
+#[allow(clippy::too_many_arguments)]
+fn area_contribution<T: ShadowTransmittance + ?Sized>(
+    tracker: &T,
+    scene: &Scene,
+    p: DVec3,
+    d_in: DVec3,
+    scat: &Scattering<'_>,
+    p_choice: f64,
+    sampler: &mut Sampler,
+    ctx: &mut super::ThreadContext<'_>,
+) -> Vec3 {
+    let Some(surfaces) = &scene.surfaces else {
+        return Vec3::ZERO;
+    };
+    let Some(es) = surfaces.sample_emitter(p, sampler.next_f64(), sampler.next_f64(), sampler.next_f64()) else {
+        return Vec3::ZERO;
+    };
+    if es.le == Vec3::ZERO {
+        return Vec3::ZERO;
+    }
+    let to = es.p - p;
+    let dist2 = to.length_squared();
+    if !(dist2 > 0.0) {
+        return Vec3::ZERO;
+    }
+    let wi = to / dist2.sqrt();
+    let cos_light = es.n.dot(-wi).abs();
+    if !(cos_light > 0.0) {
+        return Vec3::ZERO;
+    }
+    let e = scat.eval(d_in, wi);
+    if e.value == Vec3::ZERO {
+        return Vec3::ZERO;
+    }
+    let pdf_light = p_choice * es.pdf_area * dist2 / cos_light;
+    let o = scat.origin(p, wi);
+    let q = Surfaces::offset(es.p, es.n, o - es.p);
+    let seg = q - o;
+    let len = seg.length();
+    let tr = tracker.shadow(scene, &Ray { o, d: seg / len }, len, sampler, ctx);
+    es.le * e.value * (tr * (power_heuristic(pdf_light, e.pdf) / pdf_light) as f32)
 }
