@@ -36,7 +36,9 @@ use crate::lights::Light;
 
 /// From this many point lights on, a scene selects among them with a [`LightTree`]; below,
 /// every light is weighed by its exact unshadowed contribution (linear in their number, and
-/// images of scenes with few lights stay as they were).
+/// images of scenes with few lights stay as they were). At 32 lights the exact weighing
+/// (~0.15 µs a light) costs about one tree walk, with less variance: exact for unoccluded
+/// light (figures in `benches/README.md`).
 pub const LIGHT_TREE_MIN_LIGHTS: usize = 33;
 
 /// Angular margin of the horizon test (radians): far above the rounding of the angles.
