@@ -291,3 +291,53 @@ pub(crate) fn triangle_box(triangle: &[glam::Vec3; 3]) -> Aabb {
     let [a, b, c] = triangle.map(Vec3A::from);
     Aabb::new(a.min(b).min(c), a.max(b).max(c))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3A;
+
+    /// Deterministic pseudo-random boxes (SplitMix64), some coincident.
+    fn boxes(n: usize) -> Vec<Aabb> {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut unit = move || {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
+        };
+        (0..n)
+            .map(|i| {
+                if i % 3 == 0 {
+                    return Aabb::new(Vec3A::ZERO, Vec3A::ONE);
+                }
+                let lo = Vec3A::new(unit(), unit(), unit()) * 10.0;
+                Aabb::new(lo, lo + Vec3A::new(unit(), unit(), unit()))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn clustered_and_balanced_trees_are_valid_obvhs_layouts() {
+        for n in [1usize, 2, 3, 7, 1000, 5000] {
+            let boxes = boxes(n);
+            let order = morton_order(&boxes);
+            let mut stats = BuildStats::default();
+            let clustered = cluster(&boxes, &order, &mut stats);
+            clustered.validate(&boxes, false, true);
+            assert!(stats.binary_depth <= stats.passes, "{n}: {stats:?}");
+            let balanced = balanced(&boxes, &order);
+            balanced.validate(&boxes, false, true);
+            let cwbvh = bvh2_to_cwbvh(&balanced, 3, true, false);
+            cwbvh.validate(&boxes, false);
+            // A balanced tree: binary depth ceil(log2 n), never a deeper wide tree.
+            let log2 = usize::BITS - (n - 1).leading_zeros();
+            assert!(wide_depth(&cwbvh) <= log2, "{n}");
+            let (built, stats) = build(&boxes);
+            built.validate(&boxes, false);
+            assert_eq!(stats.wide_depth, wide_depth(&built));
+            assert!(!stats.balanced_fallback);
+        }
+    }
+}
