@@ -4,6 +4,7 @@
 
 pub use brume_compare::stats;
 
+pub mod exr_fuzz;
 mod rng;
 pub use rng::TestRng;
 
