@@ -83,19 +83,19 @@ fn parse_header(data: &[u8]) -> Option<(Vec<Attribute>, usize)> {
 }
 
 fn put_i32(data: &mut [u8], at: usize, value: i32) {
-    if let Some(slot) = data.get_mut(at..at + 4) {
+    if let Some(slot) = data.get_mut(at..at.saturating_add(4)) {
         slot.copy_from_slice(&value.to_le_bytes());
     }
 }
 
 fn put_u64(data: &mut [u8], at: usize, value: u64) {
-    if let Some(slot) = data.get_mut(at..at + 8) {
+    if let Some(slot) = data.get_mut(at..at.saturating_add(8)) {
         slot.copy_from_slice(&value.to_le_bytes());
     }
 }
 
 fn get_i32(data: &[u8], at: usize) -> Option<i32> {
-    Some(i32::from_le_bytes(data.get(at..at + 4)?.try_into().ok()?))
+    Some(i32::from_le_bytes(data.get(at..at.checked_add(4)?)?.try_into().ok()?))
 }
 
 /// A window coordinate that lies: huge, negative, or off by a little.
@@ -220,12 +220,16 @@ fn mutate_header(rng: &mut TestRng, data: &mut Vec<u8>) -> bool {
                 }
             }
             _ => {
-                let attribute = &attributes[rng.below(attributes.len())];
+                let Some(attribute) = attributes.get(rng.below(attributes.len())) else { return false };
                 put_i32(data, attribute.size_at, HUGE[rng.below(HUGE.len())] as u32 as i32);
             }
         },
         // Version and flags (tiled 0x200, long names 0x400, deep 0x800, multi-part 0x1000).
-        8 => data[5] ^= [0x02, 0x04, 0x08, 0x10][rng.below(4)],
+        8 => {
+            if let Some(flags) = data.get_mut(5) {
+                *flags ^= [0x02, 0x04, 0x08, 0x10][rng.below(4)];
+            }
+        }
         // Chunk offsets: the table right after a single-part header.
         9 => {
             let n_offsets = (data.len().saturating_sub(header_end) / 8).min(64);
@@ -248,7 +252,7 @@ fn mutate_header(rng: &mut TestRng, data: &mut Vec<u8>) -> bool {
             let Some(first) = data.get(header_end..header_end + 8) else { return false };
             let offset = u64::from_le_bytes(first.try_into().unwrap_or_default());
             let Ok(offset) = usize::try_from(offset) else { return false };
-            let at = offset + 4 * rng.below(3);
+            let Some(at) = offset.checked_add(4 * rng.below(3)) else { return false };
             let old = get_i32(data, at).unwrap_or(0);
             put_i32(data, at, lying_coordinate(rng, old));
         }
@@ -427,13 +431,16 @@ pub fn run(seeds: &[Vec<u8>], seed: u64, first: u64, cases: u64, mut progress: i
     for case in first..first + cases {
         let mut rng = TestRng(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ case);
         let mut data = seeds[rng.below(seeds.len())].clone();
-        for _ in 0..rng.below(4) + 1 {
-            // Mostly header-aware mutations: generic ones rarely get past the header.
-            if rng.below(3) == 0 || !mutate_header(&mut rng, &mut data) {
-                mutate_bytes(&mut rng, &mut data);
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            for _ in 0..rng.below(4) + 1 {
+                // Mostly header-aware mutations: generic ones rarely get past the header.
+                if rng.below(3) == 0 || !mutate_header(&mut rng, &mut data) {
+                    mutate_bytes(&mut rng, &mut data);
+                }
             }
-        }
-        let outcome = match catch_unwind(AssertUnwindSafe(|| exercise(&path, data))) {
+            exercise(&path, data)
+        }));
+        let outcome = match outcome {
             Ok((outcome, bytes)) => {
                 assert!(bytes <= LIMIT_BYTES, "case {case}: decoded {bytes} bytes, over the limit {LIMIT_BYTES}");
                 summary.largest_decoded = summary.largest_decoded.max(bytes);

@@ -67,7 +67,11 @@ fn main() {
     }
     let seeds = exr_fuzz::seeds(&scratch);
     let _ = std::fs::remove_dir_all(&scratch);
-    std::panic::set_hook(Box::new(|_| {}));
+    // Caught panics are reported once each below; FUZZ_VERBOSE=1 keeps the default hook
+    // (message and location, with RUST_BACKTRACE a backtrace) to find them.
+    if std::env::var_os("FUZZ_VERBOSE").is_none() {
+        std::panic::set_hook(Box::new(|_| {}));
+    }
     let start = Instant::now();
     let summary = exr_fuzz::run(&seeds, args.seed, args.first, args.cases, |s| {
         if s.cases % 50_000 == 0 {
