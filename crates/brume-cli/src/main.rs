@@ -27,7 +27,7 @@ enum Command {
     Render(render_cmd::RenderArgs),
     /// Compare an image with a reference: RMSE, relMSE, MAE, mean ratio and, with a
     /// variance image, the per-pixel z-test. Exit 0 when compared (3 with --require-pass
-    /// and a failed z-test), 2 on a size mismatch, 1 on unreadable files.
+    /// and a failed comparison), 2 on a size mismatch, 1 on unreadable or refused input.
     Compare(compare::CompareArgs),
     /// Print what a VDB file holds, per grid.
     Info {

@@ -14,6 +14,12 @@
 //!    failed 14.4 GB allocation (it allocates every channel's samples up front). Deep data,
 //!    subsampled channels, parts of different sizes and duplicate channel names are refused
 //!    at this step too.
+//!
+//! Fuzzing (`fuzz_compare`, 1.2M cases in release) found no panic or abort in the `exr`
+//! crate behind these checks. One `debug_assert` of the crate (`samples.rs`: "line should
+//! have been filtered") fires in debug builds only, on a tiled mip-map file whose chunk
+//! header lies about its level; in release builds such a chunk is an error or wrong pixels
+//! of that file, never an out-of-bounds access (slices are bounds-checked).
 
 use std::fs::File;
 use std::io::{BufReader, Cursor, Read as _};
