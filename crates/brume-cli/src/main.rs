@@ -27,7 +27,7 @@ enum Command {
     Render(render_cmd::RenderArgs),
     /// Compare an image with a reference: RMSE, relMSE, MAE, mean ratio and, with a
     /// variance image, the per-pixel z-test. Exit 0 when compared (3 with --require-pass
-    /// and a failed z-test), 2 on a size mismatch, 1 on unreadable files.
+    /// and a failed comparison), 2 on a size mismatch, 1 on unreadable or refused input.
     Compare(compare::CompareArgs),
     /// Print what a VDB file holds, per grid.
     Info {
@@ -46,7 +46,15 @@ fn main() -> ExitCode {
         );
         return ExitCode::FAILURE;
     }
-    let cli = Cli::parse();
+    // A refused argument exits 1 like any other refused input (clap's own status, 2, is
+    // `compare`'s size mismatch); --help and --version exit 0.
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { ExitCode::FAILURE } else { ExitCode::SUCCESS };
+        }
+    };
     let result = match cli.command {
         Command::Render(args) => render_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Compare(args) => compare::run(&args),
