@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use brume_exr::{Channel, ExrError, Image, read_exr, write_exr, write_png_preview};
+use brume_exr::{Channel, ExrError, Image, encode_png_preview, read_exr, write_exr, write_png_preview};
 use exr::prelude::{
     AnyChannel, AnyChannels, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes, SmallVec, Text, WritableImage as _, f16,
 };
@@ -308,8 +308,11 @@ fn unreadable_and_truncated_files_are_errors_naming_them() {
         assert!(message.contains(&format!("truncated_{keep}.exr")), "{message}");
     }
 
+    // The output policy will not write a PNG named .exr; write its bytes by hand.
     let png = dir.path().join("really_a_png.exr");
-    write_png_preview(&png, 2, 2, &[[0.5; 3]; 4], 0.0).unwrap_or_else(|e| panic!("{e}"));
+    assert!(write_png_preview(&png, 2, 2, &[[0.5; 3]; 4], 0.0).is_err());
+    let bytes = encode_png_preview(&png, 2, 2, &[[0.5; 3]; 4], 0.0).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(&png, bytes).unwrap_or_else(|e| panic!("{e}"));
     assert!(read_error(&png).contains("really_a_png.exr"));
 }
 
