@@ -104,8 +104,13 @@ fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
 
 fn assert_unchanged(before: &[(PathBuf, Vec<u8>)]) {
     for (path, bytes) in before {
-        let now = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert!(now == *bytes, "{} changed", path.display());
+        let now = std::fs::read(path);
+        assert!(
+            now.as_ref().is_ok_and(|now| now == bytes),
+            "{} changed ({:?} bytes now)",
+            path.display(),
+            now.as_ref().map(Vec::len)
+        );
     }
 }
 

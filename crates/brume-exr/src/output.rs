@@ -416,7 +416,7 @@ fn kind_of(file_type: &fs::FileType) -> &'static str {
 mod tests {
     use super::*;
 
-    fn temp_dir() -> PathBuf {
+    fn temp_dir() -> Result<PathBuf, std::io::Error> {
         use std::sync::atomic::{AtomicU64, Ordering};
         static N: AtomicU64 = AtomicU64::new(0);
         let dir = std::env::temp_dir().join(format!(
@@ -425,36 +425,40 @@ mod tests {
             N.fetch_add(1, Ordering::Relaxed)
         ));
         let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
-        dir
+        fs::create_dir_all(&dir)?;
+        Ok(dir)
     }
 
+    type TestResult = Result<(), Box<dyn std::error::Error>>;
+
+    /// The error's message (an accepted path gives a message no assertion matches).
     fn refusal(result: Result<OutputFile, ExrError>) -> String {
         match result {
-            Ok(out) => panic!("{} was accepted", out.path().display()),
+            Ok(out) => format!("ACCEPTED {}", out.path().display()),
             Err(error) => error.to_string(),
         }
     }
 
     #[test]
-    fn extension_must_match_in_any_case() {
-        let dir = temp_dir();
+    fn extension_must_match_in_any_case() -> TestResult {
+        let dir = temp_dir()?;
         assert!(OutputFile::check(&dir.join("a.EXR"), OutputFormat::Exr, &Inputs::none()).is_ok());
         let message = refusal(OutputFile::check(&dir.join("a.png"), OutputFormat::Exr, &Inputs::none()));
         assert!(message.contains("a.png") && message.contains(".exr"), "{message}");
         let message = refusal(OutputFile::check(&dir.join("a"), OutputFormat::Png, &Inputs::none()));
         assert!(message.contains("no extension"), "{message}");
         let _ = fs::remove_dir_all(&dir);
+        Ok(())
     }
 
     #[test]
-    fn inputs_are_found_by_path_and_by_inode() {
-        let dir = temp_dir();
+    fn inputs_are_found_by_path_and_by_inode() -> TestResult {
+        let dir = temp_dir()?;
         let input = dir.join("in.exr");
-        fs::write(&input, b"input").unwrap_or_else(|e| panic!("{e}"));
-        fs::create_dir(dir.join("sub")).unwrap_or_else(|e| panic!("{e}"));
+        fs::write(&input, b"input")?;
+        fs::create_dir(dir.join("sub"))?;
         let hard = dir.join("hard.exr");
-        fs::hard_link(&input, &hard).unwrap_or_else(|e| panic!("{e}"));
+        fs::hard_link(&input, &hard)?;
         let inputs = Inputs::new([&input]);
         for path in [input.clone(), dir.join("sub/../in.exr"), hard] {
             let message = refusal(OutputFile::check(&path, OutputFormat::Exr, &inputs));
@@ -463,36 +467,38 @@ mod tests {
         assert!(OutputFile::check(&dir.join("other.exr"), OutputFormat::Exr, &inputs).is_ok());
         assert_eq!(fs::read(&input).unwrap_or_default(), b"input");
         let _ = fs::remove_dir_all(&dir);
+        Ok(())
     }
 
     #[test]
-    fn an_uncommitted_stage_leaves_the_target_and_no_temporary_file() {
-        let dir = temp_dir();
+    fn an_uncommitted_stage_leaves_the_target_and_no_temporary_file() -> TestResult {
+        let dir = temp_dir()?;
         let target = dir.join("keep.exr");
-        fs::write(&target, b"old").unwrap_or_else(|e| panic!("{e}"));
-        let out = OutputFile::check(&target, OutputFormat::Exr, &Inputs::none()).unwrap_or_else(|e| panic!("{e}"));
-        let staged = out.stage(b"new").unwrap_or_else(|e| panic!("{e}"));
+        fs::write(&target, b"old")?;
+        let out = OutputFile::check(&target, OutputFormat::Exr, &Inputs::none())?;
+        let staged = out.stage(b"new")?;
         assert_eq!(fs::read_dir(&dir).map(Iterator::count).unwrap_or(0), 2, "target and temporary file");
         drop(staged);
         assert_eq!(fs::read(&target).unwrap_or_default(), b"old");
         assert_eq!(fs::read_dir(&dir).map(Iterator::count).unwrap_or(0), 1);
-        out.write(b"new").unwrap_or_else(|e| panic!("{e}"));
+        out.write(b"new")?;
         assert_eq!(fs::read(&target).unwrap_or_default(), b"new");
         assert_eq!(fs::read_dir(&dir).map(Iterator::count).unwrap_or(0), 1);
         let _ = fs::remove_dir_all(&dir);
+        Ok(())
     }
 
     #[cfg(unix)]
     #[test]
-    fn links_are_followed_and_dangling_links_and_loops_refused() {
+    fn links_are_followed_and_dangling_links_and_loops_refused() -> TestResult {
         use std::os::unix::fs::symlink;
-        let dir = temp_dir();
+        let dir = temp_dir()?;
         let real = dir.join("real.exr");
-        fs::write(&real, b"old").unwrap_or_else(|e| panic!("{e}"));
+        fs::write(&real, b"old")?;
         let link = dir.join("link.exr");
-        symlink(&real, &link).unwrap_or_else(|e| panic!("{e}"));
-        let out = OutputFile::check(&link, OutputFormat::Exr, &Inputs::none()).unwrap_or_else(|e| panic!("{e}"));
-        out.write(b"new").unwrap_or_else(|e| panic!("{e}"));
+        symlink(&real, &link)?;
+        let out = OutputFile::check(&link, OutputFormat::Exr, &Inputs::none())?;
+        out.write(b"new")?;
         assert!(fs::symlink_metadata(&link).is_ok_and(|m| m.file_type().is_symlink()));
         assert_eq!(fs::read(&real).unwrap_or_default(), b"new");
         // A link to an input is the input.
@@ -500,41 +506,44 @@ mod tests {
         assert!(message.contains("real.exr") && message.contains("input"), "{message}");
 
         let dangling = dir.join("dangling.exr");
-        symlink(dir.join("nowhere.exr"), &dangling).unwrap_or_else(|e| panic!("{e}"));
+        symlink(dir.join("nowhere.exr"), &dangling)?;
         let message = refusal(OutputFile::check(&dangling, OutputFormat::Exr, &Inputs::none()));
         assert!(message.contains("dangling") && message.contains("nowhere.exr"), "{message}");
 
         let (a, b) = (dir.join("a.exr"), dir.join("b.exr"));
-        symlink(&b, &a).unwrap_or_else(|e| panic!("{e}"));
-        symlink(&a, &b).unwrap_or_else(|e| panic!("{e}"));
+        symlink(&b, &a)?;
+        symlink(&a, &b)?;
         let message = refusal(OutputFile::check(&a, OutputFormat::Exr, &Inputs::none()));
         assert!(message.contains("symbolic link"), "{message}");
         let _ = fs::remove_dir_all(&dir);
+        Ok(())
     }
 
     #[test]
-    fn folders_and_missing_folders_are_refused() {
-        let dir = temp_dir();
+    fn folders_and_missing_folders_are_refused() -> TestResult {
+        let dir = temp_dir()?;
         let folder = dir.join("folder.exr");
-        fs::create_dir(&folder).unwrap_or_else(|e| panic!("{e}"));
+        fs::create_dir(&folder)?;
         let message = refusal(OutputFile::check(&folder, OutputFormat::Exr, &Inputs::none()));
         assert!(message.contains("a folder, not a regular file"), "{message}");
         let message = refusal(OutputFile::check(&dir.join("nodir/x.exr"), OutputFormat::Exr, &Inputs::none()));
         assert!(message.contains("does not exist") && message.contains("nodir"), "{message}");
         let _ = fs::remove_dir_all(&dir);
+        Ok(())
     }
 
     #[test]
-    fn is_inside_resolves_dot_dot() {
-        let dir = temp_dir();
-        fs::create_dir(dir.join("scene")).unwrap_or_else(|e| panic!("{e}"));
+    fn is_inside_resolves_dot_dot() -> TestResult {
+        let dir = temp_dir()?;
+        fs::create_dir(dir.join("scene"))?;
         let inside = OutputFile::check(&dir.join("scene/sub/../x.exr"), OutputFormat::Exr, &Inputs::none());
         // `sub` does not exist: the folder check refuses before anything else.
         assert!(inside.is_err());
-        let out = OutputFile::check(&dir.join("scene/x.exr"), OutputFormat::Exr, &Inputs::none()).unwrap_or_else(|e| panic!("{e}"));
+        let out = OutputFile::check(&dir.join("scene/x.exr"), OutputFormat::Exr, &Inputs::none())?;
         assert!(out.is_inside(&dir.join("scene")));
-        let out = OutputFile::check(&dir.join("scene/../x.exr"), OutputFormat::Exr, &Inputs::none()).unwrap_or_else(|e| panic!("{e}"));
+        let out = OutputFile::check(&dir.join("scene/../x.exr"), OutputFormat::Exr, &Inputs::none())?;
         assert!(!out.is_inside(&dir.join("scene")));
         let _ = fs::remove_dir_all(&dir);
+        Ok(())
     }
 }
