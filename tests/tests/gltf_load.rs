@@ -227,7 +227,7 @@ fn out_of_range_indices() {
 fn missing_buffer() {
     let path = floor_variant("missing_buffer", |json, _| json["buffers"][0]["uri"] = json!("nowhere.bin"));
     let message = error_of(&path);
-    assert_mentions(&message, &["buffer 0", "nowhere.bin", "cannot read"]);
+    assert_mentions(&message, &["buffer 0", "nowhere.bin", "does not exist"]);
     let path = floor_variant("short_buffer", |json, _| json["buffers"][0]["byteLength"] = json!(4000));
     assert_mentions(&error_of(&path), &["buffer 0", "byteLength is 4000"]);
 }
@@ -339,4 +339,29 @@ fn textures_decode_lazily_and_fall_back() {
     let path = textured_floor("override", b"not an image", "image/png");
     let loaded = load_gltf(&path, DMat4::IDENTITY, Some([0.2, 0.2, 0.2]), "meshes[0]").expect("load");
     assert!(loaded.warnings.is_empty() && loaded.materials[0].base_color_texture.is_none());
+}
+
+/// A buffer that is a FIFO, a folder or a link loop is refused at once, named as what it is
+/// (reading a FIFO would block; before this it did).
+#[test]
+fn buffers_that_are_not_regular_files_say_what_they_are() {
+    let path = floor_variant("fifo_buffer", |_, _| {});
+    let bin = path.with_file_name("floor.bin");
+    let remake = |make: &dyn Fn()| {
+        let _ = std::fs::remove_file(&bin);
+        let _ = std::fs::remove_dir(&bin);
+        make();
+    };
+    remake(&|| {
+        let ok = std::process::Command::new("mkfifo").arg(&bin).status().is_ok_and(|s| s.success());
+        assert!(ok, "mkfifo {}", bin.display());
+    });
+    assert_mentions(&error_of(&path), &["floor.bin", "not a regular file (a FIFO)"]);
+    remake(&|| std::fs::create_dir(&bin).expect("mkdir"));
+    assert_mentions(&error_of(&path), &["floor.bin", "is a directory"]);
+    #[cfg(unix)]
+    {
+        remake(&|| std::os::unix::fs::symlink(&bin, &bin).expect("symlink"));
+        assert_mentions(&error_of(&path), &["floor.bin", "symbolic link loop"]);
+    }
 }

@@ -157,7 +157,7 @@ pub fn load_gltf(path: &Path, object_to_world: DMat4, base_color_override: Optio
         key: key.to_string(),
         opened: RefCell::new(vec![path.to_path_buf()]),
     };
-    let bytes = std::fs::read(path).map_err(|e| cx.read_error("file", path, e))?;
+    let bytes = read_regular(&cx, "file", path)?;
     let folder = path.parent().unwrap_or(Path::new("."));
     let (json_bytes, blob) = split_container(&cx, &bytes)?;
     let document = parse_document(&cx, json_bytes)?;
@@ -718,7 +718,15 @@ pub(crate) fn read_uri(cx: &Context, folder: &Path, uri: &str, location: &str) -
     let relative = percent_decode(uri).ok_or_else(|| cx.invalid(location, format!("URI {uri:?} has bad percent-encoding")))?;
     let file = folder.join(relative);
     cx.opened.borrow_mut().push(file.clone());
-    std::fs::read(&file).map_err(|e| cx.read_error(location, &file, e))
+    read_regular(cx, location, &file)
+}
+
+/// Reads `file` after checking that it is a regular file, so a FIFO or a device named by a
+/// glTF (as the file itself or behind a buffer or image URI) is refused instead of blocking
+/// or reading without end, and a directory or a link loop is named as what it is.
+fn read_regular(cx: &Context, location: &str, file: &Path) -> Result<Vec<u8>, GltfError> {
+    brume_vdb::input::check_regular_file(file).map_err(|problem| cx.invalid(location, format!("{} {problem}", file.display())))?;
+    std::fs::read(file).map_err(|e| cx.read_error(location, file, e))
 }
 
 fn percent_decode(s: &str) -> Option<String> {
