@@ -345,6 +345,8 @@ fn textures_decode_lazily_and_fall_back() {
 /// (reading a FIFO would block; before this it did).
 #[test]
 fn buffers_that_are_not_regular_files_say_what_they_are() {
+    // A previous run leaves the last case (a link loop) behind: clear it first.
+    let _ = std::fs::remove_file(scratch_dir("gltf/fifo_buffer").join("floor.bin"));
     let path = floor_variant("fifo_buffer", |_, _| {});
     let bin = path.with_file_name("floor.bin");
     let remake = |make: &dyn Fn()| {
@@ -364,4 +366,5 @@ fn buffers_that_are_not_regular_files_say_what_they_are() {
         remake(&|| std::os::unix::fs::symlink(&bin, &bin).expect("symlink"));
         assert_mentions(&error_of(&path), &["floor.bin", "symbolic link loop"]);
     }
+    let _ = std::fs::remove_file(&bin);
 }
