@@ -6,6 +6,7 @@ pub use brume_compare::stats;
 
 mod rng;
 pub use rng::TestRng;
+pub mod vdb_write;
 
 use std::path::{Path, PathBuf};
 
