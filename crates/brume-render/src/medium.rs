@@ -11,11 +11,11 @@
 
 use std::sync::Arc;
 
-use brume_vdb::{FloatAccessor, FloatGrid, IVec3};
-use glam::{DMat4, DVec3, Vec3};
+use brume_vdb::{FloatAccessor, FloatGrid};
+use glam::{DMat4, DVec3, I64Vec3, Vec3};
 
 use crate::Ray;
-use crate::majorant::{Dda, MajorantGrid};
+use crate::majorant::{Dda, MajorantGrid, extinction};
 use crate::phase::HenyeyGreenstein;
 
 /// Optical parameters of a grid medium.
@@ -106,8 +106,9 @@ impl GridMedium {
         let (amin, amax) = density.active_index_bbox()?;
         let index_to_world = object_to_world * density.index_to_world();
         let world_to_index = index_to_world.inverse();
-        let mut lo = amin - IVec3::ONE;
-        let mut hi = amax + IVec3::ONE;
+        // In i64: the active box grown by a voxel may leave the i32 range.
+        let mut lo = amin.as_i64vec3() - I64Vec3::ONE;
+        let mut hi = amax.as_i64vec3() + I64Vec3::ONE;
         let emission = emission.map(|e| {
             let density_to_emission = e.index_to_world.inverse() * index_to_world;
             EmissionField {
@@ -121,9 +122,11 @@ impl GridMedium {
         if let Some(em) = &emission {
             if let Some((emin, emax)) = em.grid.active_index_bbox() {
                 let to_density = em.density_to_emission.inverse();
-                let (elo, ehi) = transform_box(&to_density, (emin - IVec3::ONE).as_dvec3(), (emax + IVec3::ONE).as_dvec3());
-                let elo = elo.floor().as_ivec3();
-                let ehi = ehi.ceil().as_ivec3();
+                let (elo, ehi) = transform_box(&to_density, emin.as_dvec3() - 1.0, emax.as_dvec3() + 1.0);
+                // Saturating casts; the box is clipped to the i32 range grown by a voxel.
+                let limit = I64Vec3::splat(1 << 32);
+                let elo = elo.floor().as_i64vec3().clamp(-limit, limit);
+                let ehi = ehi.ceil().as_i64vec3().clamp(-limit, limit);
                 lo = lo.min(elo);
                 hi = hi.max(ehi);
                 emission_bounds = Some((elo, ehi));
@@ -137,7 +140,7 @@ impl GridMedium {
         } else {
             0.0
         };
-        let needs_floor = |c_lo: IVec3, c_hi: IVec3| -> bool {
+        let needs_floor = |c_lo: I64Vec3, c_hi: I64Vec3| -> bool {
             let (Some(em), Some((elo, ehi))) = (&emission, emission_bounds) else {
                 return false;
             };
@@ -253,7 +256,7 @@ impl GridMedium {
     #[inline]
     pub fn sigma_t(&self, acc: &mut FloatAccessor<'_>, p: Vec3) -> f32 {
         let d = acc.sample_trilinear(p);
-        if d > 0.0 && d.is_finite() { self.density_scale * d } else { 0.0 }
+        extinction(self.density_scale, d)
     }
 
     /// Emitted radiance per metre at density-index-space point `p` (zero without

@@ -21,6 +21,9 @@ pub struct RenderStats {
     pub nonfinite_samples: u64,
     /// Non-finite voxels the scene's grids held, treated as zero density.
     pub nonfinite_voxels: u64,
+    /// Majorant segments walked by delta and ratio tracking (the DDA's work: empty space
+    /// and huge densities must keep it bounded by the image, not by the numbers).
+    pub majorant_segments: u64,
 }
 
 impl AddAssign for RenderStats {
@@ -33,6 +36,7 @@ impl AddAssign for RenderStats {
         self.shadow_collisions += o.shadow_collisions;
         self.nonfinite_samples += o.nonfinite_samples;
         self.nonfinite_voxels += o.nonfinite_voxels;
+        self.majorant_segments += o.majorant_segments;
     }
 }
 

@@ -46,7 +46,8 @@ fn split_point(p: Vec3) -> (IVec3, Vec3) {
     let floor = |x: f32| {
         let t = x as i32;
         // Branch-free: a data-dependent branch here mispredicts on random points.
-        t - i32::from((t as f32) > x)
+        // Saturating: below -2^31 the cast gives i32::MIN, and MIN - 1 must not wrap.
+        t.saturating_sub(i32::from((t as f32) > x))
     };
     let base = IVec3::new(floor(p.x), floor(p.y), floor(p.z));
     (base, p - base.as_vec3())
@@ -114,9 +115,11 @@ impl FloatGrid {
     pub fn accessor(&self) -> FloatAccessor<'_> {
         FloatAccessor {
             grid: self,
-            key: IVec3::splat(i32::MIN),
+            // Keys are multiples of 8 (of 128): 1 matches no block, so the first lookup
+            // resolves (i32::MIN would match the block at the grid's minimum corner).
+            key: IVec3::ONE,
             cached: Resolved::Const(self.background),
-            lower_key: IVec3::splat(i32::MIN),
+            lower_key: IVec3::ONE,
             lower: Resolved::Const(self.background),
         }
     }

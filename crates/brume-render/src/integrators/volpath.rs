@@ -85,7 +85,9 @@ impl Integrator for VolPath {
             if !media.is_empty() {
                 let stats = &mut ctx.stats;
                 let acc = &mut ctx.accessors;
-                sample_t_maj(media.segments(scene), sampler, |t, seg, smp| {
+                let mut n_segments = 0u64;
+                let segments = media.segments(scene).inspect(|_| n_segments += 1);
+                sample_t_maj(segments, sampler, |t, seg, smp| {
                     let u = smp.next_f64() * seg.sigma_maj;
                     // Below the minorant the collision is real whatever the density is:
                     // no lookup (the outcome is the one the lookup would give).
@@ -116,6 +118,7 @@ impl Integrator for VolPath {
                         ControlFlow::Continue(())
                     }
                 });
+                ctx.stats.majorant_segments += n_segments;
             }
 
             // What the ray reached: a medium collision, a surface, or nothing.
@@ -214,9 +217,12 @@ pub fn transmittance(scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler
     }
     let stats = &mut ctx.stats;
     let acc = &mut ctx.accessors;
-    let tr = ratio_tracking(media.segments(scene), sampler, |t| {
+    let mut n_segments = 0u64;
+    let segments = media.segments(scene).inspect(|_| n_segments += 1);
+    let tr = ratio_tracking(segments, sampler, |t| {
         stats.shadow_collisions += 1;
         f64::from(media.sigma_t(scene, acc, t))
     });
+    ctx.stats.majorant_segments += n_segments;
     tr as f32
 }

@@ -1,0 +1,159 @@
+//! Work bounded by the image, not by the numbers: huge extinctions (a density scale of
+//! 1e20, voxel values of 1e30, a volume scaled by 1e18, products that overflow f32) render
+//! the opaque limit exactly, with bounded counters. Inputs are generated here
+//! (`brume_tests::vdb_write`).
+
+use brume_render::RenderOutput;
+use brume_render::Sampler;
+use brume_tests::vdb_write::{VdbSpec, write_vdb};
+use brume_tests::{build_toml, density_integral, render_built, scratch_dir};
+
+/// A 16³ box of value `value` (index 0..=15), voxel 1/16 m, centred on the origin.
+fn box_vdb(name: &str, value: f32) -> String {
+    let mut voxels = Vec::new();
+    for x in 0..16 {
+        for y in 0..16 {
+            for z in 0..16 {
+                voxels.push(([x, y, z], value));
+            }
+        }
+    }
+    let path = scratch_dir("opaque").join(format!("{name}.vdb"));
+    let spec = VdbSpec {
+        voxels,
+        voxel_size: 1.0 / 16.0,
+        translation: [-0.5; 3],
+        ..VdbSpec::default()
+    };
+    write_vdb(&path, &spec);
+    path.display().to_string()
+}
+
+/// A scene: the box (scaled by `scale` about the origin) seen from `3 · scale` on +z, in a
+/// constant environment, 32x24 at 4 spp.
+fn scene(name: &str, file: &str, density_scale: &str, albedo: f32, scale: f64) -> String {
+    let pos = 2.2 * scale;
+    format!(
+        "[film]\nwidth = 32\nheight = 24\nspp = 4\nseed = 7\n[camera]\nposition = [{pos:e}, {:e}, {pos:e}]\nlook_at = [0.0, 0.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 40.0\n\
+         [integrator]\nkind = \"volpath\"\nmax_depth = -1\n[environment]\nradiance = [0.5, 0.25, 1.0]\n\
+         [[lights]]\nkind = \"directional\"\ndirection = [-0.4, -1.0, -0.3]\nirradiance = [3.0, 2.9, 2.7]\n\
+         [[volumes]]\nfile = \"{file}\"\ndensity_scale = {density_scale}\nalbedo = [{albedo}, {albedo}, {albedo}]\ntransform = {{ scale = {scale:e} }}\n# {name}\n",
+        0.5 * scale
+    )
+}
+
+/// Renders, and checks each pixel of a pure absorber against the opaque limit: a sample
+/// whose camera ray crosses positive density (an optical depth above 50 at these
+/// extinctions, computed exactly from the grid) gives radiance 0 and alpha 1; one that
+/// crosses none gives the environment and alpha 0. Returns the render.
+fn check_opaque_absorber(name: &str, file: &str, density_scale: &str, sigma_per_unit: f64, scale: f64) -> RenderOutput {
+    let built = build_toml(name, &scene(name, file, density_scale, 0.0, scale));
+    let out = render_built(&built, None);
+    let scene = &built.scene;
+    let medium = &scene.media[0];
+    let env = scene.environment.expect("environment");
+    let spp = built.settings.spp;
+    let (mut covered, mut clear) = (0, 0);
+    for y in 0..out.height {
+        for x in 0..out.width {
+            let pixel = u64::from(y * out.width + x);
+            let mut absorbed = 0u32;
+            for s in 0..spp {
+                let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
+                let ray = scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let tau = sigma_per_unit * density_integral(medium, &ray, 0.0, f64::INFINITY);
+                if tau > 50.0 {
+                    absorbed += 1;
+                } else {
+                    assert!(
+                        tau == 0.0,
+                        "{name}: ray of pixel ({x}, {y}) grazes the box (optical depth {tau}); move the camera"
+                    );
+                }
+            }
+            let px = out.rgba[pixel as usize];
+            let f = 1.0 - absorbed as f32 / spp as f32;
+            let want = [env[0] * f, env[1] * f, env[2] * f, 1.0 - f];
+            for c in 0..4 {
+                assert!(
+                    (px[c] - want[c]).abs() <= 1e-6,
+                    "{name}: pixel ({x}, {y}) is {px:?}, the opaque limit is {want:?}"
+                );
+            }
+            if absorbed == spp {
+                covered += 1;
+            } else if absorbed == 0 {
+                clear += 1;
+            }
+        }
+    }
+    eprintln!("{name}: {covered} pixels covered, {clear} clear, stats {:?}", out.stats);
+    assert!(
+        covered > 50 && clear > 50,
+        "{name}: the box must cover part of the image ({covered} covered, {clear} clear)"
+    );
+    assert_eq!(out.stats.nonfinite_samples, 0);
+    // Bounded work: a handful of segments per camera sample, no null collisions to speak of.
+    let per_sample = out.stats.majorant_segments as f64 / out.stats.camera_samples as f64;
+    assert!(per_sample < 200.0, "{name}: {per_sample} majorant segments per camera sample");
+    assert!(out.stats.null_collisions <= out.stats.real_collisions, "{name}: {:?}", out.stats);
+    out
+}
+
+#[test]
+fn density_scale_1e20_absorber_is_the_opaque_limit() {
+    let file = box_vdb("box1", 1.0);
+    check_opaque_absorber("opaque_scale", &file, "1e20", 1e20, 1.0);
+}
+
+#[test]
+fn voxel_value_1e30_absorber_is_the_opaque_limit() {
+    let file = box_vdb("box1e30", 1e30);
+    check_opaque_absorber("opaque_voxel", &file, "1.0", 1e30, 1.0);
+}
+
+#[test]
+fn overflowing_extinction_absorber_is_the_opaque_limit() {
+    // 3e38 · 1e30 overflows f32: the extinction saturates at f32::MAX, never inf or NaN.
+    let file = box_vdb("box1e30b", 1e30);
+    check_opaque_absorber("opaque_overflow", &file, "3e38", 3e68, 1.0);
+}
+
+#[test]
+fn transform_scale_1e18_absorber_is_the_opaque_limit() {
+    // Optical depth per unit density: density_scale 1 over a box 1e18 m wide.
+    let file = box_vdb("box1b", 1.0);
+    check_opaque_absorber("opaque_transform", &file, "1.0", 1.0, 1e18);
+}
+
+/// A scattering medium at huge extinction finishes with bounded counters: the walk inside
+/// takes real collisions only (minorant accepts), light does not get in.
+fn check_scattering(name: &str, file: &str, density_scale: &str, scale: f64) {
+    let built = build_toml(name, &scene(name, file, density_scale, 0.8, scale));
+    let out = render_built(&built, None);
+    let s = out.stats;
+    eprintln!("{name}: {s:?}, null/real {:.4}", s.null_per_real());
+    assert!(s.real_collisions > 1000, "{name}: {s:?}");
+    assert!(
+        s.null_per_real() < 0.1,
+        "{name}: {} null collisions per real one",
+        s.null_per_real()
+    );
+    let segments_per_sample = s.majorant_segments as f64 / s.camera_samples as f64;
+    assert!(
+        segments_per_sample < 5000.0,
+        "{name}: {segments_per_sample} segments per camera sample"
+    );
+    let shadow = s.shadow_collisions as f64 / s.shadow_rays.max(1) as f64;
+    assert!(shadow < 10.0, "{name}: {shadow} ratio-tracking lookups per shadow ray");
+    assert_eq!(s.nonfinite_samples, 0);
+}
+
+#[test]
+fn scattering_at_huge_extinction_has_bounded_counters() {
+    let file = box_vdb("box1s", 1.0);
+    check_scattering("scatter_scale", &file, "1e20", 1.0);
+    let file = box_vdb("box1e30s", 1e30);
+    check_scattering("scatter_voxel", &file, "1.0", 1.0);
+    check_scattering("scatter_transform", &box_vdb("box1t", 1.0), "1.0", 1e18);
+}
