@@ -602,9 +602,18 @@ impl<'a> Dda<'a> {
 /// emitted with majorant = minorant = that value. Delta tracking then accepts the first
 /// tentative collision without a lookup, and ratio tracking multiplies by
 /// `exp(-sigma · length)` (exactly 0 in f64 beyond an optical depth of ~745): no
-/// approximation, no null collisions, at most `STEP_POINTS` steps per piece. Only pieces
-/// that end thick at the depth limit with more points (a coordinate crossing an index
-/// plane near 0, where f32 points are dense) keep their conservative bound.
+/// approximation, no null collisions, at most `STEP_POINTS` steps per piece.
+///
+/// **The one approximation.** A piece still thick and loose at the depth limit (2^-30 of
+/// a lattice cell) with more than `STEP_POINTS` f32 points can only lie where a coordinate
+/// crosses an index plane 0, where f32 points are dense (a density zero on the plane
+/// x = 0, under an extinction of ~1e20 and more). Enumerating its points is unbounded
+/// and tracking it under its bound costs ~`sigma · length` null collisions (1e21 at
+/// 1e30), so it is cut into `STEP_POINTS` equal parts, each taking the extinction of the
+/// lookup at its start: the medium is approximated there over less than 1e-9 voxel,
+/// where its f32 reconstruction is itself noise (the value is below the interpolation's
+/// rounding, 2^-22 of the cell's largest corner). Real densities never get there: the
+/// images of existing scenes do not change.
 #[derive(Clone, Debug)]
 struct FineDda {
     walk: CellWalk,
@@ -674,6 +683,22 @@ impl FineDda {
         }
     }
 
+    /// Pushes `STEP_POINTS` equal parts of `[t0, t1]`, each with the extinction of the
+    /// lookup at its start as majorant and minorant (in reverse order).
+    fn push_sampled_steps(&mut self, density: &FloatGrid, scale: f32, o: DVec3, d: DVec3, t0: f64, t1: f64) {
+        let n = STEP_POINTS;
+        for k in (0..n).rev() {
+            let a = t0 + (t1 - t0) * f64::from(k) / f64::from(n);
+            let b = if k + 1 == n {
+                t1
+            } else {
+                t0 + (t1 - t0) * f64::from(k + 1) / f64::from(n)
+            };
+            let sigma = f64::from(extinction(scale, density.sample_trilinear(lookup_point(o, d, a))));
+            self.stack.push((a, b, sigma, sigma, FINAL));
+        }
+    }
+
     fn next(&mut self, density: &FloatGrid, scale: f32, o: DVec3, d: DVec3) -> Option<MajorantSegment> {
         loop {
             if let Some((t0, t1, sigma, sigma_min, depth)) = self.stack.pop() {
@@ -692,6 +717,12 @@ impl FineDda {
                     let points = (0..3).map(|a| f32_steps(p0[a], p1[a])).sum::<u32>();
                     if points <= STEP_POINTS {
                         self.push_steps(density, scale, o, d, t0, t1);
+                        continue;
+                    }
+                    if depth >= MAX_DEPTH {
+                        // The one approximation (see the type docs): too many f32 points
+                        // to enumerate in a piece 2^-30 of a voxel long.
+                        self.push_sampled_steps(density, scale, o, d, t0, t1);
                         continue;
                     }
                 }
