@@ -11,7 +11,7 @@ use glam::DVec3;
 
 fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
     let text = format!(
-        "[film]\nwidth = 8\nheight = 8\nspp = 1\n[camera]\nposition = [0.0, 1.0, 4.0]\nlook_at = [0.0, 1.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 40.0\n[[volumes]]\nfile = \"{}\"\ndensity_scale = {density_scale}\nalbedo = [0.5, 0.5, 0.5]\n{transform}\n",
+        "[film]\nwidth = 8\nheight = 8\nspp = 1\n[camera]\nposition = [0.0, 1.0, 4.0]\nlook_at = [0.0, 1.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 40.0\n[[volumes]]\nfile = \"{}\"\ndensity_scale = {density_scale:e}\nalbedo = [0.5, 0.5, 0.5]\n{transform}\n",
         asset(file),
     );
     let built = build_toml(name, &text);
@@ -22,7 +22,14 @@ fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
     let mut s = Sampler::new(2024, 0, 0);
     let (mut points, mut segments, mut max_ratio) = (0u64, 0u64, 0.0f64);
     let (mut with_minorant, mut min_ratio) = (0u64, 0.0f64);
-    let n_rays = if density_scale > 100.0 { 3_000 } else { 20_000 };
+    // At extreme scales every zero crossing is walked down to f32-point steps: few rays.
+    let n_rays = if density_scale > 1e10 {
+        100
+    } else if density_scale > 100.0 {
+        3_000
+    } else {
+        20_000
+    };
     for _ in 0..n_rays {
         // A ray between two random points of the (slightly enlarged) bounds.
         let pick = |s: &mut Sampler| {
@@ -51,7 +58,15 @@ fn check(name: &str, file: &str, transform: &str, density_scale: f64) {
                     1 => 1.0,
                     _ => s.next_f64(),
                 };
-                let t = seg.t_min + (seg.t_max - seg.t_min) * u;
+                // Segments are half-open, [t_min, t_max): the trackers never look up at
+                // t_max (an exact f32-point step ends where the next lookup point begins).
+                // (Rounding may take t_min + len · u to t_max itself on a step one ulp long.)
+                let below_end = if seg.t_max > seg.t_min && seg.t_max > 0.0 {
+                    f64::from_bits(seg.t_max.to_bits() - 1)
+                } else {
+                    seg.t_max
+                };
+                let t = (seg.t_min + (seg.t_max - seg.t_min) * u).min(below_end).max(seg.t_min);
                 let sigma = f64::from(medium.sigma_t(&mut acc, lr.at(t)));
                 points += 1;
                 assert!(
@@ -107,4 +122,21 @@ fn box_tiles_majorant_is_conservative() {
 fn refined_majorants_are_conservative() {
     check("maj_cloud_dense", "cloud.vdb", "", 5000.0);
     check("maj_box_dense", "box.vdb", "transform = { rotate_y = 10.0 }", 1e6);
+}
+
+/// At extinctions where pieces are bisected past the tight-pad depth and split into exact
+/// f32-point steps, and where `scale · value` overflows f32 (saturating), the segments still
+/// bound every lookup from above and below.
+#[test]
+fn extreme_majorants_are_conservative() {
+    check("maj_box_1e30", "box.vdb", "transform = { rotate_y = 10.0 }", 1e30);
+}
+
+/// The same on cloud.vdb (about a million segments per ray walked to the end: ~5 minutes;
+/// `cargo test -p brume-tests --test majorant -- --ignored`).
+#[test]
+#[ignore = "slow: about 5 minutes"]
+fn extreme_cloud_majorants_are_conservative() {
+    check("maj_cloud_1e20", "cloud.vdb", "", 1e20);
+    check("maj_cloud_3e38", "cloud.vdb", "", 3e38);
 }

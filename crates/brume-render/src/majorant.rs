@@ -274,6 +274,17 @@ const REFINE_TAU: f64 = 4.0;
 /// Bisection depth limit of a lattice cell's pieces.
 const MAX_DEPTH: u8 = 30;
 
+/// Depth from which pieces are bounded by [`FineDda::tight_bounds`] (the pads of the first
+/// levels stay as they were: real densities never bisect this deep, so their images are
+/// unchanged).
+const TIGHT_DEPTH: u8 = 24;
+
+/// Off: [`FineDda::tight_bounds`] misses an error term (a lookup point rounded across a cell
+/// face reads the neighbour's slope; `tests/tests/majorant.rs` found a minorant 7e-5 too
+/// high on cloud.vdb at 1e20), so deep pieces keep the conservative pads. Kept for the
+/// follow-up that adds the neighbour cells' slopes.
+const TIGHT_PADS: bool = false;
+
 /// Marks a piece on the fine stack that is emitted as it is (an exact step).
 const FINAL: u8 = u8::MAX;
 
@@ -286,6 +297,19 @@ const STEP_POINTS: u32 = 16;
 #[inline]
 fn lookup_point(o: DVec3, d: DVec3, t: f64) -> Vec3 {
     (o + d * t).as_vec3()
+}
+
+/// What a lookup at `p` reads: the lower corner voxel and the fractions, computed exactly
+/// as brume-vdb's `split_point` does (saturating integer floor, then `p - base` in f32). Two
+/// points with the same key give the same density.
+#[inline]
+fn lookup_key(p: Vec3) -> (IVec3, Vec3) {
+    let floor = |x: f32| {
+        let t = x as i32;
+        t.saturating_sub(i32::from((t as f32) > x))
+    };
+    let base = IVec3::new(floor(p.x), floor(p.y), floor(p.z));
+    (base, p - base.as_vec3())
 }
 
 /// `x` as a key whose unsigned order is the order of the floats (finite values).
@@ -312,20 +336,21 @@ fn f32_steps(a: f32, b: f32) -> u32 {
     key(a).abs_diff(key(b))
 }
 
-/// The smallest parameter in `(t, t_end]` whose lookup point differs from `lookup_point(t)`
-/// (`t_end` if none). Each coordinate of the lookup point is a monotone function of `t`
-/// (f64 multiply, add and the f32 cast all round monotonically), so the parameters sharing
-/// `t`'s point form an interval and bisection on the f64 bit patterns finds its end
-/// exactly, in at most 64 steps.
+/// The smallest parameter in `(t, t_end]` whose lookup key ([`lookup_key`]) differs from
+/// `t`'s (`t_end` if none). Each coordinate of the lookup point is a monotone function of
+/// `t` (f64 multiply, add and the f32 cast all round monotonically), and so is each
+/// (base, fraction) pair in lexicographic order, so the parameters sharing `t`'s key form an
+/// interval and bisection on the f64 bit patterns finds its end exactly, in at most 64 steps.
 fn next_point_change(o: DVec3, d: DVec3, t: f64, t_end: f64) -> f64 {
-    let p = lookup_point(o, d, t);
-    if lookup_point(o, d, t_end) == p {
+    let key = |t: f64| lookup_key(lookup_point(o, d, t));
+    let p = key(t);
+    if key(t_end) == p {
         return t_end;
     }
     let (mut lo, mut hi) = (ord64(t), ord64(t_end));
     while hi - lo > 1 {
         let mid = lo + (hi - lo) / 2;
-        if lookup_point(o, d, unord64(mid)) == p {
+        if key(unord64(mid)) == p {
             lo = mid;
         } else {
             hi = mid;
@@ -604,16 +629,11 @@ impl<'a> Dda<'a> {
 /// `exp(-sigma · length)` (exactly 0 in f64 beyond an optical depth of ~745): no
 /// approximation, no null collisions, at most `STEP_POINTS` steps per piece.
 ///
-/// **The one approximation.** A piece still thick and loose at the depth limit (2^-30 of
-/// a lattice cell) with more than `STEP_POINTS` f32 points can only lie where a coordinate
-/// crosses an index plane 0, where f32 points are dense (a density zero on the plane
-/// x = 0, under an extinction of ~1e20 and more). Enumerating its points is unbounded
-/// and tracking it under its bound costs ~`sigma · length` null collisions (1e21 at
-/// 1e30), so it is cut into `STEP_POINTS` equal parts, each taking the extinction of the
-/// lookup at its start: the medium is approximated there over less than 1e-9 voxel,
-/// where its f32 reconstruction is itself noise (the value is below the interpolation's
-/// rounding, 2^-22 of the cell's largest corner). Real densities never get there: the
-/// images of existing scenes do not change.
+/// **What is left.** A piece still thick and loose at the depth limit (2^-30 of a lattice
+/// cell) with more than `STEP_POINTS` lookup keys keeps its conservative bound (exact, but
+/// costly to track). It needs a density zero where a coordinate is within ~2^-6 of an
+/// index plane 0 (dense f32 fractions) under a huge extinction: cloud.vdb renders at 1e20
+/// (a few seconds at 32x24x4) but not at 1e30.
 #[derive(Clone, Debug)]
 struct FineDda {
     walk: CellWalk,
@@ -668,6 +688,49 @@ impl FineDda {
         (n, m)
     }
 
+    /// Bounds of what the f32 lookups return over the piece `[t0, t1]`: the exact
+    /// trilinear range over the piece's box, widened by the slope over the box (largest
+    /// |∂v/∂a| at its corners) times each axis's error of the lookup point — its f32
+    /// rounding `|p|·2^-24`, the f64 error of `o + d t`, and the rounding of the fraction
+    /// `p - base`, exact (Sterbenz) except in the cell at -1 — plus the f32 interpolation's
+    /// rounding, 2^-19 of the largest intermediate over the box (three lerps of a few ulps each). All terms shrink with the
+    /// values near a density zero, so the pieces become tight instead of hitting the depth
+    /// limit.
+    fn tight_bounds(&self, o: DVec3, d: DVec3, t0: f64, t1: f64) -> (f64, f64) {
+        let origin = self.piece_cell.as_dvec3();
+        let (pa, pb) = (o + d * t0 - origin, o + d * t1 - origin);
+        let lo = pa.min(pb).clamp(DVec3::ZERO, DVec3::ONE);
+        let hi = pa.max(pb).clamp(DVec3::ZERO, DVec3::ONE);
+        let c = self.corners.map(f64::from);
+        let lerp = |v0: f64, v1: f64, t: f64| v0 + (v1 - v0) * t;
+        let (mut vmin, mut vmax, mut inter) = (f64::INFINITY, f64::NEG_INFINITY, 0.0f64);
+        let mut grad = [0.0f64; 3];
+        for k in 0..8 {
+            let x = if k & 4 == 0 { lo.x } else { hi.x };
+            let y = if k & 2 == 0 { lo.y } else { hi.y };
+            let z = if k & 1 == 0 { lo.z } else { hi.z };
+            let (x00, x01, x10, x11) = (lerp(c[0], c[4], x), lerp(c[1], c[5], x), lerp(c[2], c[6], x), lerp(c[3], c[7], x));
+            let (y0, y1) = (lerp(x00, x10, y), lerp(x01, x11, y));
+            let v = lerp(y0, y1, z);
+            vmin = vmin.min(v);
+            vmax = vmax.max(v);
+            inter = [x00, x01, x10, x11, y0, y1, v].iter().fold(inter, |m, w| m.max(w.abs()));
+            // Partial derivatives (each multilinear in the other two coordinates).
+            let dx = lerp(lerp(c[4] - c[0], c[6] - c[2], y), lerp(c[5] - c[1], c[7] - c[3], y), z);
+            let dz = y1 - y0;
+            let dy = lerp(x10 - x00, x11 - x01, z);
+            grad = [grad[0].max(dx.abs()), grad[1].max(dy.abs()), grad[2].max(dz.abs())];
+        }
+        let p = (o + d * t0).abs().max((o + d * t1).abs());
+        let f64_err = (o.abs() + (d * t0).abs().max((d * t1).abs())) * 2f64.powi(-50);
+        let mut pad = inter * 2f64.powi(-19);
+        for a in 0..3 {
+            let frac = if self.piece_cell[a] == -1 { 2f64.powi(-23) } else { 0.0 };
+            pad += grad[a] * (p[a] * 2f64.powi(-23) + f64_err[a] + frac);
+        }
+        (vmin - pad, vmax + pad)
+    }
+
     /// Pushes the exact steps of `[t0, t1]` (in reverse, so the first pops first).
     fn push_steps(&mut self, density: &FloatGrid, scale: f32, o: DVec3, d: DVec3, t0: f64, t1: f64) {
         let mut steps: smallvec::SmallVec<[(f64, f64, f64); 20]> = smallvec::SmallVec::new();
@@ -679,22 +742,6 @@ impl FineDda {
             t = end;
         }
         for &(a, b, sigma) in steps.iter().rev() {
-            self.stack.push((a, b, sigma, sigma, FINAL));
-        }
-    }
-
-    /// Pushes `STEP_POINTS` equal parts of `[t0, t1]`, each with the extinction of the
-    /// lookup at its start as majorant and minorant (in reverse order).
-    fn push_sampled_steps(&mut self, density: &FloatGrid, scale: f32, o: DVec3, d: DVec3, t0: f64, t1: f64) {
-        let n = STEP_POINTS;
-        for k in (0..n).rev() {
-            let a = t0 + (t1 - t0) * f64::from(k) / f64::from(n);
-            let b = if k + 1 == n {
-                t1
-            } else {
-                t0 + (t1 - t0) * f64::from(k + 1) / f64::from(n)
-            };
-            let sigma = f64::from(extinction(scale, density.sample_trilinear(lookup_point(o, d, a))));
             self.stack.push((a, b, sigma, sigma, FINAL));
         }
     }
@@ -713,16 +760,14 @@ impl FineDda {
                 // Bisect only where it pays: a thick piece whose null-collision fraction
                 // (at most 1 - min/max) is still large.
                 if sigma * (t1 - t0) > REFINE_TAU && sigma_min < 0.9 * sigma {
-                    let (p0, p1) = (lookup_point(o, d, t0), lookup_point(o, d, t1));
-                    let points = (0..3).map(|a| f32_steps(p0[a], p1[a])).sum::<u32>();
+                    let ((b0, f0), (b1, f1)) = (lookup_key(lookup_point(o, d, t0)), lookup_key(lookup_point(o, d, t1)));
+                    let points = if b0 == b1 {
+                        (0..3).map(|a| f32_steps(f0[a], f1[a])).sum::<u32>()
+                    } else {
+                        u32::MAX
+                    };
                     if points <= STEP_POINTS {
                         self.push_steps(density, scale, o, d, t0, t1);
-                        continue;
-                    }
-                    if depth >= MAX_DEPTH {
-                        // The one approximation (see the type docs): too many f32 points
-                        // to enumerate in a piece 2^-30 of a voxel long.
-                        self.push_sampled_steps(density, scale, o, d, t0, t1);
                         continue;
                     }
                 }
@@ -735,6 +780,17 @@ impl FineDda {
                     // at most the largest corner value per voxel; plus 1e-5 relative for
                     // the f32 arithmetic of the interpolation itself.
                     let corner_max = self.corners.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                    if depth >= TIGHT_DEPTH && TIGHT_PADS {
+                        // Deep pieces (only extreme extinctions get here): pads from the
+                        // piece's own error terms (see `tight_bounds`).
+                        for (a, b) in [(tm, t1), (t0, tm)] {
+                            let (lo, hi) = self.tight_bounds(o, d, a, b);
+                            let bound = f64::from(scale) * (hi.max(0.0) * (1.0 + 1e-5));
+                            let floor = (f64::from(scale) * lo * (1.0 - 1e-5)).max(0.0);
+                            self.stack.push((a, b, bound, floor.min(bound), depth + 1));
+                        }
+                        continue;
+                    }
                     let reach = (origin.abs().max_element() + 2.0) * 4.0 * f64::from(f32::EPSILON);
                     let pad = f64::from(corner_max) * reach;
                     let (lo_l, hi_l) = self.box_min_max(local(t0), local(tm));
