@@ -302,6 +302,7 @@ fn lookup_point(o: DVec3, d: DVec3, t: f64) -> Vec3 {
 /// What a lookup at `p` reads: the lower corner voxel and the fractions, computed exactly
 /// as brume-vdb's `split_point` does (saturating integer floor, then `p - base` in f32). Two
 /// points with the same key give the same density.
+#[allow(dead_code)]
 #[inline]
 fn lookup_key(p: Vec3) -> (IVec3, Vec3) {
     let floor = |x: f32| {
@@ -342,7 +343,7 @@ fn f32_steps(a: f32, b: f32) -> u32 {
 /// (base, fraction) pair in lexicographic order, so the parameters sharing `t`'s key form an
 /// interval and bisection on the f64 bit patterns finds its end exactly, in at most 64 steps.
 fn next_point_change(o: DVec3, d: DVec3, t: f64, t_end: f64) -> f64 {
-    let key = |t: f64| lookup_key(lookup_point(o, d, t));
+    let key = |t: f64| lookup_point(o, d, t);
     let p = key(t);
     if key(t_end) == p {
         return t_end;
@@ -760,12 +761,8 @@ impl FineDda {
                 // Bisect only where it pays: a thick piece whose null-collision fraction
                 // (at most 1 - min/max) is still large.
                 if sigma * (t1 - t0) > REFINE_TAU && sigma_min < 0.9 * sigma {
-                    let ((b0, f0), (b1, f1)) = (lookup_key(lookup_point(o, d, t0)), lookup_key(lookup_point(o, d, t1)));
-                    let points = if b0 == b1 {
-                        (0..3).map(|a| f32_steps(f0[a], f1[a])).sum::<u32>()
-                    } else {
-                        u32::MAX
-                    };
+                    let (p0, p1) = (lookup_point(o, d, t0), lookup_point(o, d, t1));
+                    let points = (0..3).map(|a| f32_steps(p0[a], p1[a])).sum::<u32>();
                     if points <= STEP_POINTS {
                         self.push_steps(density, scale, o, d, t0, t1);
                         continue;
