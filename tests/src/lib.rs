@@ -8,6 +8,7 @@ pub mod exr_fuzz;
 mod rng;
 pub use rng::TestRng;
 pub mod vdb_repack;
+pub mod vdb_write;
 
 use std::path::{Path, PathBuf};
 
