@@ -17,8 +17,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
 use exr::prelude::{
-    AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes, LineOrder,
-    SmallVec, Text, WritableImage as _,
+    AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes, LineOrder, SmallVec,
+    Text, WritableImage as _,
 };
 
 use crate::TestRng;
@@ -116,7 +116,9 @@ fn lying_coordinate(rng: &mut TestRng, old: i32) -> i32 {
 /// imply (the lines per chunk of each compression code).
 fn agree_chunk_count(data: &mut [u8], attributes: &[Attribute], window_at: usize) {
     let find = |name: &[u8]| attributes.iter().find(|a| a.name == name);
-    let (Some(count), Some(compression)) = (find(b"chunkCount"), find(b"compression")) else { return };
+    let (Some(count), Some(compression)) = (find(b"chunkCount"), find(b"compression")) else {
+        return;
+    };
     if find(b"tiles").is_some() {
         return;
     }
@@ -126,7 +128,9 @@ fn agree_chunk_count(data: &mut [u8], attributes: &[Attribute], window_at: usize
         9 => 256,
         _ => 32,
     };
-    let (Some(y_min), Some(y_max)) = (get_i32(data, window_at + 4), get_i32(data, window_at + 12)) else { return };
+    let (Some(y_min), Some(y_max)) = (get_i32(data, window_at + 4), get_i32(data, window_at + 12)) else {
+        return;
+    };
     let lines = (i64::from(y_max) - i64::from(y_min)).abs() + 1;
     let chunks = i32::try_from((lines + lines_per_chunk - 1) / lines_per_chunk).unwrap_or(i32::MAX);
     put_i32(data, count.value_at, chunks);
@@ -134,7 +138,9 @@ fn agree_chunk_count(data: &mut [u8], attributes: &[Attribute], window_at: usize
 
 /// Applies one header-aware mutation; `false` if the header did not parse.
 fn mutate_header(rng: &mut TestRng, data: &mut Vec<u8>) -> bool {
-    let Some((attributes, header_end)) = parse_header(data) else { return false };
+    let Some((attributes, header_end)) = parse_header(data) else {
+        return false;
+    };
     let find = |name: &[u8]| attributes.iter().find(|a| a.name == name).cloned();
     match rng.below(11) {
         // Data window (or display window): 4 x i32 xmin ymin xmax ymax.
@@ -166,7 +172,9 @@ fn mutate_header(rng: &mut TestRng, data: &mut Vec<u8>) -> bool {
             let mut entries = Vec::new();
             let mut at = list.value_at;
             while at < list.value_at + list.len && data[at] != 0 {
-                let Some(nul) = data[at..].iter().position(|b| *b == 0) else { return false };
+                let Some(nul) = data[at..].iter().position(|b| *b == 0) else {
+                    return false;
+                };
                 let end = at + nul + 1 + 16;
                 entries.push((at, at + nul + 1, end));
                 at = end;
@@ -220,7 +228,9 @@ fn mutate_header(rng: &mut TestRng, data: &mut Vec<u8>) -> bool {
                 }
             }
             _ => {
-                let Some(attribute) = attributes.get(rng.below(attributes.len())) else { return false };
+                let Some(attribute) = attributes.get(rng.below(attributes.len())) else {
+                    return false;
+                };
                 put_i32(data, attribute.size_at, HUGE[rng.below(HUGE.len())] as u32 as i32);
             }
         },
@@ -249,10 +259,14 @@ fn mutate_header(rng: &mut TestRng, data: &mut Vec<u8>) -> bool {
         }
         // A chunk header: the first offset's target holds i32 y (or tile coords) and i32 size.
         _ => {
-            let Some(first) = data.get(header_end..header_end + 8) else { return false };
+            let Some(first) = data.get(header_end..header_end + 8) else {
+                return false;
+            };
             let offset = u64::from_le_bytes(first.try_into().unwrap_or_default());
             let Ok(offset) = usize::try_from(offset) else { return false };
-            let Some(at) = offset.checked_add(4 * rng.below(3)) else { return false };
+            let Some(at) = offset.checked_add(4 * rng.below(3)) else {
+                return false;
+            };
             let old = get_i32(data, at).unwrap_or(0);
             put_i32(data, at, lying_coordinate(rng, old));
         }
@@ -327,7 +341,10 @@ pub fn seeds(scratch: &Path) -> Vec<Vec<u8>> {
         let f16 = |k: usize| exr::prelude::f16::from_f32(k as f32 * 0.25);
         let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
         channels.push(AnyChannel::new(Text::from("R"), FlatSamples::F16((0..n).map(f16).collect())));
-        channels.push(AnyChannel::new(Text::from("G"), FlatSamples::F32((0..n).map(|k| k as f32).collect())));
+        channels.push(AnyChannel::new(
+            Text::from("G"),
+            FlatSamples::F32((0..n).map(|k| k as f32).collect()),
+        ));
         channels.push(AnyChannel::new(Text::from("B"), FlatSamples::F16((0..n).map(f16).collect())));
         if i % 2 == 0 {
             channels.push(AnyChannel::new(Text::from("id"), FlatSamples::U32((0..n as u32).collect())));
@@ -350,7 +367,11 @@ pub fn seeds(scratch: &Path) -> Vec<Vec<u8>> {
                 .to_buffered(&mut bytes)
                 .expect("encode two parts");
         } else {
-            ExrImage::from_layer(layer).write().non_parallel().to_buffered(&mut bytes).expect("encode seed");
+            ExrImage::from_layer(layer)
+                .write()
+                .non_parallel()
+                .to_buffered(&mut bytes)
+                .expect("encode seed");
         }
         seeds.push(bytes.into_inner());
     }
@@ -404,7 +425,11 @@ fn exercise(path: &Path, data: Vec<u8>) -> (Outcome, u64) {
             let bytes: u64 = image.channels.iter().map(|c| 4 * c.data.len() as u64).sum();
             let _ = image.channel_names();
             let Ok(rgb) = image.rgb() else { return (Outcome::NoColour, bytes) };
-            let var = match (image.channel("variance.R"), image.channel("variance.G"), image.channel("variance.B")) {
+            let var = match (
+                image.channel("variance.R"),
+                image.channel("variance.G"),
+                image.channel("variance.B"),
+            ) {
                 (Some(r), Some(g), Some(b)) => r.iter().zip(g).zip(b).map(|((r, g), b)| [*r, *g, *b]).collect(),
                 _ => rgb.clone(),
             };
@@ -442,7 +467,10 @@ pub fn run(seeds: &[Vec<u8>], seed: u64, first: u64, cases: u64, mut progress: i
         }));
         let outcome = match outcome {
             Ok((outcome, bytes)) => {
-                assert!(bytes <= LIMIT_BYTES, "case {case}: decoded {bytes} bytes, over the limit {LIMIT_BYTES}");
+                assert!(
+                    bytes <= LIMIT_BYTES,
+                    "case {case}: decoded {bytes} bytes, over the limit {LIMIT_BYTES}"
+                );
                 summary.largest_decoded = summary.largest_decoded.max(bytes);
                 outcome
             }

@@ -116,10 +116,16 @@ mod tests {
 
     #[test]
     fn check_names_the_request_and_the_budget() {
-        let budget = Budget { bytes: 1000, source: "--max-memory" };
+        let budget = Budget {
+            bytes: 1000,
+            source: "--max-memory",
+        };
         assert!(budget.check("the film", Some(1000)).is_ok());
         let err = budget.check("the film", Some(1001)).unwrap_err();
-        assert!(err.contains("the film") && err.contains("1001 bytes") && err.contains("--max-memory"), "{err}");
+        assert!(
+            err.contains("the film") && err.contains("1001 bytes") && err.contains("--max-memory"),
+            "{err}"
+        );
         assert!(budget.check("the film", None).is_err());
     }
 }

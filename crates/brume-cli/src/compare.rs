@@ -60,7 +60,10 @@ pub struct CompareArgs {
 /// `--alpha`: a probability strictly between 0 and 1 (0 would pass everything, 1 fail
 /// everything, and NaN compare false with every z).
 fn parse_alpha(text: &str) -> Result<f64, String> {
-    let alpha: f64 = text.trim().parse().map_err(|_| format!("expected a number in (0, 1), got {text:?}"))?;
+    let alpha: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("expected a number in (0, 1), got {text:?}"))?;
     if alpha > 0.0 && alpha < 1.0 {
         Ok(alpha)
     } else {
@@ -268,12 +271,19 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
     // Memory: every decode plus the comparison's working set, as if all were held at once
     // (an upper bound).
     let mut total = Some(0u64);
-    let headers = [Some(&test_header), Some(&ref_header), ref_var_header.as_ref(), test_var_header.as_ref()];
+    let headers = [
+        Some(&test_header),
+        Some(&ref_header),
+        ref_var_header.as_ref(),
+        test_var_header.as_ref(),
+    ];
     for h in headers.into_iter().flatten() {
         total = total.and_then(|t| t.checked_add(h.decode_bytes));
     }
     let pixels = (test_size.0 as u64).checked_mul(test_size.1 as u64);
-    total = total.zip(pixels.and_then(|p| p.checked_mul(COMPARE_BYTES_PER_PIXEL))).and_then(|(a, b)| a.checked_add(b));
+    total = total
+        .zip(pixels.and_then(|p| p.checked_mul(COMPARE_BYTES_PER_PIXEL)))
+        .and_then(|(a, b)| a.checked_add(b));
     budget
         .check(&format!("comparing {}x{} images", test_size.0, test_size.1), total)
         .map_err(anyhow::Error::msg)?;

@@ -137,7 +137,9 @@ const H: usize = 8;
 
 /// A smooth 16x8 image (never zero) with optional extra channels.
 fn pattern() -> Vec<[f32; 4]> {
-    (0..W * H).map(|i| [0.2 + 0.01 * (i % W) as f32, 0.5, 0.3 + 0.02 * (i / W) as f32, 1.0]).collect()
+    (0..W * H)
+        .map(|i| [0.2 + 0.01 * (i % W) as f32, 0.5, 0.3 + 0.02 * (i / W) as f32, 1.0])
+        .collect()
 }
 
 fn write(name: &str, rgba: &[[f32; 4]], extra: &[(&str, &[f32])]) -> PathBuf {
@@ -263,7 +265,11 @@ fn nan_and_negative_variances_are_errors_naming_file_pixel_and_channel() {
         assert!(stderr(&o).contains(&format!("var_{name}.exr: variance")), "{}", stderr(&o));
     }
     let bad = vec![-1.0f32; W * H];
-    let test = write("neg_channels.exr", &pattern(), &[("variance.R", &bad), ("variance.G", &bad), ("variance.B", &bad)]);
+    let test = write(
+        "neg_channels.exr",
+        &pattern(),
+        &[("variance.R", &bad), ("variance.G", &bad), ("variance.B", &bad)],
+    );
     let o = run(&["compare", s(&test), s(&reference), "--var", s(&good_var)]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("channel variance.R at pixel (0, 0)"), "{}", stderr(&o));
@@ -362,22 +368,60 @@ fn a_test_without_variance_is_reported_and_require_pass_refuses_to_judge_it() {
     let o = run(&["compare", s(&plain), s(&reference), "--var", s(&ref_var), "--require-pass"]);
     assert_eq!(o.status.code(), Some(1));
     let err = stderr(&o);
-    assert!(err.contains("no_variance.exr") && err.contains("--test-var") && err.contains("--test-noise-free"), "{err}");
+    assert!(
+        err.contains("no_variance.exr") && err.contains("--test-var") && err.contains("--test-noise-free"),
+        "{err}"
+    );
     assert!(stdout(&o).is_empty());
     // Converged by statement: an equal image passes, one 10% brighter fails.
-    let o = run(&["compare", s(&plain), s(&reference), "--var", s(&ref_var), "--require-pass", "--test-noise-free"]);
+    let o = run(&[
+        "compare",
+        s(&plain),
+        s(&reference),
+        "--var",
+        s(&ref_var),
+        "--require-pass",
+        "--test-noise-free",
+    ]);
     assert_eq!(o.status.code(), Some(0));
     assert!(stdout(&o).contains("--test-noise-free"), "{}", stdout(&o));
     let brighter: Vec<[f32; 4]> = pattern().iter().map(|p| [p[0] * 1.1, p[1] * 1.1, p[2] * 1.1, 1.0]).collect();
     let bright = write("brighter.exr", &brighter, &[]);
-    let o = run(&["compare", s(&bright), s(&reference), "--var", s(&ref_var), "--require-pass", "--test-noise-free"]);
+    let o = run(&[
+        "compare",
+        s(&bright),
+        s(&reference),
+        "--var",
+        s(&ref_var),
+        "--require-pass",
+        "--test-noise-free",
+    ]);
     assert_eq!(o.status.code(), Some(3));
     // A test variance file works too, and conflicts with --test-noise-free.
-    let o = run(&["compare", s(&plain), s(&reference), "--var", s(&ref_var), "--test-var", s(&ref_var), "--require-pass", "--json"]);
+    let o = run(&[
+        "compare",
+        s(&plain),
+        s(&reference),
+        "--var",
+        s(&ref_var),
+        "--test-var",
+        s(&ref_var),
+        "--require-pass",
+        "--json",
+    ]);
     assert_eq!(o.status.code(), Some(0));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
     assert_eq!(j["test_variance"], "file");
-    let o = run(&["compare", s(&plain), s(&reference), "--var", s(&ref_var), "--test-var", s(&ref_var), "--test-noise-free"]);
+    let o = run(&[
+        "compare",
+        s(&plain),
+        s(&reference),
+        "--var",
+        s(&ref_var),
+        "--test-var",
+        s(&ref_var),
+        "--test-noise-free",
+    ]);
     assert_eq!(o.status.code(), Some(1));
     // No z-test at all: --require-pass has nothing to pass.
     let o = run(&["compare", s(&plain), s(&reference), "--require-pass", "--test-noise-free"]);

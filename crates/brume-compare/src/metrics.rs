@@ -89,11 +89,7 @@ impl Comparison {
                     reasons.push(format!("{} of {} values beyond |z| {:.2}", zt.failures, zt.n, zt.z_crit));
                 }
                 if zt.mean_z.is_nan() || zt.mean_z.abs() >= crate::stats::MEAN_Z_CRIT {
-                    reasons.push(format!(
-                        "image-mean z {:.2} beyond {}",
-                        zt.mean_z,
-                        crate::stats::MEAN_Z_CRIT
-                    ));
+                    reasons.push(format!("image-mean z {:.2} beyond {}", zt.mean_z, crate::stats::MEAN_Z_CRIT));
                 }
             }
         }
@@ -135,7 +131,11 @@ fn metrics(a: &[f64], b: &[f64]) -> ChannelMetrics {
 
 /// A variance as the z-test takes it: NaN (a failure) unless finite and at least 0.
 fn checked_variance(value: f32) -> f64 {
-    if value.is_finite() && value >= 0.0 { f64::from(value) } else { f64::NAN }
+    if value.is_finite() && value >= 0.0 {
+        f64::from(value)
+    } else {
+        f64::NAN
+    }
 }
 
 /// Compares `test` with `reference` (RGB, same size). With `ref_var` (variance of the

@@ -230,7 +230,9 @@ fn open_regular_file(path: &Path) -> Result<(File, u64), ExrError> {
     let metadata = std::fs::metadata(path).map_err(|source| io_error("cannot read the file", source))?;
     check_regular(path, &metadata)?;
     let file = File::open(path).map_err(|source| io_error("cannot open the file", source))?;
-    let metadata = file.metadata().map_err(|source| io_error("cannot read the file's metadata", source))?;
+    let metadata = file
+        .metadata()
+        .map_err(|source| io_error("cannot read the file's metadata", source))?;
     check_regular(path, &metadata)?;
     Ok((file, metadata.len()))
 }
@@ -326,9 +328,7 @@ fn header_decode_bytes(header: &Header) -> u128 {
     }
     let block_pixels = match header.blocks {
         BlockDescription::ScanLines => width * (header.compression.scan_lines_per_block() as u128).min(height),
-        BlockDescription::Tiles(tiles) => {
-            (tiles.tile_size.0 as u128).min(width) * (tiles.tile_size.1 as u128).min(height)
-        }
+        BlockDescription::Tiles(tiles) => (tiles.tile_size.0 as u128).min(width) * (tiles.tile_size.1 as u128).min(height),
     };
     // Each chunk's offset, read and then filtered.
     let offset_tables = 16 * header.chunk_count as u128;

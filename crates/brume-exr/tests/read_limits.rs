@@ -16,8 +16,14 @@ fn small(name: &str) -> PathBuf {
     let path = scratch(name);
     let rgba: Vec<[f32; 4]> = (0..128).map(|i| [i as f32, 0.5, 0.25, 1.0]).collect();
     let var = vec![0.01f32; 128];
-    brume_exr::write_exr(&path, 16, 8, &rgba, &[("variance.R", &var), ("variance.G", &var), ("variance.B", &var)])
-        .expect("write");
+    brume_exr::write_exr(
+        &path,
+        16,
+        8,
+        &rgba,
+        &[("variance.R", &var), ("variance.G", &var), ("variance.B", &var)],
+    )
+    .expect("write");
     path
 }
 
@@ -79,8 +85,14 @@ fn a_header_claiming_60000_squared_is_refused_before_allocating() {
         let err = read_exr_limited(&path, limit).expect_err("over the limit");
         let text = err.to_string();
         assert!(matches!(err, ExrError::TooLarge { .. }), "{text}");
-        assert!(text.contains("claims_60000.exr") && text.contains("60000 x 60000 data window with 7 channels"), "{text}");
-        assert!(text.contains("needs 100.9 GB") && text.contains("over the memory limit of"), "{text}");
+        assert!(
+            text.contains("claims_60000.exr") && text.contains("60000 x 60000 data window with 7 channels"),
+            "{text}"
+        );
+        assert!(
+            text.contains("needs 100.9 GB") && text.contains("over the memory limit of"),
+            "{text}"
+        );
     }
     assert!(matches!(read_exr(&path), Err(ExrError::TooLarge { .. })));
 }
