@@ -274,37 +274,9 @@ fn mutate_header(rng: &mut TestRng, data: &mut Vec<u8>) -> bool {
     true
 }
 
-/// Applies one generic mutation to `data`.
+/// Applies one generic mutation to `data` (chunks of up to 256 bytes).
 fn mutate_bytes(rng: &mut TestRng, data: &mut Vec<u8>) {
-    if data.is_empty() {
-        data.push(rng.next_u64() as u8);
-        return;
-    }
-    let at = rng.below(data.len());
-    match rng.below(7) {
-        0 | 1 => data[at] ^= 1 << rng.below(8),
-        2 => data[at] = [0, 0xFF, 0x7F, 0x80, 1, rng.next_u64() as u8][rng.below(6)],
-        3 => data.truncate(at),
-        4 => {
-            let len = rng.below(256.min(data.len() - at)) + 1;
-            let chunk = data[at..at + len].to_vec();
-            let dest = rng.below(data.len());
-            data.splice(dest..dest, chunk);
-        }
-        5 => {
-            let len = rng.below(256.min(data.len() - at)) + 1;
-            data.drain(at..at + len);
-        }
-        _ => {
-            let value = HUGE[rng.below(HUGE.len())];
-            let width = if rng.below(2) == 0 { 4 } else { 8 };
-            for (i, byte) in value.to_le_bytes().iter().take(width).enumerate() {
-                if let Some(slot) = data.get_mut(at + i) {
-                    *slot = *byte;
-                }
-            }
-        }
-    }
+    crate::mutation::mutate_bytes(rng, data, 256, &HUGE);
 }
 
 /// The seed files: one per layout, all valid.

@@ -7,6 +7,7 @@ pub use brume_compare::stats;
 pub mod exr_fuzz;
 mod rng;
 pub use rng::TestRng;
+pub mod mutation;
 pub mod vdb_repack;
 pub mod vdb_write;
 

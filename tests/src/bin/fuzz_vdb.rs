@@ -28,38 +28,9 @@ const HUGE: [u64; 8] = [
     0xFFFF_FFFF_0000_0000,
 ];
 
-/// Applies one random mutation to `data`.
+/// Applies one random mutation to `data` (chunks of up to 512 bytes).
 fn mutate(rng: &mut TestRng, data: &mut Vec<u8>) {
-    if data.is_empty() {
-        data.push(rng.next_u64() as u8);
-        return;
-    }
-    let at = rng.below(data.len());
-    match rng.below(7) {
-        0 | 1 => data[at] ^= 1 << rng.below(8),
-        2 => data[at] = [0, 0xFF, 0x7F, 0x80, 1, rng.next_u64() as u8][rng.below(6)],
-        3 => data.truncate(at),
-        4 => {
-            let len = rng.below(512.min(data.len() - at)) + 1;
-            let chunk = data[at..at + len].to_vec();
-            let dest = rng.below(data.len());
-            data.splice(dest..dest, chunk);
-        }
-        5 => {
-            let len = rng.below(512.min(data.len() - at)) + 1;
-            data.drain(at..at + len);
-        }
-        _ => {
-            let value = HUGE[rng.below(HUGE.len())];
-            let width = if rng.below(2) == 0 { 4 } else { 8 };
-            let bytes = value.to_le_bytes();
-            for (i, byte) in bytes.iter().take(width).enumerate() {
-                if let Some(slot) = data.get_mut(at + i) {
-                    *slot = *byte;
-                }
-            }
-        }
-    }
+    brume_tests::mutation::mutate_bytes(rng, data, 512, &HUGE);
 }
 
 /// Parses every grid of `data` and touches the decoded grids.
