@@ -96,8 +96,8 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
     // straight into the image, so the film holds the image and one tile of sums per thread.
     let image = Mutex::new(Film {
         width: w,
-        rgba: vec![[0.0f32; 4]; (w * h) as usize],
-        variance: vec![[0.0f32; 3]; (w * h) as usize],
+        rgba: vec![[0.0f32; 4]; w as usize * h as usize],
+        variance: vec![[0.0f32; 3]; w as usize * h as usize],
         stats: RenderStats::default(),
     });
     let next = AtomicUsize::new(0);
@@ -150,7 +150,7 @@ impl Film {
     /// Writes a finished tile (its pixels in row-major order) and adds its statistics.
     fn put(&mut self, tile: &Tile, acc: &[PixelAccum], spp: u32, stats: RenderStats) {
         for ((x, y), a) in tile.pixels().zip(acc) {
-            let i = (y * self.width + x) as usize;
+            let i = y as usize * self.width as usize + x as usize;
             if let (Some(c), Some(v)) = (self.rgba.get_mut(i), self.variance.get_mut(i)) {
                 (*c, *v) = a.finish(spp);
             }
