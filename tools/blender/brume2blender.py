@@ -67,124 +67,235 @@ def link(obj):
 # ----------------------------------------------------------------------------- volumes
 
 
-def volume_material(name: str, vol: dict, grid: str, emission_grid: str | None, lobes: list) -> bpy.types.Material:
-    """Volume Scatter per HG lobe (its density times the lobe's weight: Cycles picks closures by
-    weight, which is the mixture) + Volume Absorption, or the emission shader on top."""
+class Nodes:
+    """A little helper over a node tree: math and vector-math nodes from sockets or constants."""
+
+    def __init__(self, nt):
+        self.nt = nt
+
+    def new(self, kind: str, **props):
+        n = self.nt.nodes.new(kind)
+        for k, v in props.items():
+            setattr(n, k, v)
+        return n
+
+    def feed(self, socket, value):
+        if hasattr(value, "is_linked") or hasattr(value, "links"):   # a socket
+            self.nt.links.new(value, socket)
+        else:
+            socket.default_value = value
+
+    def math(self, op: str, a, b=0.0):
+        n = self.new("ShaderNodeMath", operation=op)
+        self.feed(n.inputs[0], a)
+        self.feed(n.inputs[1], b)
+        return n.outputs[0]
+
+    def vmath(self, op: str, a, b=(0.0, 0.0, 0.0)):
+        n = self.new("ShaderNodeVectorMath", operation=op)
+        self.feed(n.inputs[0], a)
+        self.feed(n.inputs[1], b)
+        return n.outputs[0]
+
+    def attribute(self, name: str, output: str = "Fac"):
+        n = self.new("ShaderNodeAttribute", attribute_type="GEOMETRY", attribute_name=name)
+        return n.outputs[output]
+
+
+def new_material(name: str):
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
     nt = mat.node_tree
     for n in list(nt.nodes):
         nt.nodes.remove(n)
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    attr = nt.nodes.new("ShaderNodeAttribute")
-    attr.attribute_type = "GEOMETRY"
-    attr.attribute_name = grid
-    clamp = nt.nodes.new("ShaderNodeMath")
-    clamp.operation = "MAXIMUM"
-    clamp.inputs[1].default_value = 0.0
-    mul = nt.nodes.new("ShaderNodeMath")
-    mul.operation = "MULTIPLY"
-    mul.inputs[1].default_value = float(vol["density_scale"])
-    nt.links.new(attr.outputs["Fac"], clamp.inputs[0])
-    nt.links.new(clamp.outputs[0], mul.inputs[0])
-    albedo = [float(a) for a in vol.get("albedo", [1.0, 1.0, 1.0])]
-    absorb = nt.nodes.new("ShaderNodeVolumeAbsorption")
-    absorb.inputs["Color"].default_value = (*albedo, 1.0)
-    nt.links.new(mul.outputs[0], absorb.inputs["Density"])
-    shader = absorb.outputs[0]
-    for weight, g in lobes:
-        scatter = nt.nodes.new("ShaderNodeVolumeScatter")
-        scatter.inputs["Color"].default_value = (*albedo, 1.0)
-        scatter.inputs["Anisotropy"].default_value = float(g)
-        if len(lobes) == 1:
-            nt.links.new(mul.outputs[0], scatter.inputs["Density"])
-        else:
-            part = nt.nodes.new("ShaderNodeMath")
-            part.operation = "MULTIPLY"
-            part.inputs[1].default_value = float(weight)
-            nt.links.new(mul.outputs[0], part.inputs[0])
-            nt.links.new(part.outputs[0], scatter.inputs["Density"])
-        add = nt.nodes.new("ShaderNodeAddShader")
-        nt.links.new(scatter.outputs[0], add.inputs[0])
-        nt.links.new(shader, add.inputs[1])
-        shader = add.outputs[0]
-    if emission_grid:
-        # Cycles' volume emission is radiance per metre, as in the scene format.
-        eattr = nt.nodes.new("ShaderNodeAttribute")
-        eattr.attribute_type = "GEOMETRY"
-        eattr.attribute_name = emission_grid
-        eclamp = nt.nodes.new("ShaderNodeMath")
-        eclamp.operation = "MAXIMUM"
-        eclamp.inputs[1].default_value = 0.0
-        emul = nt.nodes.new("ShaderNodeMath")
-        emul.operation = "MULTIPLY"
-        emul.inputs[1].default_value = float(vol.get("emission_scale", 1.0))
-        emit = nt.nodes.new("ShaderNodeEmission")
-        emit.inputs["Color"].default_value = (*[float(c) for c in vol.get("emission_color", [1, 1, 1])], 1.0)
-        nt.links.new(eattr.outputs["Fac"], eclamp.inputs[0])
-        nt.links.new(eclamp.outputs[0], emul.inputs[0])
-        nt.links.new(emul.outputs[0], emit.inputs["Strength"])
-        add2 = nt.nodes.new("ShaderNodeAddShader")
-        nt.links.new(shader, add2.inputs[0])
-        nt.links.new(emit.outputs[0], add2.inputs[1])
-        shader = add2.outputs[0]
-    nt.links.new(shader, out.inputs["Volume"])
     mat.cycles.volume_interpolation = "LINEAR"
     mat.cycles.homogeneous_volume = False
+    return mat, Nodes(nt), nt.nodes.new("ShaderNodeOutputMaterial")
+
+
+def phase_anisotropy(nodes: Nodes, lobes: list):
+    """The HG g of the volume's phase function as a constant or a socket. Cycles 3.4 does not
+    mix several scatter closures as a weighted mixture (two identical HG lobes of weights 0.7
+    and 0.3 render 35% brighter than one: measured, tools/blender/README.md), so a two-lobe
+    phase is ONE scatter closure whose g is g1 where a white-noise hash of the shading point
+    falls below the weight, else g2: a one-sample (unbiased) estimate of the mixture at every
+    scattering event, with light and phase sampling consistent at that point."""
+    if len(lobes) == 1:
+        return float(lobes[0][1])
+    (w1, g1), (_, g2) = lobes
+    geo = nodes.new("ShaderNodeNewGeometry")
+    noise = nodes.new("ShaderNodeTexWhiteNoise", noise_dimensions="3D")
+    nodes.feed(noise.inputs["Vector"], geo.outputs["Position"])
+    pick = nodes.math("LESS_THAN", noise.outputs["Value"], float(w1))
+    return nodes.math("ADD", nodes.math("MULTIPLY", pick, float(g1) - float(g2)), float(g2))
+
+
+def volume_material(name: str, vol: dict, grid: str, emission_grid: str | None, lobes: list) -> bpy.types.Material:
+    """The v1 model (plus v2 extinction_color, color_grid, phase) as Volume Scatter + Volume
+    Absorption: with e = extinction_color / max(extinction_color) and m = max(extinction_color),
+    both get density m * k * max(density, 0); the scatter colour is A * e and the absorption
+    colour 1 - e (1 - A), A = albedo x clamp(color_grid, 0, 1): sigma_s = k m e A d and
+    sigma_a = k m e (1 - A) d, so sigma_t = k * extinction_color * d per channel. Emission on top."""
+    mat, nodes, out = new_material(name)
+    ext = [float(c) for c in vol.get("extinction_color", [1.0, 1.0, 1.0])]
+    m = max(ext)
+    e = tuple(c / m for c in ext) if m > 0 else (1.0, 1.0, 1.0)
+    density = nodes.math("MULTIPLY", nodes.math("MAXIMUM", nodes.attribute(grid), 0.0),
+                         float(vol["density_scale"]) * m)
+    albedo = tuple(float(a) for a in vol.get("albedo", [1.0, 1.0, 1.0]))
+    if "color_grid" in vol:
+        c = nodes.attribute(vol["color_grid"], "Vector")
+        c = nodes.vmath("MINIMUM", nodes.vmath("MAXIMUM", c, (0.0, 0.0, 0.0)), (1.0, 1.0, 1.0))
+        albedo = nodes.vmath("MULTIPLY", c, albedo)
+        scatter_colour = nodes.vmath("MULTIPLY", albedo, e)
+        absorb_colour = nodes.vmath("SUBTRACT", (1.0, 1.0, 1.0),
+                                    nodes.vmath("MULTIPLY", nodes.vmath("SUBTRACT", (1.0, 1.0, 1.0), albedo), e))
+    else:
+        scatter_colour = (*[a * ei for a, ei in zip(albedo, e)], 1.0)
+        absorb_colour = (*[1.0 - ei * (1.0 - a) for a, ei in zip(albedo, e)], 1.0)
+    absorb = nodes.new("ShaderNodeVolumeAbsorption")
+    nodes.feed(absorb.inputs["Color"], absorb_colour)
+    nodes.feed(absorb.inputs["Density"], density)
+    scatter = nodes.new("ShaderNodeVolumeScatter")
+    nodes.feed(scatter.inputs["Color"], scatter_colour)
+    nodes.feed(scatter.inputs["Density"], density)
+    nodes.feed(scatter.inputs["Anisotropy"], phase_anisotropy(nodes, lobes))
+    add = nodes.new("ShaderNodeAddShader")
+    nodes.feed(add.inputs[0], scatter.outputs[0])
+    nodes.feed(add.inputs[1], absorb.outputs[0])
+    shader = add.outputs[0]
+    if emission_grid:
+        # Cycles' volume emission is radiance per metre, as in the scene format.
+        strength = nodes.math("MULTIPLY", nodes.math("MAXIMUM", nodes.attribute(emission_grid), 0.0),
+                              float(vol.get("emission_scale", 1.0)))
+        emit = nodes.new("ShaderNodeEmission")
+        emit.inputs["Color"].default_value = (*[float(c) for c in vol.get("emission_color", [1, 1, 1])], 1.0)
+        nodes.feed(emit.inputs["Strength"], strength)
+        add2 = nodes.new("ShaderNodeAddShader")
+        nodes.feed(add2.inputs[0], shader)
+        nodes.feed(add2.inputs[1], emit.outputs[0])
+        shader = add2.outputs[0]
+    nodes.feed(out.inputs["Volume"], shader)
     return mat
 
 
-def add_volume(scene: bs.Scene, vol: dict, index: int, objects_boxes: list):
-    path = scene.resolve(vol["file"])
-    report = bs.validate_vdb(path, scene)   # raises SceneError for files brume rejects
-    grid = bs.density_grid_name(vol, report)
-    linear = np.eye(3)
+# Blender's Principled Volume defaults, which are also the scene format's (SCENE_FORMAT.md v2).
+PRINCIPLED_DEFAULTS = {
+    "color": [0.5, 0.5, 0.5], "density": 1.0, "anisotropy": 0.0, "absorption_color": [0.0, 0.0, 0.0],
+    "emission_strength": 0.0, "emission_color": [1.0, 1.0, 1.0], "blackbody_intensity": 0.0,
+    "blackbody_tint": [1.0, 1.0, 1.0], "temperature": 1000.0,
+}
+PRINCIPLED_KEYS = set(PRINCIPLED_DEFAULTS) | {"kind", "color_grid", "density_grid", "temperature_grid"}
+
+
+def principled_material(name: str, shader: dict, where: str) -> bpy.types.Material:
+    """`shader = { kind = "principled" }` as Blender's own Principled Volume node: every key is
+    one input of the node, grids are its attribute inputs (the scene format's grid defaults:
+    density_grid "density", no colour and no temperature grid - Blender's own default
+    temperature attribute is cleared)."""
+    unknown = sorted(set(shader) - PRINCIPLED_KEYS)
+    if unknown:
+        raise bs.SceneError(f"{where}: unknown key(s) {unknown}; expected {sorted(PRINCIPLED_KEYS)}")
+    v = {**PRINCIPLED_DEFAULTS, **shader}
+    mat, nodes, out = new_material(name)
+    n = nodes.new("ShaderNodeVolumePrincipled")
+    for key, socket in (("color", "Color"), ("absorption_color", "Absorption Color"),
+                        ("emission_color", "Emission Color"), ("blackbody_tint", "Blackbody Tint")):
+        n.inputs[socket].default_value = (*[float(c) for c in v[key]], 1.0)
+    for key, socket in (("density", "Density"), ("anisotropy", "Anisotropy"),
+                        ("emission_strength", "Emission Strength"),
+                        ("blackbody_intensity", "Blackbody Intensity"), ("temperature", "Temperature")):
+        n.inputs[socket].default_value = float(v[key])
+    n.inputs["Density Attribute"].default_value = shader.get("density_grid", "density")
+    n.inputs["Color Attribute"].default_value = shader.get("color_grid", "")
+    n.inputs["Temperature Attribute"].default_value = shader.get("temperature_grid", "")
+    nodes.feed(out.inputs["Volume"], n.outputs["Volume"])
+    return mat
+
+
+def grid_matrix(path: Path, grid: str, report: dict | None):
+    """(index-to-VDB-world 4x4, report grid entry or None) of one grid, from `brume info` when
+    it ran, else from Blender's own reading of the file (VolumeGrid.matrix_object)."""
     if report is not None:
         g = next((g for g in report["grids"] if g["name"] == grid), None)
         if g is None:
             raise bs.SceneError(f"{path}: no grid named '{grid}' (has {[x['name'] for x in report['grids']]})")
+        return np.array(g["index_to_world"], dtype=float), g
+    return None, None
+
+
+def add_volume(scene: bs.Scene, vol: dict, index: int, objects_boxes: list):
+    where = f"{scene.path}: volumes[{index}]"
+    path = scene.resolve(bs.frame_path(vol["file"], scene))
+    report = bs.validate_vdb(path, scene)   # raises SceneError for files brume rejects
+    shader = vol.get("shader")
+    if shader is not None:
+        if shader.get("kind") != "principled":
+            raise bs.SceneError(f"{where}.shader.kind = '{shader.get('kind')}': expected \"principled\"")
+        v1 = sorted(k for k in ("density_grid", "density_scale", "albedo", "anisotropy", "phase", "emission_grid",
+                                "emission_scale", "emission_color", "extinction_color", "color_grid") if k in vol)
+        if v1:
+            raise bs.SceneError(f"{where}: shader together with the v1 key(s) {v1}")
+        grid = shader.get("density_grid", "density")
+        named = [shader[k] for k in ("density_grid", "color_grid", "temperature_grid") if k in shader]
+    else:
+        grid = bs.density_grid_name(vol, report)
+        named = [vol[k] for k in ("emission_grid", "color_grid") if k in vol]
+    if vol.get("velocity_grid"):
+        named.append(vol["velocity_grid"])
+    i2w, g = grid_matrix(path, grid, report)
+    if g is not None:
         if g["value_type"] != "float":
             raise bs.SceneError(f"{path}: grid '{grid}' holds {g['value_type']}, expected float")
-        linear = np.array(g["index_to_world"])[:3, :3]
         if not g.get("index_bbox"):
             scene.warn(f"volume {index} ({path.name}): grid '{grid}' has no active voxels: it renders nothing")
-        if g.get("index_bbox"):
+        else:
             lo, hi = np.array(g["index_bbox"][0]) - 1.0, np.array(g["index_bbox"][1]) + 1.0
-            i2w = np.array(g["index_to_world"])
             objects_boxes.append(bs.transform_box(bs.scene_transform(vol.get("transform")) @ i2w, lo, hi))
-    else:
-        # No brume report: take the grid's map from pyopenvdb (Debian's python3-openvdb is on
-        # Blender's Python path too).
-        try:
-            try:
-                import pyopenvdb as vdb
-            except ImportError:
-                import openvdb as vdb
-            g = vdb.read(str(path), grid)
-        except Exception as e:  # ImportError, or OpenVDB's own errors
-            raise bs.SceneError(f"{path}: cannot read grid '{grid}' for its transform without brume: {e}") from e
-        o = np.array(g.transform.indexToWorld((0.0, 0.0, 0.0)))
-        linear = np.stack([np.array(g.transform.indexToWorld(tuple(e))) - o for e in np.eye(3)], 1)
     data = bpy.data.volumes.new(f"volume_{index}")
     data.filepath = str(path)
     data.render.space = "WORLD"
     data.render.precision = "FULL"
     data.render.clipping = 0.0
     data.render.step_size = 0.0          # automatic: the voxel size, times the scene's step rate
+    data.grids.load()
+    names = [x.name for x in data.grids]
+    for name in [grid, *named]:
+        if name not in names:
+            raise bs.SceneError(f"{where}: {path} has no grid '{name}' that Blender sees (it sees {names})")
+    if i2w is None:
+        bgrid = next(x for x in data.grids if x.name == grid)
+        i2w = np.array(bgrid.matrix_object, dtype=float)
+    linear = i2w[:3, :3]
     # Cycles samples voxel i at index coordinate i + 0.5: move the object back half a voxel.
     shift = linear @ np.array([-0.5, -0.5, -0.5])
     obj = link(bpy.data.objects.new(f"volume_{index}", data))
     obj.matrix_world = to_blender(bs.scene_transform(vol.get("transform")) @ bs.translate(shift))
-    emission_grid = vol.get("emission_grid")
-    obj.data.materials.append(volume_material(f"volume_{index}", vol, grid, emission_grid,
-                                                  bs.phase_lobes(vol, lambda msg: scene.warn(f"volume {index}: {msg}"),
-                                                                 "Blender 3.4 (Henyey-Greenstein only)")))
-    data.grids.load()
-    names = [g.name for g in data.grids]
-    if grid not in names:
-        raise bs.SceneError(f"{path}: Blender sees no grid '{grid}' (it sees {names})")
-    if emission_grid and emission_grid not in names:
-        raise bs.SceneError(f"{path}: Blender sees no emission grid '{emission_grid}' (it sees {names})")
+    if shader is not None:
+        mat = principled_material(f"volume_{index}", shader, f"{where}.shader")
+    else:
+        lobes = bs.phase_lobes(vol, lambda msg: scene.warn(f"volume {index}: {msg}"),
+                               "Blender 3.4 (Henyey-Greenstein only)")
+        mat = volume_material(f"volume_{index}", vol, grid, vol.get("emission_grid"), lobes)
+    obj.data.materials.append(mat)
+    add_velocity(scene, vol, data, obj, index, names)
+
+
+def add_velocity(scene: bs.Scene, vol: dict, data, obj, index: int, names: list):
+    """v2 motion blur: the volume's velocity grid as Blender's velocity attribute (units per
+    second, scaled by velocity_scale; Cycles advects every grid by it, first order, as the
+    scene format says). The shutter itself is set by render_settings()."""
+    name = vol.get("velocity_grid")
+    obj.cycles.use_motion_blur = bool(name)
+    if not name:
+        return
+    data.velocity_grid = name
+    data.velocity_unit = "SECOND"
+    data.velocity_scale = float(vol.get("velocity_scale", 1.0))
+    report = bs.vdb_grid_class(scene.resolve(bs.frame_path(vol["file"], scene)), name)
+    if report == "staggered":
+        scene.warn(f"volume {index}: velocity grid '{name}' is staggered (face-centred): Cycles 3.4 reads it as "
+                   "cell-centred, half a voxel off per component (cannot be expressed exactly)")
 
 
 # ----------------------------------------------------------------------------- meshes
@@ -225,6 +336,7 @@ def surface_material(name: str, p: bs.Primitive) -> bpy.types.Material:
 
 
 def add_meshes(scene: bs.Scene, mesh: dict, index: int, volume_boxes: list):
+    mesh = {**mesh, "file": bs.frame_path(mesh["file"], scene)}
     for p_idx, p in enumerate(bs.mesh_primitives(scene, mesh)):
         name = f"mesh_{index}_{p_idx}"
         me = bpy.data.meshes.new(name)
@@ -285,9 +397,23 @@ def add_lights(scene: bs.Scene):
             beam = float(light.get("beam_width", 0.75 * cutoff))
             data.spot_size = math.radians(2.0 * cutoff)
             data.spot_blend = (cutoff - beam) / cutoff
+            scene.warn(f"lights[{i}] spot: Blender's spot_blend is a smoothstep of its own parameter, not Mitsuba's "
+                       "falloff between beam_width and cutoff_angle (approximated; the cone itself is exact)")
             m = bs.translate(light["position"])
             axis = np.array(light["look_at"], float) - np.array(light["position"], float)
             m[:3, :3] = look_rotation(axis, np.array([0.0, 1.0, 0.0]))
+        elif kind == "sphere" and getattr(scene, "sphere_lights", "mesh") == "point":
+            # A Cycles point light of radius r is a disc of radius r facing the shading point, of
+            # uniform radiance L = P / (4 pi * pi r^2): watts P = 4 pi^2 r^2 L. Declared: a disc
+            # (not a sphere: the solid angle differs close to it), invisible to camera rays, not opaque.
+            data = bpy.data.lights.new(f"light_{i}", "POINT")
+            r = float(light["radius"])
+            colour, strength = rgb_split(light["radiance"])
+            data.energy = 4.0 * math.pi ** 2 * r * r * strength
+            data.shadow_soft_size = r
+            m = bs.translate(light["position"])
+            scene.warn(f"lights[{i}] sphere as a Cycles point light: a disc of radius {r} facing each shading point "
+                       "(irradiance exact only far from it), not seen by the camera, not opaque")
         elif kind == "sphere":
             add_sphere_light(i, light)
             continue
@@ -444,6 +570,7 @@ def render_settings(scene: bs.Scene, args, out: Path):
     c.volume_step_rate = args.step_rate
     c.volume_preview_step_rate = args.step_rate
     c.volume_max_steps = 100000          # 0.1-voxel steps across a 170-voxel cloud exceed the default 1024
+    motion_blur(scene, s)
     s.render.film_transparent = False
     s.render.resolution_x = int(scene.film["width"])
     s.render.resolution_y = int(scene.film["height"])
@@ -468,8 +595,43 @@ def render_settings(scene: bs.Scene, args, out: Path):
     s.render.filepath = str(out)
 
 
-def parse_args():
-    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+def motion_blur(scene: bs.Scene, s):
+    """[animation] as Cycles motion blur: fps (Blender's integer fps / fps_base), the frame, and
+    the shutter [a, b] in frames as motion_blur_shutter = b - a with the motion position
+    CENTER (a = -b) or START (a = 0); Cycles cannot place a shutter anywhere else (an error).
+    Each camera sample gets a time in the shutter (flat shutter curve, no rolling shutter), and
+    volumes with a velocity grid are advected by (time - frame) / fps x velocity x scale."""
+    a = bs.animation(scene)
+    fps = float(a["fps"])
+    if not fps > 0:
+        raise bs.SceneError(f"{scene.path}: animation.fps = {fps}: expected a positive number")
+    s.render.fps = max(1, round(fps))
+    s.render.fps_base = s.render.fps / fps
+    frame = getattr(scene, "frame_override", None)
+    frame = int(a.get("frame", 0) if frame is None else frame)
+    s.frame_start = min(s.frame_start, frame)
+    s.frame_end = max(s.frame_end, frame)
+    s.frame_set(frame)
+    open_, close = (float(x) for x in a["shutter"])
+    moving = any(v.get("velocity_grid") for v in scene.volumes)
+    if close - open_ <= 0 or not moving:
+        s.render.use_motion_blur = False
+        return
+    if abs(open_ + close) < 1e-9:
+        s.cycles.motion_blur_position = "CENTER"
+    elif abs(open_) < 1e-12:
+        s.cycles.motion_blur_position = "START"
+    else:
+        raise bs.SceneError(f"{scene.path}: animation.shutter = [{open_}, {close}]: Cycles 3.4 can only open the "
+                            "shutter centred on the frame ([-s, s]) or at it ([0, s])")
+    s.render.use_motion_blur = True
+    s.render.motion_blur_shutter = close - open_
+    s.cycles.rolling_shutter_type = "NONE"
+
+
+def parse_args(argv=None):
+    if argv is None:
+        argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
     ap = argparse.ArgumentParser(prog="brume2blender.py", description="Brume scene -> Blender 3.4 Cycles EXR")
     ap.add_argument("scene")
     ap.add_argument("-o", "--output", required=True)
@@ -480,31 +642,75 @@ def parse_args():
     ap.add_argument("--step-rate", type=float, default=0.1, help="Cycles volume step rate (default 0.1)")
     ap.add_argument("--threads", type=int, default=0, help="render threads (default: all)")
     ap.add_argument("--save-blend", help="also save the built .blend here")
+    ap.add_argument("--frame", type=int, help="the frame to render (default: animation.frame)")
+    ap.add_argument("--sphere-lights", choices=("mesh", "point"), default="mesh",
+                    help="sphere lights as emissive UV spheres (default: opaque, seen, exact but for the "
+                         "tessellation) or as Cycles point lights of that radius")
+    ap.add_argument("--report", help="write the export report (settings, warnings, what Blender cannot "
+                                     "express) as JSON here")
     return ap.parse_args(argv)
+
+
+# What Cycles 3.4 renders differently from the scene format in every export (the scene's own
+# inexpressible features are warnings, listed beside these in the report).
+DECLARED_DIFFERENCES = [
+    "Cycles 3.4 ray-marches heterogeneous volumes with a step of volume_step_rate x the voxel size: "
+    "biased by the step (measure it by the step-rate convergence, tools/blender/README.md)",
+    "volume emission is gathered by the ray marching only (Cycles 3.4 never samples lights at volume emission)",
+    "a two-lobe phase is one HG closure whose g is chosen per shading point by a white-noise hash "
+    "(unbiased for the mixture; Cycles does not mix two scatter closures as a mixture)",
+]
+
+
+def write_report(path: Path, scene: bs.Scene, args, out: Path, w: int, h: int, load_s: float, render_s: float):
+    import json
+
+    s = bpy.context.scene
+    report = {
+        "scene": str(scene.path), "output": str(out), "blender": bpy.app.version_string,
+        "width": w, "height": h, "spp": args.spp, "seed": args.seed, "step_rate": args.step_rate,
+        "bounces": s.cycles.max_bounces, "pixel_filter": [s.cycles.pixel_filter_type, s.cycles.filter_width],
+        "motion_blur": ({"position": s.cycles.motion_blur_position, "shutter_frames": s.render.motion_blur_shutter,
+                         "fps": s.render.fps / s.render.fps_base} if s.render.use_motion_blur else None),
+        "frame": s.frame_current, "load_s": load_s, "render_s": render_s,
+        "cannot_express": scene.warnings, "declared_differences": DECLARED_DIFFERENCES,
+    }
+    path.write_text(json.dumps(report, indent=1) + "\n")
+
+
+def build(args) -> tuple:
+    """Loads the scene and builds it in the current Blender file (no render): (scene, output path).
+    Raises bs.SceneError."""
+    scene = bs.load_scene(args.scene)
+    scene.frame_override = args.frame
+    scene.sphere_lights = args.sphere_lights
+    if scene.film.get("aovs"):
+        scene.warn(f"film.aovs {scene.film['aovs']}: not exported (the Blender image is the beauty pass only)")
+    args.spp = args.spp or int(scene.film.get("spp", 64))
+    args.seed = args.seed if args.seed is not None else int(scene.film.get("seed", 0))
+    out = Path(args.output).resolve()
+    clear_scene()
+    volume_boxes = []
+    for i, vol in enumerate(scene.volumes):
+        add_volume(scene, vol, i, volume_boxes)
+    for a in range(len(volume_boxes)):
+        for b in range(a + 1, len(volume_boxes)):
+            if bs.boxes_overlap(volume_boxes[a], volume_boxes[b]):
+                scene.warn(f"volumes {a} and {b} overlap (Cycles sums them; Mitsuba does not)")
+    for i, mesh in enumerate(scene.meshes):
+        add_meshes(scene, mesh, i, volume_boxes)
+    add_lights(scene)
+    add_world(scene)
+    add_camera(scene)
+    render_settings(scene, args, out)
+    return scene, out
 
 
 def main() -> int:
     args = parse_args()
     try:
-        scene = bs.load_scene(args.scene)
-        args.spp = args.spp or int(scene.film.get("spp", 64))
-        args.seed = args.seed if args.seed is not None else int(scene.film.get("seed", 0))
-        out = Path(args.output).resolve()
         t0 = time.perf_counter()
-        clear_scene()
-        volume_boxes = []
-        for i, vol in enumerate(scene.volumes):
-            add_volume(scene, vol, i, volume_boxes)
-        for a in range(len(volume_boxes)):
-            for b in range(a + 1, len(volume_boxes)):
-                if bs.boxes_overlap(volume_boxes[a], volume_boxes[b]):
-                    scene.warn(f"volumes {a} and {b} overlap (Cycles sums them; Mitsuba does not)")
-        for i, mesh in enumerate(scene.meshes):
-            add_meshes(scene, mesh, i, volume_boxes)
-        add_lights(scene)
-        add_world(scene)
-        add_camera(scene)
-        render_settings(scene, args, out)
+        scene, out = build(args)
         if args.save_blend:
             bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.save_blend).resolve()))
         load_s = time.perf_counter() - t0
@@ -517,6 +723,8 @@ def main() -> int:
     s = bpy.context.scene
     w = s.render.resolution_x * s.render.resolution_percentage // 100
     h = s.render.resolution_y * s.render.resolution_percentage // 100
+    if args.report:
+        write_report(Path(args.report), scene, args, out, w, h, load_s, render_s)
     print(f"blender {bpy.app.version_string} cycles: {w}x{h}, {args.spp} spp, seed {args.seed}, "
           f"bounces {s.cycles.max_bounces}, step rate {s.cycles.volume_step_rate:g}: load {load_s:.2f} s, "
           f"render {render_s:.2f} s -> {out}")

@@ -611,3 +611,76 @@ def write_ply(path: Path, positions: np.ndarray, normals, indices: np.ndarray) -
         fh.write(("\n".join(header) + "\n").encode("ascii"))
         fh.write(np.ascontiguousarray(verts).tobytes())
         fh.write(faces.tobytes())
+
+
+# ----------------------------------------------------------------------------- v2 animation (frame patterns, grid class)
+
+
+def animation(scene: Scene) -> dict:
+    """The [animation] table with the scene format's defaults (frame 0 when absent; fps 24;
+    shutter [0, 0] = no blur)."""
+    a = dict(scene.data.get("animation") or {})
+    a.setdefault("fps", 24.0)
+    a.setdefault("shutter", [0.0, 0.0])
+    return a
+
+
+def frame_path(rel: str, scene: Scene, frame=None) -> str:
+    """`rel` with its one run of `#` replaced by the frame number, zero-padded to the run's
+    length (SCENE_FORMAT.md v2 "Animation"); the frame is `frame`, else [animation].frame."""
+    runs = [m for m in __import__("re").finditer(r"#+", rel)]
+    if not runs:
+        return rel
+    if len(runs) > 1:
+        raise SceneError(f"{scene.path}: path '{rel}' holds {len(runs)} runs of '#': expected at most one")
+    if frame is None:
+        frame = getattr(scene, "frame_override", None)
+    if frame is None:
+        frame = animation(scene).get("frame")
+    if frame is None:
+        raise SceneError(f"{scene.path}: path '{rel}' has a frame pattern but no [animation].frame or --frame")
+    r = runs[0]
+    return rel[:r.start()] + f"{int(frame):0{len(r.group())}d}" + rel[r.end():]
+
+
+def vdb_grid_class(path: Path, name: str):
+    """The `class` metadata of grid `name` ("fog volume", "level set", "staggered", ...), read
+    from the grid's own metadata block without decoding its tree; None if absent."""
+    data = path.read_bytes()
+    try:
+        pos = 8
+        (version,) = struct.unpack_from("<I", data, pos)
+        pos += 4 + 8 + 1 + 36
+        (n_meta,) = struct.unpack_from("<I", data, pos)
+        pos += 4
+        for _ in range(n_meta):
+            for _ in range(3):
+                (n,) = struct.unpack_from("<I", data, pos)
+                pos += 4 + n
+        (n_grids,) = struct.unpack_from("<I", data, pos)
+        pos += 4
+        for _ in range(min(n_grids, 10000)):
+            fields = []
+            for _ in range(3):
+                (n,) = struct.unpack_from("<I", data, pos)
+                fields.append(data[pos + 4:pos + 4 + n].decode("utf-8", "replace"))
+                pos += 4 + n
+            grid_pos, _, end_pos = struct.unpack_from("<qqq", data, pos)
+            pos = end_pos
+            if fields[0] != name:
+                continue
+            q = grid_pos + (4 if version >= 222 else 0)   # compression flags
+            (n_meta,) = struct.unpack_from("<I", data, q)
+            q += 4
+            for _ in range(min(n_meta, 10000)):
+                vals = []
+                for _ in range(3):
+                    (n,) = struct.unpack_from("<I", data, q)
+                    vals.append(data[q + 4:q + 4 + n])
+                    q += 4 + n
+                if vals[0] == b"class":
+                    return vals[2].decode("utf-8", "replace")
+            return None
+    except struct.error as e:
+        raise SceneError(f"{path}: truncated VDB header or grid metadata") from e
+    return None

@@ -1,0 +1,660 @@
+"""Brume scene export and "Render with Brume" for Blender 3.4+ (issue 19).
+
+File > Export > Brume scene (.toml) writes the active scene in the Brume scene format
+(version 2, docs/scene-format.md); Render > Render with Brume exports to a temporary folder,
+runs the `brume` command line (add-on preferences, else $BRUME, else PATH) and shows the EXR
+in an image editor. Everything the export cannot express is listed in its report (the
+operator's messages, and the `report` list of `export_scene`), never silently dropped.
+
+Conventions, the inverse of tools/blender/brume2blender.py (see tools/blender/README.md):
+Blender (x, y, z) -> scene (x, z, -y); Cycles samples voxel i at index coordinate i + 0.5, so a
+Volume object's transform gets +0.5 voxel; sun strength = irradiance, point/spot watts =
+4 pi x intensity (W/sr), a point light of radius r > 0 = a sphere light of radiance
+watts / (4 pi^2 r^2) (Cycles renders it as a disc facing the shading point); max_depth =
+max_bounces + 2; a world Environment Texture turned by the Mapping node's Z rotation rz is
+rotate_y = 270 - rz degrees.
+
+Headless use (tools/blender/addon/roundtrip.py does this):
+
+    import io_scene_brume
+    report = io_scene_brume.export_scene(bpy.context.scene, "/tmp/out.toml")
+"""
+
+from __future__ import annotations
+
+bl_info = {
+    "name": "Brume scene format",
+    "author": "Brume",
+    "version": (0, 1, 0),
+    "blender": (3, 4, 0),
+    "location": "File > Export > Brume scene (.toml); Render > Render with Brume",
+    "description": "Export the scene to Brume (volumes with Principled Volume, lights, camera) and render with it",
+    "category": "Import-Export",
+}
+
+import base64
+import json
+import math
+import os
+import shutil
+import struct
+import subprocess
+import tempfile
+from pathlib import Path
+
+import bpy
+from mathutils import Matrix, Vector
+
+# Blender (x, y, z) -> scene (x, z, -y).
+TO_SCENE = Matrix(((1, 0, 0, 0), (0, 0, 1, 0), (0, -1, 0, 0), (0, 0, 0, 1)))
+
+
+def vec(v) -> list:
+    return [float(x) for x in v]
+
+
+def scene_point(p) -> list:
+    return vec((TO_SCENE @ Vector((*p[:3], 1.0)))[:3])
+
+
+def scene_dir(d) -> list:
+    return vec(TO_SCENE.to_3x3() @ Vector(d[:3]))
+
+
+def rgb(c, s=1.0) -> list:
+    return [float(c[i]) * s for i in range(3)]
+
+
+def toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int,)):
+        return str(v)
+    if isinstance(v, float):
+        if math.isfinite(v):
+            return repr(float(v))
+        raise ValueError(f"non-finite number {v}")
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(type(v))
+
+
+def to_toml(doc: dict) -> str:
+    """The scene as TOML: top-level keys, tables, arrays of tables (one level of sub-tables)."""
+    lines = []
+    for k, v in doc.items():
+        if not isinstance(v, (dict, list)) or (isinstance(v, list) and not (v and isinstance(v[0], dict))):
+            lines.append(f"{k} = {toml_value(v)}")
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{a} = {toml_value(b)}" for a, b in v.items()]
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines += ["", f"[[{k}]]"]
+                subs = {a: b for a, b in item.items() if isinstance(b, dict) and a == "shader"}
+                lines += [f"{a} = {toml_value(b)}" for a, b in item.items() if a not in subs]
+                for a, b in subs.items():
+                    lines += [f"[{k}.{a}]"] + [f"{x} = {toml_value(y)}" for x, y in b.items()]
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- camera, film
+
+
+def export_camera(scene, report: list) -> dict:
+    ob = scene.camera
+    if ob is None:
+        raise ValueError("the scene has no active camera")
+    cam = ob.data
+    m = ob.matrix_world
+    pos = m.translation
+    fwd = -(m.to_3x3() @ Vector((0, 0, 1)))
+    up = m.to_3x3() @ Vector((0, 1, 0))
+    r = scene.render
+    w, h = r.resolution_x * r.pixel_aspect_x, r.resolution_y * r.pixel_aspect_y
+    aspect = w / h
+    fit = cam.sensor_fit
+    if fit == "AUTO":
+        fit = "HORIZONTAL" if w >= h else "VERTICAL"
+        sensor = cam.sensor_width
+    else:
+        sensor = cam.sensor_width if fit == "HORIZONTAL" else cam.sensor_height
+    out = {"position": scene_point(pos), "look_at": scene_point(pos + fwd), "up": scene_dir(up)}
+    if cam.type == "ORTHO":
+        out["kind"] = "orthographic"
+        out["height"] = float(cam.ortho_scale if fit == "VERTICAL" else cam.ortho_scale / aspect)
+    elif cam.type == "PERSP":
+        half = sensor / (2.0 * cam.lens)
+        fov_y = 2.0 * math.atan(half if fit == "VERTICAL" else half / aspect)
+        out["fov_y"] = math.degrees(fov_y)
+        if cam.dof.use_dof:
+            out["aperture_radius"] = cam.lens * 1e-3 / (2.0 * cam.dof.aperture_fstop)
+            if cam.dof.focus_object is not None:
+                d = cam.dof.focus_object.matrix_world.translation - pos
+                out["focus_distance"] = float(d.dot(fwd.normalized()))
+            else:
+                out["focus_distance"] = float(cam.dof.focus_distance)
+            if cam.dof.aperture_blades >= 3:
+                report.append(f"camera: a {cam.dof.aperture_blades}-blade aperture exported as a disc")
+    else:
+        raise ValueError(f"camera type {cam.type} (panoramic) cannot be exported")
+    if cam.shift_x or cam.shift_y:
+        report.append("camera: lens shift is not exported (the scene format has none)")
+    return out
+
+
+def export_film(scene, report: list) -> dict:
+    r, c = scene.render, scene.cycles
+    film = {"width": int(r.resolution_x * r.resolution_percentage // 100),
+            "height": int(r.resolution_y * r.resolution_percentage // 100),
+            "spp": int(c.samples), "seed": int(c.seed)}
+    if c.pixel_filter_type == "BLACKMAN_HARRIS":
+        film["filter"] = {"kind": "blackman_harris", "width": float(c.filter_width)}
+    elif c.pixel_filter_type == "GAUSSIAN":
+        film["filter"] = {"kind": "gaussian", "stddev": float(c.filter_width) / 4.0}
+        report.append("film: Cycles' Gaussian filter exported as Mitsuba's gaussian with stddev = width / 4 (approximate)")
+    elif abs(c.filter_width - 1.0) > 1e-6:
+        report.append(f"film: a box filter of width {c.filter_width} exported as width 1 (the scene format's box)")
+    if c.use_adaptive_sampling or c.use_denoising:
+        report.append("film: adaptive sampling / denoising settings are not exported")
+    return film
+
+
+# ----------------------------------------------------------------------------- lights, world
+
+
+def export_light(ob, report: list):
+    L = ob.data
+    m = ob.matrix_world
+    pos = m.translation
+    fwd = -(m.to_3x3() @ Vector((0, 0, 1)))
+    colour = L.color
+    if L.type == "SUN":
+        out = {"kind": "directional", "direction": scene_dir(fwd.normalized()), "irradiance": rgb(colour, L.energy)}
+        if L.angle > 0:
+            out["angle"] = math.degrees(L.angle)
+        return out
+    if L.type == "POINT":
+        r = float(L.shadow_soft_size)
+        if r > 0:
+            report.append(f"light {ob.name}: a point light of radius {r} exported as a sphere light (Cycles renders a "
+                          "disc facing the shading point)")
+            return {"kind": "sphere", "position": scene_point(pos), "radius": r,
+                    "radiance": rgb(colour, L.energy / (4.0 * math.pi ** 2 * r * r))}
+        return {"kind": "point", "position": scene_point(pos), "intensity": rgb(colour, L.energy / (4.0 * math.pi))}
+    if L.type == "SPOT":
+        cutoff = math.degrees(L.spot_size) / 2.0
+        if L.shadow_soft_size > 0:
+            report.append(f"light {ob.name}: spot radius {L.shadow_soft_size} not exported (a point spot)")
+        report.append(f"light {ob.name}: spot blend {L.spot_blend} exported as beam_width = cutoff x (1 - blend) "
+                      "(Mitsuba's falloff, not Blender's smoothstep)")
+        return {"kind": "spot", "position": scene_point(pos), "look_at": scene_point(pos + fwd),
+                "intensity": rgb(colour, L.energy / (4.0 * math.pi)), "cutoff_angle": cutoff,
+                "beam_width": cutoff * (1.0 - L.spot_blend)}
+    report.append(f"light {ob.name}: {L.type} lights are not exported (area lights: model them as emissive meshes)")
+    return None
+
+
+def linked_node(socket):
+    return socket.links[0].from_node if socket.is_linked else None
+
+
+def export_world(scene, blend_dir: Path, report: list):
+    world = scene.world
+    if world is None:
+        return None
+    if not world.use_nodes:
+        return {"radiance": rgb(world.color)}
+    out_node = next((n for n in world.node_tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
+    bg = linked_node(out_node.inputs["Surface"]) if out_node else None
+    if bg is None or bg.type != "BACKGROUND":
+        report.append("world: not a Background node on the output: not exported (black)")
+        return None
+    strength = bg.inputs["Strength"]
+    if strength.is_linked:
+        report.append("world: a linked Strength is not exported (1 used)")
+    s = float(strength.default_value)
+    tex = linked_node(bg.inputs["Color"])
+    if tex is None:
+        return {"radiance": rgb(bg.inputs["Color"].default_value, s)}
+    if tex.type != "TEX_ENVIRONMENT" or tex.image is None or tex.projection != "EQUIRECTANGULAR":
+        report.append(f"world: colour from a {tex.type} node is not exported (black)")
+        return None
+    rz = 0.0
+    mapping = linked_node(tex.inputs["Vector"])
+    if mapping is not None and mapping.type == "MAPPING":
+        rot = mapping.inputs["Rotation"].default_value
+        if abs(rot[0]) > 1e-9 or abs(rot[1]) > 1e-9:
+            report.append("world: environment rotation about X or Y is not exported (only about the vertical)")
+        rz = math.degrees(rot[2])
+    elif mapping is not None and mapping.type != "TEX_COORD":
+        report.append(f"world: environment vector from a {mapping.type} node is not exported")
+    rotate_y = (270.0 - rz + 180.0) % 360.0 - 180.0
+    path = bpy.path.abspath(tex.image.filepath, library=tex.image.library)
+    if not path.lower().endswith(".exr"):
+        report.append(f"world: environment image {path} is not an EXR (the scene format reads linear EXR maps)")
+    return {"map": path, "scale": s, "rotate_y": rotate_y}
+
+
+# ----------------------------------------------------------------------------- volumes
+
+
+def principled_of(mat):
+    if mat is None or not mat.use_nodes:
+        return None
+    out = next((n for n in mat.node_tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    node = linked_node(out.inputs["Volume"]) if out else None
+    return node if node is not None and node.type == "PRINCIPLED_VOLUME" else node
+
+
+PRINCIPLED_SOCKETS = [("color", "Color", 3), ("density", "Density", 1), ("anisotropy", "Anisotropy", 1),
+                      ("absorption_color", "Absorption Color", 3), ("emission_strength", "Emission Strength", 1),
+                      ("emission_color", "Emission Color", 3), ("blackbody_intensity", "Blackbody Intensity", 1),
+                      ("blackbody_tint", "Blackbody Tint", 3), ("temperature", "Temperature", 1)]
+
+
+def export_shader(ob, node, grids: list, report: list):
+    if node is None:
+        report.append(f"volume {ob.name}: no volume shader: exported with Blender's Principled Volume defaults")
+        return {"kind": "principled"}
+    if node.type != "PRINCIPLED_VOLUME":
+        report.append(f"volume {ob.name}: a {node.type} volume shader is not exported (only Principled Volume): "
+                      "Principled defaults used")
+        return {"kind": "principled"}
+    shader = {"kind": "principled"}
+    for key, socket, n in PRINCIPLED_SOCKETS:
+        s = node.inputs[socket]
+        if s.is_linked:
+            report.append(f"volume {ob.name}: Principled Volume input '{socket}' is linked: its unlinked value is used")
+        v = s.default_value
+        shader[key] = rgb(v) if n == 3 else float(v)
+    for key, socket in (("density_grid", "Density Attribute"), ("color_grid", "Color Attribute"),
+                        ("temperature_grid", "Temperature Attribute")):
+        name = node.inputs[socket].default_value
+        if name and name in grids:
+            shader[key] = name
+        elif name and key != "temperature_grid":
+            report.append(f"volume {ob.name}: attribute '{name}' ({socket}) is no grid of the file: factor 1")
+            if key == "density_grid":
+                shader[key] = name   # the scene format's default would read "density"
+        elif name:
+            pass   # Blender's default "temperature" attribute absent from the file: factor 1, as Cycles
+    if "density_grid" not in shader and "density" in grids:
+        report.append(f"volume {ob.name}: no density attribute: the scene format reads 'density' (Cycles: factor 1)")
+    return shader
+
+
+def upstream(socket, kind: str):
+    """The node of type `kind` linked into `socket`, or None."""
+    n = linked_node(socket)
+    return n if n is not None and n.type == kind else None
+
+
+def export_v1_model(ob, node, report: list):
+    """tools/blender's v1 graph (Add Shader of a Volume Scatter and a Volume Absorption of one
+    colour, density = max(Attribute, 0) x scale, optionally + an Emission of max(Attribute, 0) x
+    scale) back as v1 keys, or None when the graph is anything else."""
+    if node is None or node.type != "ADD_SHADER":
+        return None
+    emission = None
+    a, b = linked_node(node.inputs[0]), linked_node(node.inputs[1])
+    if a is not None and a.type == "ADD_SHADER" and b is not None and b.type == "EMISSION":
+        emission, node = b, a
+        a, b = linked_node(node.inputs[0]), linked_node(node.inputs[1])
+    kinds = {getattr(a, "type", None): a, getattr(b, "type", None): b}
+    scatter, absorb = kinds.get("VOLUME_SCATTER"), kinds.get("VOLUME_ABSORPTION")
+    if scatter is None or absorb is None or scatter.inputs["Color"].is_linked or scatter.inputs["Anisotropy"].is_linked:
+        return None
+
+    def grid_and_scale(socket):
+        mul = upstream(socket, "MATH")
+        mx = upstream(mul.inputs[0], "MATH") if mul is not None else None
+        attr = upstream(mx.inputs[0], "ATTRIBUTE") if mx is not None else None
+        if attr is None or mul.operation != "MULTIPLY" or mx.operation != "MAXIMUM":
+            return None
+        return attr.attribute_name, float(mul.inputs[1].default_value)
+
+    d = grid_and_scale(scatter.inputs["Density"])
+    if d is None or grid_and_scale(absorb.inputs["Density"]) != d:
+        return None
+    if absorb.inputs["Color"].is_linked:
+        return None
+    # Scatter colour A e and absorption colour 1 - e (1 - A) (tools/blender): e = their sum less 1.
+    sc, ab = rgb(scatter.inputs["Color"].default_value), rgb(absorb.inputs["Color"].default_value)
+    e = [x + 1.0 - y for x, y in zip(sc, ab)]
+    if min(e) <= 0:
+        return None
+    out = {"density_grid": d[0], "density_scale": d[1], "albedo": [x / y for x, y in zip(sc, e)],
+           "anisotropy": float(scatter.inputs["Anisotropy"].default_value)}
+    if any(abs(x - 1.0) > 1e-6 for x in e):
+        out["extinction_color"] = e
+    if emission is not None:
+        e = grid_and_scale(emission.inputs["Strength"])
+        if e is None:
+            return None
+        out.update(emission_grid=e[0], emission_scale=e[1], emission_color=rgb(emission.inputs["Color"].default_value))
+    return out
+
+
+def export_volume(scene, ob, report: list):
+    data = ob.data
+    path = bpy.path.abspath(data.filepath, library=data.library)
+    if data.is_sequence:
+        report.append(f"volume {ob.name}: a VDB sequence: the file of frame {scene.frame_current} is exported")
+        path = bpy.path.abspath(data.grids.frame_filepath) if data.grids.frame_filepath else path
+    data.grids.load()
+    grids = [g.name for g in data.grids]
+    if not grids:
+        report.append(f"volume {ob.name}: {path}: Blender reads no grids ({data.grids.error_message}): skipped")
+        return None
+    g = data.grids["density"] if "density" in grids else data.grids[data.grids.active_index]
+    i2o = Matrix(g.matrix_object)
+    half = i2o.to_3x3() @ Vector((0.5, 0.5, 0.5))
+    m = TO_SCENE @ ob.matrix_world @ Matrix.Translation(half)
+    if data.render.space != "WORLD" or data.render.precision != "FULL" or data.render.clipping > 0:
+        report.append(f"volume {ob.name}: render space / precision / clipping ({data.render.space}, "
+                      f"{data.render.precision}, {data.render.clipping}) have no Brume equivalent (Brume: exact)")
+    out = {"file": path, "transform": {"matrix": [float(m[r][c]) for r in range(4) for c in range(4)]}}
+    mat = ob.active_material or (data.materials[0] if len(data.materials) else None)
+    node = principled_of(mat)
+    v1 = export_v1_model(ob, node, report)
+    if v1 is not None:
+        out.update(v1)
+    else:
+        out["shader"] = export_shader(ob, node, grids, report)
+    if scene.render.use_motion_blur and data.velocity_grid and data.velocity_grid in grids:
+        out["velocity_grid"] = data.velocity_grid
+        scale = float(data.velocity_scale)
+        if data.velocity_unit == "FRAME":
+            scale *= scene.render.fps / scene.render.fps_base
+        out["velocity_scale"] = scale
+    return out
+
+
+def export_fluid_domain(scene, ob, report: list):
+    mod = next((m for m in ob.modifiers if m.type == "FLUID" and m.fluid_type == "DOMAIN"), None)
+    if mod is None:
+        return None
+    report.append(f"fluid domain {ob.name}: not exported (bake it and load the cache's .vdb as a Volume object; "
+                  "the domain's own cache transform is not mapped yet)")
+    return None
+
+
+# ----------------------------------------------------------------------------- meshes
+
+
+def surface_colours(mat, report: list, name: str):
+    """(base colour, emission, double sided) of a material: Principled BSDF or Diffuse BSDF base
+    colour; Emission shader (or the Principled emission) colour x strength; one-sided where the
+    surface is mixed to black by Backfacing (tools/blender's one-sided export)."""
+    if mat is None or not mat.use_nodes:
+        return ([0.8, 0.8, 0.8] if mat is None else rgb(mat.diffuse_color)), [0.0, 0.0, 0.0], True
+    base, emission, double = None, [0.0, 0.0, 0.0], True
+    for n in mat.node_tree.nodes:
+        if n.type == "BSDF_PRINCIPLED" and base is None:
+            base = rgb(n.inputs["Base Color"].default_value)
+            e = n.inputs["Emission"].default_value
+            s = n.inputs["Emission Strength"].default_value if "Emission Strength" in n.inputs else 1.0
+            emission = [emission[i] + e[i] * s for i in range(3)]
+        elif n.type == "BSDF_DIFFUSE" and base is None and not (
+                n.inputs["Color"].default_value[0] == 0 and n.inputs["Color"].default_value[1] == 0
+                and n.inputs["Color"].default_value[2] == 0 and any(
+                    l.to_node.type == "MIX_SHADER" and l.to_socket == l.to_node.inputs[2] for l in n.outputs[0].links)):
+            base = rgb(n.inputs["Color"].default_value)
+        elif n.type == "EMISSION":
+            emission = [emission[i] + n.inputs["Color"].default_value[i] * n.inputs["Strength"].default_value
+                        for i in range(3)]
+        elif n.type == "MIX_SHADER" and n.inputs["Fac"].is_linked and n.inputs["Fac"].links[0].from_socket.name == "Backfacing":
+            double = False
+        elif n.type in ("BSDF_GLOSSY", "BSDF_GLASS", "BSDF_TRANSPARENT", "SUBSURFACE_SCATTERING"):
+            report.append(f"mesh {name}: {n.type} in material {mat.name} is not exported (Lambertian only)")
+    if base is None and max(emission) > 0:
+        base = [0.0, 0.0, 0.0]   # an emission-only surface (tools/blender's sphere lights): reflects nothing
+    elif base is None:
+        base = [0.8, 0.8, 0.8]
+        report.append(f"mesh {name}: material {mat.name} has no Principled/Diffuse BSDF: base colour 0.8")
+    return base, emission, double
+
+
+def write_gltf(path: Path, positions: list, normals: list, material: dict):
+    """A minimal glTF 2.0 file (one mesh, one material, an embedded buffer) of non-indexed
+    triangles, already in scene (world) space."""
+    n = len(positions)
+    pos = struct.pack(f"<{3 * n}f", *[c for p in positions for c in p])
+    nrm = struct.pack(f"<{3 * n}f", *[c for p in normals for c in p])
+    buf = pos + nrm
+    lo = [min(p[i] for p in positions) for i in range(3)]
+    hi = [max(p[i] for p in positions) for i in range(3)]
+    doc = {
+        "asset": {"version": "2.0", "generator": "Brume io_scene_brume"},
+        "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+        "meshes": [{"name": path.stem, "primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1}, "material": 0}]}],
+        "materials": [material],
+        "buffers": [{"byteLength": len(buf), "uri": "data:application/octet-stream;base64," + base64.b64encode(buf).decode()}],
+        "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(pos)},
+                        {"buffer": 0, "byteOffset": len(pos), "byteLength": len(nrm)}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": n, "type": "VEC3", "min": lo, "max": hi},
+                      {"bufferView": 1, "componentType": 5126, "count": n, "type": "VEC3"}],
+    }
+    if "extensions" in material:
+        doc["extensionsUsed"] = list(material["extensions"])
+    path.write_text(json.dumps(doc))
+
+
+def export_mesh(depsgraph, ob, folder: Path, report: list):
+    ev = ob.evaluated_get(depsgraph)
+    me = ev.to_mesh()
+    try:
+        me.calc_loop_triangles()
+        if hasattr(me, "calc_normals_split"):
+            me.calc_normals_split()
+        m = TO_SCENE @ ob.matrix_world
+        nm = m.to_3x3().inverted_safe().transposed()
+        positions, normals = [], []
+        for tri in me.loop_triangles:
+            for li in tri.loops:
+                v = me.vertices[me.loops[li].vertex_index].co
+                positions.append(vec((m @ Vector((*v, 1.0)))[:3]))
+                nn = nm @ (me.loops[li].normal if tri.use_smooth else tri.normal)
+                normals.append(vec(nn.normalized()))
+        if not positions:
+            return None
+        mat = ob.active_material
+        base, emission, double = surface_colours(mat, report, ob.name)
+        gm = {"name": mat.name if mat else "default", "doubleSided": double,
+              "pbrMetallicRoughness": {"baseColorFactor": [*base, 1.0], "metallicFactor": 0.0}}
+        peak = max(emission)
+        if peak > 0:
+            gm["emissiveFactor"] = [e / peak for e in emission] if peak > 1 else emission
+            if peak > 1:
+                gm["extensions"] = {"KHR_materials_emissive_strength": {"emissiveStrength": peak}}
+        if len(ob.material_slots) > 1:
+            report.append(f"mesh {ob.name}: {len(ob.material_slots)} materials: the active one is used for all faces")
+        safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in ob.name)
+        path = folder / f"{safe}.gltf"
+        write_gltf(path, positions, normals, gm)
+        return {"file": os.path.relpath(path, folder.parent) if folder.parent else str(path)}
+    finally:
+        ev.to_mesh_clear()
+
+
+def is_volume_only(ob) -> bool:
+    mats = [s.material for s in ob.material_slots if s.material is not None]
+    if not mats:
+        return False
+    for mat in mats:
+        if not mat.use_nodes:
+            return False
+        out = next((n for n in mat.node_tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+        if out is None or out.inputs["Surface"].is_linked or not out.inputs["Volume"].is_linked:
+            return False
+    return True
+
+
+# ----------------------------------------------------------------------------- the scene
+
+
+def export_scene(scene, filepath, selected_only: bool = False) -> list:
+    """Writes `scene` as a Brume scene file at `filepath` (meshes as glTF files in a folder
+    beside it) and returns the report: what could not be expressed."""
+    filepath = Path(filepath).resolve()
+    report: list = []
+    meshes_dir = filepath.parent / (filepath.stem + "_meshes")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    doc = {"version": 2, "film": export_film(scene, report), "camera": export_camera(scene, report),
+           "integrator": {"kind": "volpath", "max_depth": int(scene.cycles.max_bounces) + 2}}
+    env = export_world(scene, filepath.parent, report)
+    if env is not None:
+        doc["environment"] = env
+    lights, volumes, meshes = [], [], []
+    for ob in scene.objects:
+        if selected_only and not ob.select_get():
+            continue
+        if ob.hide_render:
+            continue
+        if ob.type == "LIGHT":
+            light = export_light(ob, report)
+            if light is not None:
+                lights.append(light)
+        elif ob.type == "VOLUME":
+            v = export_volume(scene, ob, report)
+            if v is not None:
+                volumes.append(v)
+        elif ob.type == "MESH":
+            if export_fluid_domain(scene, ob, report) is not None:
+                continue
+            if any(m.type == "FLUID" for m in ob.modifiers):
+                report.append(f"fluid object {ob.name}: not exported")
+                continue
+            if is_volume_only(ob):
+                report.append(f"mesh {ob.name}: a volume material on a mesh is not exported (use a Volume object)")
+                continue
+            meshes_dir.mkdir(exist_ok=True)
+            mesh = export_mesh(depsgraph, ob, meshes_dir, report)
+            if mesh is not None:
+                meshes.append(mesh)
+        elif ob.type not in ("CAMERA", "EMPTY"):
+            report.append(f"object {ob.name}: type {ob.type} is not exported")
+    if lights:
+        doc["lights"] = lights
+    if volumes:
+        doc["volumes"] = volumes
+    if meshes:
+        doc["meshes"] = meshes
+    if scene.render.use_motion_blur and any("velocity_grid" in v for v in volumes):
+        s = float(scene.render.motion_blur_shutter)
+        pos = scene.cycles.motion_blur_position
+        shutter = {"CENTER": [-s / 2, s / 2], "START": [0.0, s], "END": [-s, 0.0]}[pos]
+        doc["animation"] = {"frame": int(scene.frame_current), "fps": scene.render.fps / scene.render.fps_base,
+                            "shutter": shutter}
+    header = [f"# Exported from {bpy.data.filepath or 'an unsaved .blend'} by io_scene_brume (Blender "
+              f"{bpy.app.version_string})."] + [f"# cannot express: {r}" for r in report]
+    filepath.write_text("\n".join(header) + "\n" + to_toml(doc))
+    return report
+
+
+def brume_executable():
+    prefs = bpy.context.preferences.addons.get(__name__)
+    if prefs is not None and getattr(prefs.preferences, "brume_path", ""):
+        return bpy.path.abspath(prefs.preferences.brume_path)
+    return os.environ.get("BRUME") or shutil.which("brume")
+
+
+# ----------------------------------------------------------------------------- operators
+
+
+from bpy_extras.io_utils import ExportHelper  # noqa: E402
+
+
+class BrumePreferences(bpy.types.AddonPreferences):
+    bl_idname = __name__
+    brume_path: bpy.props.StringProperty(name="brume executable", subtype="FILE_PATH", default="")
+
+    def draw(self, context):
+        self.layout.prop(self, "brume_path")
+
+
+class EXPORT_SCENE_OT_brume(bpy.types.Operator, ExportHelper):
+    """Export the scene as a Brume scene file (.toml)"""
+    bl_idname = "export_scene.brume"
+    bl_label = "Export Brume scene"
+    filename_ext = ".toml"
+    filter_glob: bpy.props.StringProperty(default="*.toml", options={"HIDDEN"})
+    use_selection: bpy.props.BoolProperty(name="Selected only", default=False)
+
+    def execute(self, context):
+        try:
+            report = export_scene(context.scene, self.filepath, self.use_selection)
+        except (ValueError, OSError) as e:
+            self.report({"ERROR"}, f"Brume export: {e}")
+            return {"CANCELLED"}
+        for r in report:
+            self.report({"WARNING"}, r)
+        self.report({"INFO"}, f"Brume scene written to {self.filepath} ({len(report)} item(s) not expressible)")
+        return {"FINISHED"}
+
+
+class RENDER_OT_brume(bpy.types.Operator):
+    """Export the scene to a temporary folder, render it with the brume command line and show the EXR"""
+    bl_idname = "render.brume"
+    bl_label = "Render with Brume"
+
+    def execute(self, context):
+        exe = brume_executable()
+        if not exe:
+            self.report({"ERROR"}, "no brume executable (add-on preferences, $BRUME or PATH)")
+            return {"CANCELLED"}
+        folder = Path(tempfile.mkdtemp(prefix="brume_"))
+        scene_path, out = folder / "scene.toml", folder / "render.exr"
+        try:
+            report = export_scene(context.scene, scene_path)
+        except (ValueError, OSError) as e:
+            self.report({"ERROR"}, f"Brume export: {e}")
+            return {"CANCELLED"}
+        for r in report:
+            self.report({"WARNING"}, r)
+        proc = subprocess.run([exe, "render", str(scene_path), "-o", str(out)], capture_output=True, text=True)
+        if proc.returncode != 0:
+            self.report({"ERROR"}, f"brume render failed: {(proc.stderr or proc.stdout).strip()[-500:]}")
+            return {"CANCELLED"}
+        img = bpy.data.images.load(str(out), check_existing=False)
+        img.name = "Brume render"
+        for area in (context.screen.areas if context.screen else []):
+            if area.type == "IMAGE_EDITOR":
+                area.spaces.active.image = img
+                break
+        self.report({"INFO"}, f"Brume: {out} ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else 'done'})")
+        return {"FINISHED"}
+
+
+def menu_export(self, context):
+    self.layout.operator(EXPORT_SCENE_OT_brume.bl_idname, text="Brume scene (.toml)")
+
+
+def menu_render(self, context):
+    self.layout.operator(RENDER_OT_brume.bl_idname, text="Render with Brume")
+
+
+CLASSES = (BrumePreferences, EXPORT_SCENE_OT_brume, RENDER_OT_brume)
+
+
+def register():
+    for c in CLASSES:
+        bpy.utils.register_class(c)
+    bpy.types.TOPBAR_MT_file_export.append(menu_export)
+    bpy.types.TOPBAR_MT_render.append(menu_render)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_render.remove(menu_render)
+    bpy.types.TOPBAR_MT_file_export.remove(menu_export)
+    for c in reversed(CLASSES):
+        bpy.utils.unregister_class(c)
+
+
+if __name__ == "__main__":
+    register()
