@@ -396,9 +396,11 @@ def add_lights(scene: bs.Scene):
             cutoff = float(light["cutoff_angle"])
             beam = float(light.get("beam_width", 0.75 * cutoff))
             data.spot_size = math.radians(2.0 * cutoff)
-            data.spot_blend = (cutoff - beam) / cutoff
-            scene.warn(f"lights[{i}] spot: Blender's spot_blend is a smoothstep of its own parameter, not Mitsuba's "
-                       "falloff between beam_width and cutoff_angle (approximated; the cone itself is exact)")
+            data.spot_blend, power = spot_blend_fit(cutoff, beam)
+            scene.warn(f"lights[{i}] spot: Blender's falloff (a smoothstep in cos theta over spot_blend) is not "
+                       f"Mitsuba's (linear in the angle from beam_width to cutoff_angle): spot_blend {data.spot_blend:.3f} "
+                       f"is the least-squares fit of the profile over the solid angle; the cone's power is "
+                       f"{power:.4f} x the scene's (the cutoff itself is exact)")
             m = bs.translate(light["position"])
             axis = np.array(light["look_at"], float) - np.array(light["position"], float)
             m[:3, :3] = look_rotation(axis, np.array([0.0, 1.0, 0.0]))
@@ -425,6 +427,30 @@ def add_lights(scene: bs.Scene):
         data.cycles.use_multiple_importance_sampling = True
         obj = link(bpy.data.objects.new(f"light_{i}", data))
         obj.matrix_world = to_blender(m)
+
+
+def spot_blend_fit(cutoff_deg: float, beam_deg: float):
+    """(spot_blend, power ratio): the Cycles spot_blend whose falloff, smoothstep((cos t - cos c)
+    / ((1 - cos c) blend)), is closest in the least-squares sense over the solid angle to the
+    scene format's (Mitsuba's) 1 inside beam_width, linear in the angle down to 0 at cutoff; and
+    the ratio of the two cones' powers. (The blend (cutoff - beam) / cutoff this tool used gave
+    +22% power for cutoff 25, beam 15.)"""
+    cut, beam = math.radians(cutoff_deg), math.radians(min(beam_deg, cutoff_deg))
+    t = (np.arange(4000) + 0.5) * cut / 4000
+    w = np.sin(t)
+    target = np.where(t <= beam, 1.0, np.clip((cut - t) / max(cut - beam, 1e-12), 0.0, 1.0))
+    c = math.cos(cut)
+
+    def profile(blend):
+        if blend <= 0:
+            return np.ones_like(t)
+        x = np.clip((np.cos(t) - c) / ((1 - c) * blend), 0.0, 1.0)
+        return x * x * (3 - 2 * x)
+
+    blends = np.linspace(0.0, 1.0, 1001)
+    errs = [float(np.sum((profile(b) - target) ** 2 * w)) for b in blends]
+    b = float(blends[int(np.argmin(errs))])
+    return b, float(np.sum(profile(b) * w) / np.sum(target * w))
 
 
 def add_sphere_light(i: int, light: dict):
@@ -456,15 +482,18 @@ def add_sphere_light(i: int, light: dict):
 
 def add_environment_map(world, bg, path, scale: float, rotate_y: float):
     """A v2 map: an Environment Texture (equirectangular, linear interpolation) on the world.
-    Blender's equirectangular u is the contract's u + 0.75 (scene axes (x, y, z) -> Blender
-    (x, -z, y)), so the lookup direction is turned by 270 degrees about Blender's Z, less
-    rotate_y. Declared difference: Cycles' texture filtering at the poles and the seam, and
-    its own map importance sampling (resolution = the map's)."""
+    Cycles' equirectangular u is 1/2 - phi / 2 pi (phi = atan2(y, x) in Blender's axes), the
+    contract's is 1/4 - phi / 2 pi (scene axes (x, y, z) -> Blender (x, -z, y)), so the lookup
+    direction is turned by 90 degrees about Blender's Z, less rotate_y (checked by a render: the
+    map's sun pixel lands in the centre of a 20-degree view aimed at the contract's direction of
+    it, for rotate_y 0 and 40; 270 degrees, as this tool had it, put it behind the camera).
+    Declared difference: Cycles' texture filtering at the poles and the seam, and its own map
+    importance sampling (resolution = the map's)."""
     nodes, links = world.node_tree.nodes, world.node_tree.links
     coords = nodes.new("ShaderNodeTexCoord")
     mapping = nodes.new("ShaderNodeMapping")
     mapping.vector_type = "POINT"
-    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(270.0 - rotate_y))
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(90.0 - rotate_y))
     tex = nodes.new("ShaderNodeTexEnvironment")
     tex.image = bpy.data.images.load(str(path))
     tex.image.colorspace_settings.name = "Non-Color"
@@ -475,7 +504,11 @@ def add_environment_map(world, bg, path, scale: float, rotate_y: float):
     links.new(tex.outputs["Color"], bg.inputs["Color"])
     bg.inputs["Strength"].default_value = float(scale)
     world.cycles.sampling_method = "MANUAL"
-    world.cycles.sample_map_resolution = max(tex.image.size[0], 64)
+    # Cycles builds its importance map by evaluating the world at the centres of a
+    # res x res/2 grid: at res = W a 2-degree sun in a 128-wide map is under-weighted and
+    # found by phase/BSDF samples only (cloud_hdri_small: the cloud 10-20% dark with
+    # fireflies carrying the rest); 4 W resolves it.
+    world.cycles.sample_map_resolution = min(max(4 * tex.image.size[0], 256), 8192)
 
 
 def add_world(scene: bs.Scene):

@@ -12,7 +12,7 @@ Volume object's transform gets +0.5 voxel; sun strength = irradiance, point/spot
 4 pi x intensity (W/sr), a point light of radius r > 0 = a sphere light of radiance
 watts / (4 pi^2 r^2) (Cycles renders it as a disc facing the shading point); max_depth =
 max_bounces + 2; a world Environment Texture turned by the Mapping node's Z rotation rz is
-rotate_y = 270 - rz degrees.
+rotate_y = 90 - rz degrees.
 
 Headless use (tools/blender/addon/roundtrip.py does this):
 
@@ -233,7 +233,7 @@ def export_world(scene, blend_dir: Path, report: list):
         rz = math.degrees(rot[2])
     elif mapping is not None and mapping.type != "TEX_COORD":
         report.append(f"world: environment vector from a {mapping.type} node is not exported")
-    rotate_y = (270.0 - rz + 180.0) % 360.0 - 180.0
+    rotate_y = (90.0 - rz + 180.0) % 360.0 - 180.0
     path = bpy.path.abspath(tex.image.filepath, library=tex.image.library)
     if not path.lower().endswith(".exr"):
         report.append(f"world: environment image {path} is not an EXR (the scene format reads linear EXR maps)")
