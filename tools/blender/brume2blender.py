@@ -4,19 +4,25 @@ Run inside Blender (tools/blender/render.sh does this):
 
     blender -b --factory-startup --python-exit-code 1 -P tools/blender/brume2blender.py -- \\
         SCENE.toml -o OUT.exr [--spp N] [--seed S] [--max-depth N] [--percent P]
-        [--step-rate 0.1] [--threads N] [--save-blend FILE.blend]
+        [--step-rate 0.1] [--threads N] [--frame F] [--sphere-lights mesh|point]
+        [--report REPORT.json] [--save-blend FILE.blend]
 
 Settings follow /work/shared/REFERENCE_NOTES.md: the volume object is shifted by -0.5 voxel
 (Cycles puts voxel i's value at index coordinate i + 0.5), volume space WORLD, precision
-FULL, clipping 0, step rate 0.1, Volume Scatter + Volume Absorption (both colour albedo,
-density k * max(density, 0)) for sigma_t = k * density, sun strength = irradiance, point
-watts = 4 pi x intensity (radius 0), world background = radiance, bounces = max_depth - 2,
-the film's pixel filter (box of width 1 by default; see pixel_filter), no clamping, no light threshold, no denoising, no adaptive sampling,
-scene axes (x, y, z) -> Blender (x, -z, y). Meshes come straight from the glTF buffers
-(tools/common/brume_scene.py), not through Debian's glTF importer, which fails on np.bool.
-VDB files are checked with `brume info --json` first: Blender 3.4 aborts on bad ones.
+FULL, clipping 0, step rate 0.1, one Volume Scatter + one Volume Absorption for the v1 model
+(with extinction_color and color_grid: volume_material), Blender's Principled Volume for
+`shader = { kind = "principled" }` (principled_material), sun strength = irradiance (angle =
+the sun's angle), point watts = 4 pi x intensity (radius 0), spot (falloff fitted:
+spot_blend_fit), sphere lights as emissive UV spheres (or point lights of radius r,
+watts = 4 pi^2 r^2 L), world background = radiance or an Environment Texture, DOF for a thin
+lens, orthographic, the film's pixel filter, [animation] as Cycles motion blur with the volume's
+velocity grid, bounces = max_depth - 2, no clamping, no light threshold, no denoising, no
+adaptive sampling, scene axes (x, y, z) -> Blender (x, -z, y). Meshes come straight from the
+glTF buffers (tools/common/brume_scene.py), not through Debian's glTF importer, which fails on
+np.bool. VDB files are checked with `brume info --json` first: Blender 3.4 aborts on bad ones.
+What Blender cannot express is printed as a warning and listed in --report's JSON.
 --percent renders at P% of film.width x film.height (compare against a reference
-block-averaged by 100/P: tools/compare_exr.py --downsample-b).
+block-averaged by 100/P: tools/compare_exr.py --downsample-b). See tools/blender/README.md.
 """
 
 from __future__ import annotations
