@@ -453,9 +453,11 @@ def spot_blend_fit(cutoff_deg: float, beam_deg: float):
         x = np.clip((np.cos(t) - c) / ((1 - c) * blend), 0.0, 1.0)
         return x * x * (3 - 2 * x)
 
-    blends = np.linspace(0.0, 1.0, 1001)
-    errs = [float(np.sum((profile(b) - target) ** 2 * w)) for b in blends]
-    b = float(blends[int(np.argmin(errs))])
+    b, step = 0.5, 0.5
+    for _ in range(4):   # grids of 201 blends, each 1/100 the previous span: resolution 1e-8
+        blends = np.clip(np.linspace(b - step, b + step, 201), 0.0, 1.0)
+        errs = [float(np.sum((profile(x) - target) ** 2 * w)) for x in blends]
+        b, step = float(blends[int(np.argmin(errs))]), step / 100
     return b, float(np.sum(profile(b) * w) / np.sum(target * w))
 
 

@@ -190,13 +190,48 @@ def export_light(ob, report: list):
         cutoff = math.degrees(L.spot_size) / 2.0
         if L.shadow_soft_size > 0:
             report.append(f"light {ob.name}: spot radius {L.shadow_soft_size} not exported (a point spot)")
-        report.append(f"light {ob.name}: spot blend {L.spot_blend} exported as beam_width = cutoff x (1 - blend) "
-                      "(Mitsuba's falloff, not Blender's smoothstep)")
+        beam = spot_beam_for_blend(cutoff, L.spot_blend)
+        report.append(f"light {ob.name}: spot blend {L.spot_blend:.3f} exported as beam_width {beam:.3f} (the "
+                      "Mitsuba falloff whose least-squares fit is this blend; not Blender's smoothstep)")
         return {"kind": "spot", "position": scene_point(pos), "look_at": scene_point(pos + fwd),
                 "intensity": rgb(colour, L.energy / (4.0 * math.pi)), "cutoff_angle": cutoff,
-                "beam_width": cutoff * (1.0 - L.spot_blend)}
+                "beam_width": beam}
     report.append(f"light {ob.name}: {L.type} lights are not exported (area lights: model them as emissive meshes)")
     return None
+
+
+def spot_blend_fit(cutoff_deg: float, beam_deg: float) -> float:
+    """The Cycles spot_blend closest (least squares over the solid angle) to the scene format's
+    falloff (1 inside beam_width, linear in the angle to 0 at cutoff_angle): the same fit as
+    tools/blender/brume2blender.py's spot_blend_fit."""
+    import numpy as np
+
+    cut, beam = math.radians(cutoff_deg), math.radians(min(beam_deg, cutoff_deg))
+    t = (np.arange(4000) + 0.5) * cut / 4000
+    w = np.sin(t)
+    target = np.where(t <= beam, 1.0, np.clip((cut - t) / max(cut - beam, 1e-12), 0.0, 1.0))
+    c = math.cos(cut)
+    def err(b):
+        x = np.clip((np.cos(t) - c) / ((1 - c) * b), 0.0, 1.0) if b > 0 else np.ones_like(t)
+        return float(np.sum((x * x * (3 - 2 * x) - target) ** 2 * w))
+
+    b, step = 0.5, 0.5
+    for _ in range(4):   # grids of 201 blends, each 1/100 the previous span: resolution 1e-8
+        blends = np.clip(np.linspace(b - step, b + step, 201), 0.0, 1.0)
+        b, step = float(min(blends, key=err)), step / 100
+    return b
+
+
+def spot_beam_for_blend(cutoff_deg: float, blend: float) -> float:
+    """The beam_width whose fitted blend is `blend` (bisection: the fit decreases with the beam)."""
+    lo, hi = 0.0, cutoff_deg
+    for _ in range(30):
+        mid = (lo + hi) / 2
+        if spot_blend_fit(cutoff_deg, mid) > blend:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
 
 
 def linked_node(socket):
@@ -307,8 +342,20 @@ def export_v1_model(ob, node, report: list):
         a, b = linked_node(node.inputs[0]), linked_node(node.inputs[1])
     kinds = {getattr(a, "type", None): a, getattr(b, "type", None): b}
     scatter, absorb = kinds.get("VOLUME_SCATTER"), kinds.get("VOLUME_ABSORPTION")
-    if scatter is None or absorb is None or scatter.inputs["Color"].is_linked or scatter.inputs["Anisotropy"].is_linked:
+    if scatter is None or absorb is None or scatter.inputs["Color"].is_linked:
         return None
+    phase = None
+    if scatter.inputs["Anisotropy"].is_linked:
+        # tools/blender's two-lobe graph: g = (noise < w) * (g1 - g2) + g2.
+        add = upstream(scatter.inputs["Anisotropy"], "MATH")
+        mul = upstream(add.inputs[0], "MATH") if add is not None else None
+        lt = upstream(mul.inputs[0], "MATH") if mul is not None else None
+        if lt is None or (add.operation, mul.operation, lt.operation) != ("ADD", "MULTIPLY", "LESS_THAN") \
+                or upstream(lt.inputs[0], "TEX_WHITE_NOISE") is None:
+            return None
+        g2 = float(add.inputs[1].default_value)
+        phase = {"kind": "two_lobe", "g1": float(mul.inputs[1].default_value) + g2, "g2": g2,
+                 "weight": float(lt.inputs[1].default_value)}
 
     def grid_and_scale(socket):
         mul = upstream(socket, "MATH")
@@ -328,8 +375,11 @@ def export_v1_model(ob, node, report: list):
     e = [x + 1.0 - y for x, y in zip(sc, ab)]
     if min(e) <= 0:
         return None
-    out = {"density_grid": d[0], "density_scale": d[1], "albedo": [x / y for x, y in zip(sc, e)],
-           "anisotropy": float(scatter.inputs["Anisotropy"].default_value)}
+    out = {"density_grid": d[0], "density_scale": d[1], "albedo": [x / y for x, y in zip(sc, e)]}
+    if phase is None:
+        out["anisotropy"] = float(scatter.inputs["Anisotropy"].default_value)
+    else:
+        out["phase"] = phase
     if any(abs(x - 1.0) > 1e-6 for x in e):
         out["extinction_color"] = e
     if emission is not None:

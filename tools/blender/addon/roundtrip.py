@@ -113,6 +113,12 @@ def compare_volumes(d: Diff, sa: bs.Scene, a: list, b: list):
             # sigma_t per channel and the albedo are what the v1 keys mean.
             ex, ey = np.asarray(x.get("extinction_color", [1.0] * 3)), np.asarray(y.get("extinction_color", [1.0] * 3))
             d.close(f"volumes[{i}] sigma_t per channel", x["density_scale"] * ex, y.get("density_scale", 0.0) * ey)
+        if "phase" in x or "phase" in y:
+            px, py_ = x.get("phase", {}), y.get("phase", {})
+            d.equal(f"volumes[{i}].phase.kind", px.get("kind"), py_.get("kind"))
+            for k in ("g", "g1", "g2", "weight"):
+                if k in px or k in py_:
+                    d.close(f"volumes[{i}].phase.{k}", px.get(k, 0.0), py_.get(k, 0.0))
         for k in ("albedo", "anisotropy", "emission_scale", "emission_color"):
             if k in x or k in y:
                 d.close(f"volumes[{i}].{k}", x.get(k, 0.0), y.get(k, 0.0))
