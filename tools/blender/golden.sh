@@ -12,6 +12,7 @@
 # 3. tools/blender/step_bias.py fits the step-rate convergence of the image mean (per channel),
 #    extrapolates it to rate 0 and writes the measured bias into NAME.json ("cycles_step_bias").
 #
+# BIAS_FROM=OTHER copies OTHER's measured bias instead (the same scene, e.g. with motion blur).
 # Environment: CHUNKS (16), SPP (128), RATE (0.1), BIAS_CHUNKS (4), SEED_BASE (1000),
 # THREADS (1). Renders run under nice. Needs blender (Debian's 3.4) and tools/.venv (EXR I/O).
 set -euo pipefail
@@ -38,6 +39,11 @@ for ((i = 0; i < chunks; i++)); do
   ref+=("$work/r${rate}_s$((seed + i)).exr")
 done
 "$py" tools/mean_var_exr.py "tests/golden/$name.exr" "${ref[@]}"
+if [[ -n "${BIAS_FROM:-}" ]]; then   # the step bias of another reference of the same scene and rate
+  "$py" tools/blender/step_bias.py "tests/golden/$name.json" "$work" --bias-from "tests/golden/$BIAS_FROM.json" \
+    --rates "$rate" --seeds "$seed" --scene "$scene" --spp-per-chunk "$spp"
+  exit 0
+fi
 rates=("$rate")
 for f in 2 4 8; do
   r=$(awk "BEGIN { print $rate * $f }")

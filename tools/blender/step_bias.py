@@ -49,18 +49,26 @@ def main(argv) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", required=True)
     ap.add_argument("--scene", help="the scene, for the sha256 of its files")
     ap.add_argument("--spp-per-chunk", type=int)
+    ap.add_argument("--bias-from", help="copy cycles_step_bias from this reference JSON instead of measuring")
     args = ap.parse_args(argv)
     work = Path(args.workdir)
+    if args.bias_from:
+        return copy_bias(args)
     rates = args.rates
-    imgs = {r: np.stack([compare_exr.read_exr(str(work / f"r{fmt_rate(r)}_s{s}.exr")) for s in args.seeds])
-            for r in rates}
-    base = imgs[rates[0]]
-    n = len(args.seeds)
-    means = {r: imgs[r].reshape(n, -1, 3).mean(1) for r in rates}       # (seed, channel)
-    mean_r = means[rates[0]].mean(0)
-    diffs = {r: means[r] - means[rates[0]] for r in rates[1:]}            # paired, (seed, channel)
+    # Each rate uses the seeds of --seeds whose render exists (at least 2), paired with the
+    # reference rate's render of the same seed.
+    seeds = {r: [s for s in args.seeds if (work / f"r{fmt_rate(r)}_s{s}.exr").is_file()] for r in rates}
+    for r in rates[1:]:
+        seeds[r] = [s for s in seeds[r] if s in seeds[rates[0]]]
+        if len(seeds[r]) < 2:
+            raise SystemExit(f"{work}: rate {r:g} has {len(seeds[r])} paired render(s); 2 or more needed")
+    read = {(r, s): compare_exr.read_exr(str(work / f"r{fmt_rate(r)}_s{s}.exr")) for r in rates for s in seeds[r]}
+    img_mean = {k: v.reshape(-1, 3).mean(0) for k, v in read.items()}
+    mean_r = np.mean([img_mean[(rates[0], s)] for s in seeds[rates[0]]], 0)
+    diffs = {r: np.array([img_mean[(r, s)] - img_mean[(rates[0], s)] for s in seeds[r]]) for r in rates[1:]}
     d = {r: diffs[r].mean(0) for r in rates[1:]}
-    se = {r: diffs[r].std(0, ddof=1) / math.sqrt(n) for r in rates[1:]}
+    se = {r: diffs[r].std(0, ddof=1) / math.sqrt(len(seeds[r])) for r in rates[1:]}
+    means = {r: np.array([img_mean[(r, s)] for s in seeds[r]]) for r in rates}
     ks = [r / rates[0] for r in rates[1:]]
     fit = []
     for c in range(3):
@@ -77,18 +85,22 @@ def main(argv) -> int:
                     "bias_rel_bound": (abs(b) + 3.0 * b_se) / mean_r[c],
                     "extrapolated_mean": mean_r[c] - b})
     # Per pixel: the paired difference between 2R and R.
-    pd = imgs[rates[1]] - base                                            # (seed, h, w, 3)
+    r2 = rates[1]
+    pd = np.stack([read[(r2, s)] - read[(rates[0], s)] for s in seeds[r2]])   # (seed, h, w, 3)
     pd_mean = pd.mean(0)
-    pd_se = pd.std(0, ddof=1) / math.sqrt(n)
-    ref = base.mean(0)
-    z = pd_mean / np.maximum(pd_se, 1e-12)
+    pd_se = pd.std(0, ddof=1) / math.sqrt(len(seeds[r2]))
+    ref = np.mean([read[(rates[0], s)] for s in seeds[rates[0]]], 0)
+    # Pixels whose paired difference is exactly 0 on every seed (the sky, unchanged by the step)
+    # have no z; the others are tested against their across-seed standard error.
+    moving = pd_se > 0
+    z = np.where(moving, pd_mean / np.where(moving, pd_se, 1.0), 0.0)
     bright = ref > 0.05 * ref.mean()
     rel = np.abs(pd_mean) / np.maximum(ref, 1e-12)
     out = {
         "method": "paired renders (same seeds) at step rates R, 2R, 4R, 8R; image-mean differences fitted by "
                   "b(r) = c r^p, bias at R = D(2R) / (2^p - 1) (p = 1 where the fit is noise); per pixel the "
                   "paired difference I(2R) - I(R), which bounds the bias at R for p >= 1",
-        "reference_rate": rates[0], "rates": rates, "seeds": args.seeds, "spp_per_chunk": args.spp_per_chunk,
+        "reference_rate": rates[0], "rates": rates, "seeds": {fmt_rate(r): seeds[r] for r in rates}, "spp_per_chunk": args.spp_per_chunk,
         "image_mean_per_rate": {fmt_rate(r): means[r].mean(0).tolist() for r in rates},
         "paired_mean_difference_to_R": {fmt_rate(r): {"d": d[r].tolist(), "se": se[r].tolist()} for r in rates[1:]},
         "rate_factors": ks,
@@ -96,7 +108,7 @@ def main(argv) -> int:
         "bias_rel_bound_max": max(f["bias_rel_bound"] for f in fit),
         "per_pixel_2R_minus_R": {
             "max_abs_z": float(np.abs(z).max()), "beyond_4_sigma": int((np.abs(z) > 4).sum()),
-            "n": int(z.size), "mean_z2": float((z ** 2).mean()),
+            "n": int(moving.sum()), "mean_z2": float((z[moving] ** 2).mean()),
             "rel_p99_bright": float(np.quantile(rel[bright], 0.99)), "rel_p50_bright": float(np.quantile(rel[bright], 0.5)),
         },
     }
@@ -121,6 +133,27 @@ def main(argv) -> int:
     print(f"per pixel I({fmt_rate(rates[1])}) - I({fmt_rate(rates[0])}): max |z| {pp['max_abs_z']:.2f}, "
           f"{pp['beyond_4_sigma']} of {pp['n']} beyond 4 sigma, mean z^2 {pp['mean_z2']:.3f}")
     print(f"-> {path}")
+    return 0
+
+
+def copy_bias(args) -> int:
+    path = Path(args.json)
+    info = json.loads(path.read_text())
+    src = json.loads(Path(args.bias_from).read_text())
+    info["renderer"] = "Blender 3.4.1 Cycles (CPU), tools/blender/golden.sh"
+    info["step_rate"] = args.rates[0]
+    if args.spp_per_chunk:
+        info["spp_per_chunk"] = args.spp_per_chunk
+        info["spp_total"] = args.spp_per_chunk * info.get("chunks", 0)
+    if args.scene:
+        import brume_scene as bs
+
+        info["sha256"] = bs.load_scene(args.scene).sha256_map()
+    if src.get("step_rate") != args.rates[0]:
+        raise SystemExit(f"{args.bias_from}: step rate {src.get('step_rate')}, not {args.rates[0]}")
+    info["cycles_step_bias"] = {**src["cycles_step_bias"], "copied_from": str(args.bias_from)}
+    path.write_text(json.dumps(info, indent=1) + "\n")
+    print(f"cycles_step_bias copied from {args.bias_from} -> {path}")
     return 0
 
 

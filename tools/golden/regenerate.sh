@@ -26,6 +26,11 @@ mkdir -p tests/golden
 for n in "${names[@]}"; do
   scene="scenes/golden/$n.toml"
   [[ -f "$scene" ]] || { echo "error: no scene $scene" >&2; exit 1; }
+  # Cycles references (e.g. fire_floor: volume emission, which Mitsuba cannot render) are made
+  # by tools/blender/golden.sh; their JSON names the renderer.
+  if grep -q '"renderer": "Blender' "tests/golden/$n.json" 2>/dev/null; then
+    echo "== $n: a Cycles reference, skipped (tools/blender/golden.sh $n)"; continue
+  fi
   echo "== $n: $chunks x $spc spp ($variant, seeds $seed..$((seed + chunks - 1)))"
   "$py" tools/mitsuba/brume2mitsuba.py "$scene" -o "tests/golden/$n.exr" --variant "$variant" \
       --reference "$chunks" --spp-per-chunk "$spc" --seed-base "$seed"
