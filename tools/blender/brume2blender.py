@@ -292,8 +292,12 @@ def add_velocity(scene: bs.Scene, vol: dict, data, obj, index: int, names: list)
     second, scaled by velocity_scale; Cycles advects every grid by it, first order, as the
     scene format says). The shutter itself is set by render_settings()."""
     name = vol.get("velocity_grid")
-    obj.cycles.use_motion_blur = bool(name)
-    if not name:
+    open_, close = (float(x) for x in bs.animation(scene)["shutter"])
+    blur = bool(name) and close > open_
+    obj.cycles.use_motion_blur = blur
+    if not blur:
+        # No shutter: no velocity attribute at all (with one set and motion blur off, the moving
+        # box of motion_check.py --no-blur vanished from Cycles' render).
         return
     data.velocity_grid = name
     data.velocity_unit = "SECOND"

@@ -132,7 +132,7 @@ def main() -> int:
     # Variance of the mean: across seeds, each value raised to its 3x3 neighbourhood's mean (a
     # few seeds give a noisy estimate; the neighbourhood mean keeps a chance small one from
     # making a false failure), plus float32 rounding.
-    ref = expected(shutter)
+    ref = expected((0.0, 0.0) if args.no_blur else shutter)
     v = imgs.var(0, ddof=1) / args.seeds
     pad = np.pad(v, 1, mode="edge")
     neigh = sum(pad[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1)) / 9.0
@@ -141,7 +141,7 @@ def main() -> int:
     n = z.size
     zc = math.sqrt(2) * erfinv_approx(1 - (1 - (1 - 0.01) ** (1 / n)))
     mean_z = (mean - ref).sum() / math.sqrt(var.sum())
-    print(f"moving box, shutter {shutter}: max |z| {np.abs(z).max():.2f} (critical {zc:.2f}), "
+    print(f"moving box, shutter {(0.0, 0.0) if args.no_blur else shutter}: max |z| {np.abs(z).max():.2f} (critical {zc:.2f}), "
           f"mean |diff| {np.abs(mean - ref).mean():.2e}, image-mean z {mean_z:.2f}, "
           f"mean {mean.mean():.5f} vs closed form {ref.mean():.5f}")
     np.set_printoptions(precision=3, linewidth=250)

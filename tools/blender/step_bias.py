@@ -18,7 +18,9 @@ Per pixel, the paired difference d = I(2R) - I(R) bounds the bias at R for any o
 its z-scores against the across-seed standard error say whether any pixel's bias is
 detectable at all. Written into REF.json under "cycles_step_bias": the per-rate means, the
 fit, the relative bias of the reference's mean per channel with its standard error, a
-conservative bound (|b| + 3 se, per channel) and the per-pixel figures.
+conservative bound (|b| + 3 se, per channel) and the per-pixel figures; REF.bias.exr (beside
+REF.json) holds the per-pixel bias bound |I(2R) - I(R)| + 3 se, which tests/tests/golden.rs adds
+in quadrature to the reference's standard deviation.
 """
 
 from __future__ import annotations
@@ -113,6 +115,17 @@ def main(argv) -> int:
         },
     }
     path = Path(args.json)
+    # Per-pixel bias bound image beside the reference: |I(2R) - I(R)| + 3 se (>= the bias at R
+    # for any order p >= 1, the paired noise included), read by tests/tests/golden.rs.
+    bias_img = np.abs(pd_mean) + 3.0 * pd_se
+    import mitsuba as mi
+
+    if mi.variant() is None:
+        mi.set_variant("scalar_rgb")
+    bias_path = path.with_suffix(".bias.exr")
+    mi.Bitmap(np.ascontiguousarray(bias_img.astype(np.float32)), mi.Bitmap.PixelFormat.RGB).write(str(bias_path))
+    out["per_pixel_bias_image"] = {"file": bias_path.name, "definition": "|I(2R) - I(R)| + 3 se per pixel-channel",
+                                   "mean_rel_to_ref": float((bias_img / np.maximum(ref, 1e-6))[bright].mean())}
     info = json.loads(path.read_text()) if path.is_file() else {}
     info["renderer"] = "Blender 3.4.1 Cycles (CPU), tools/blender/golden.sh"
     info["step_rate"] = rates[0]
