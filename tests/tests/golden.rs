@@ -25,6 +25,9 @@ const SCENES: &[(&str, u32)] = &[
     ("cloud_hdri_small", 256),
     ("fog_spot_sphere", 256),
     ("two_lobe_cloud", 256),
+    // Blender's fire with the principled shader: a Cycles 3.4 reference (tools/blender/golden.sh),
+    // tested by fire_floor_matches_cycles with Cycles' measured step bias.
+    ("fire_floor", 256),
 ];
 
 /// Tolerance of the image mean ratio (the z-test of the mean is the sharper check; this one
@@ -259,4 +262,199 @@ fn v2_golden_comparison_rejects_wrong_renders() {
     let out = render_built(&built, Some(spp("fog_spot_sphere")));
     let cmp = compare_with_reference("fog_spot_sphere_narrow_beam", &out, &reference("fog_spot_sphere"));
     assert!(!cmp.z_test.pass(), "a narrower spot beam went unnoticed: {cmp:?}");
+}
+
+// ----------------------------------------------------------------------------- Cycles references
+
+/// Loads and builds a golden scene, or returns `None` with a loud message when this Brume
+/// does not know one of `v2_keys` yet (the principled shader of issue 12 and the animation of
+/// issue 14 land in other branches): the load error must say the key is unknown. Any other
+/// error fails the test.
+fn build_or_skip_unknown_key(name: &str, v2_keys: &[&str]) -> Option<brume_scene::build::BuiltScene> {
+    load_or_skip(name, &scene(name), v2_keys)
+}
+
+/// [`build_or_skip_unknown_key`] for the scene file at `path`.
+fn load_or_skip(name: &str, path: &std::path::Path, v2_keys: &[&str]) -> Option<brume_scene::build::BuiltScene> {
+    match brume_scene::load_scene(path) {
+        Ok(desc) => Some(brume_scene::build::build_scene(&desc).unwrap_or_else(|e| panic!("{e}"))),
+        Err(e) => {
+            let msg = e.to_string();
+            let unknown = msg.contains("unknown field") || msg.contains("unknown key") || msg.contains("unknown variant");
+            let key = v2_keys
+                .iter()
+                .find(|k| msg.contains(&format!("`{k}`")) || msg.contains(&format!("'{k}'")));
+            let Some(key) = key.filter(|_| unknown) else {
+                panic!("{name}: {msg}")
+            };
+            eprintln!(
+                "\n{bar}\n!!! SKIPPED {name}: this Brume does not know the v2 key `{key}` yet:\n!!! {msg}\n\
+                 !!! The Cycles comparison runs once the principled shader (issue 12) and animation (issue 14) are merged.\n{bar}\n",
+                bar = "!".repeat(100)
+            );
+            None
+        }
+    }
+}
+
+/// A Cycles reference's JSON (`tests/golden/NAME.json`), with the step bias that
+/// `tools/blender/step_bias.py` measured.
+fn reference_json(name: &str) -> serde_json::Value {
+    let path = workspace_root().join("tests").join("golden").join(format!("{name}.json"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The number at `keys` inside a JSON value, panicking with the key path.
+fn json_f64(v: &serde_json::Value, keys: &[&str]) -> f64 {
+    let mut x = v;
+    for k in keys {
+        x = &x[*k];
+    }
+    x.as_f64().unwrap_or_else(|| panic!("reference json: no number at {keys:?}"))
+}
+
+/// The outcome of [`compare_with_cycles`].
+#[derive(Debug)]
+struct CyclesComparison {
+    /// Per-pixel z-test with the bias floor (and the image-mean z, which `pass()` also reads;
+    /// here the image mean has its own test, [`CyclesComparison::mean_ok`]).
+    z_test: brume_tests::stats::ZTest,
+    /// mean(Brume) / mean(Cycles) per channel.
+    ratio: [f64; 3],
+    /// Allowed |ratio - 1| per channel: Cycles' bias bound + 4 standard errors of the ratio.
+    ratio_tolerance: [f64; 3],
+}
+
+impl CyclesComparison {
+    fn mean_ok(&self) -> bool {
+        (0..3).all(|c| (self.ratio[c] - 1.0).abs() <= self.ratio_tolerance[c])
+    }
+
+    fn pass(&self) -> bool {
+        self.z_test.n > 0 && self.z_test.z_crit.is_finite() && self.z_test.failures == 0 && self.mean_ok()
+    }
+}
+
+/// Brume against a Cycles 3.4 reference, which is biased by its ray-marching step: per pixel
+/// the z-test of `compare_with_reference` with the measured per-pixel bias bound
+/// (`NAME.bias.exr`) added in quadrature to the reference's standard deviation and a small
+/// relative floor (a bias of that size passes, a larger difference must be noise); the image
+/// mean per channel within the image-level bias bound plus 4 standard errors (both images'
+/// variances of the mean).
+fn compare_with_cycles(name: &str, out: &brume_render::RenderOutput, r: &Reference, tol: &CyclesTolerance) -> CyclesComparison {
+    let (bias, pixel_floor) = (tol.mean_bias, tol.pixel_floor);
+    assert_eq!((out.width as usize, out.height as usize), r.size, "{name}: sizes differ");
+    let robust = brume_compare::robust_variance(&out.variance, out.width as usize, out.height as usize);
+    let (mut a, mut va, mut b, mut vb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut sum_a, mut sum_b, mut var_a, mut var_b) = ([0.0f64; 3], [0.0f64; 3], [0.0f64; 3], [0.0f64; 3]);
+    for i in 0..out.rgba.len() {
+        for c in 0..3 {
+            a.push(f64::from(out.rgba[i][c]));
+            va.push(f64::from(robust[i][c]));
+            b.push(f64::from(r.mean[i][c]));
+            vb.push(f64::from(r.var[i][c]) + f64::from(tol.pixel_bias[i][c]).powi(2));
+            sum_a[c] += f64::from(out.rgba[i][c]);
+            sum_b[c] += f64::from(r.mean[i][c]);
+            var_a[c] += f64::from(out.variance[i][c]);
+            var_b[c] += f64::from(r.var[i][c]);
+        }
+    }
+    let z_test = brume_tests::stats::z_test(&a, &va, &b, &vb, 0.01, pixel_floor);
+    let ratio = std::array::from_fn(|c| sum_a[c] / sum_b[c]);
+    let ratio_tolerance = std::array::from_fn(|c| bias[c] + 4.0 * (var_a[c] / sum_a[c].powi(2) + var_b[c] / sum_b[c].powi(2)).sqrt());
+    let cmp = CyclesComparison {
+        z_test,
+        ratio,
+        ratio_tolerance,
+    };
+    eprintln!("{name} vs Cycles (relative floor {pixel_floor:.2e}, per-pixel bias from NAME.bias.exr): {cmp:?}");
+    if !cmp.pass() {
+        let dir = brume_tests::write_failure(name, out, &r.mean);
+        eprintln!("{name}: failure images in {}", dir.display());
+    }
+    cmp
+}
+
+/// The relative floor of every pixel's standard deviation against a Cycles reference: its
+/// measured image-level bias bound (|b| + 3 se, the largest channel) times this, for the bias
+/// varying over the image; the per-pixel bias itself is `NAME.bias.exr`, |I(2R) - I(R)| + 3 se
+/// of the paired renders at step rates 2R and R, which bounds the bias at R for any
+/// convergence order >= 1 (tools/blender/README.md).
+const CYCLES_PIXEL_BIAS_FACTOR: f64 = 3.0;
+
+/// Blender's Mantaflow fire (`blender_smoke_dev.vdb`) with the principled shader, blackbody
+/// emission from `temperature`, over the floor (issue 12), against Cycles 3.4
+/// (`tools/blender/golden.sh fire_floor`: 16 x 128 spp at step rate 0.1, its step bias
+/// measured from paired renders at rates 0.2, 0.4 and 0.8 and stated in fire_floor.json).
+#[test]
+fn fire_floor_matches_cycles() {
+    cycles_golden("fire_floor", &["shader"]);
+}
+
+/// What a Cycles reference allows for its step bias (tools/blender/step_bias.py).
+struct CyclesTolerance {
+    /// Relative bias bound of the image mean, per channel.
+    mean_bias: [f64; 3],
+    /// Relative floor of every pixel's standard deviation.
+    pixel_floor: f64,
+    /// Per-pixel absolute bias bound (`NAME.bias.exr`).
+    pixel_bias: Vec<[f32; 3]>,
+}
+
+/// The [`CyclesTolerance`] of a Cycles reference, from its JSON and `NAME.bias.exr`.
+fn cycles_tolerance(name: &str) -> CyclesTolerance {
+    let info = reference_json(name);
+    let fit = &info["cycles_step_bias"]["fit"];
+    let mean_bias: [f64; 3] = std::array::from_fn(|c| json_f64(&fit[c], &["bias_rel_bound"]));
+    let pixel_floor = CYCLES_PIXEL_BIAS_FACTOR * json_f64(&info, &["cycles_step_bias", "bias_rel_bound_max"]);
+    let path = workspace_root().join("tests").join("golden").join(format!("{name}.bias.exr"));
+    let img = brume_exr::read_exr(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let pixel_bias = img.rgb().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    CyclesTolerance {
+        mean_bias,
+        pixel_floor,
+        pixel_bias,
+    }
+}
+
+/// A golden scene against its Cycles reference, skipped loudly while this Brume lacks one of
+/// `v2_keys` ([`build_or_skip_unknown_key`]).
+fn cycles_golden(name: &str, v2_keys: &[&str]) {
+    let Some(built) = build_or_skip_unknown_key(name, v2_keys) else {
+        return;
+    };
+    let tol = cycles_tolerance(name);
+    let t = std::time::Instant::now();
+    let out = render_built(&built, Some(spp(name)));
+    let cmp = compare_with_cycles(name, &out, &reference(name), &tol);
+    eprintln!("{name}: {} spp in {:.2} s", spp(name), t.elapsed().as_secs_f64());
+    assert!(cmp.mean_ok(), "{name}: image mean per channel off Cycles' beyond its bias: {cmp:?}");
+    assert!(
+        cmp.pass(),
+        "{name}: per-pixel z-test against Cycles failed (images in target/golden-failures/): {cmp:?}"
+    );
+}
+
+/// Negative control of the Cycles comparison: the fire 3% hotter (temperature 1030 instead of
+/// 1000: ~12% more blackbody emission) must fail it.
+#[test]
+fn fire_floor_comparison_rejects_a_hotter_fire() {
+    let name = "fire_floor";
+    let from = "temperature         = 1000.0";
+    let text = std::fs::read_to_string(scene(name)).expect("read scene");
+    assert_eq!(text.matches(from).count(), 1, "{name}: one `{from}`");
+    let assets = workspace_root().join("scenes").join("assets");
+    let text = text
+        .replace(from, "temperature         = 1030.0")
+        .replace("../assets/", &format!("{}/", assets.display()));
+    let path = brume_tests::scratch_dir("scenes").join("fire_floor_hotter.toml");
+    std::fs::write(&path, text).expect("write scene");
+    let Some(built) = load_or_skip("fire_floor_hotter", &path, &["shader"]) else {
+        return;
+    };
+    let tol = cycles_tolerance(name);
+    let out = render_built(&built, Some(spp(name)));
+    let cmp = compare_with_cycles("fire_floor_hotter", &out, &reference(name), &tol);
+    assert!(!cmp.pass(), "a 3% hotter fire went unnoticed: {cmp:?}");
 }
