@@ -166,7 +166,8 @@ fn cloud_hdri_small_matches_mitsuba() {
 }
 
 /// Fog over a floor under a spot (Mitsuba's falloff) and a sphere light (a sphere shape with
-/// an area emitter and a black BSDF in Mitsuba).
+/// an area emitter and a black BSDF in Mitsuba), seen through a thin lens with a Gaussian
+/// pixel filter (`thinlens` and `gaussian` in Mitsuba).
 #[test]
 fn fog_spot_sphere_matches_mitsuba() {
     golden("fog_spot_sphere");

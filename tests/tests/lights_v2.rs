@@ -514,7 +514,26 @@ fn bad_maps_are_rejected_with_file_and_key() {
     );
 
     let message = try_map("map_png_name", "sky.png");
-    assert!(message.contains("environment.map") && message.contains(".exr"), "{message}");
+    assert!(
+        message.contains("environment.map") && message.contains(".exr") && message.contains(".hdr"),
+        "{message}"
+    );
+
+    // A Radiance file that is not one, and one cut short: the RGBE reader's message.
+    let not_hdr = dir.join("not_radiance.hdr");
+    std::fs::write(&not_hdr, b"P6\n1 1\n255\n\0\0\0").expect("write");
+    let message = try_map("map_not_hdr", &not_hdr.display().to_string());
+    assert!(
+        message.contains("environment.map") && message.contains("not_radiance.hdr") && message.contains("#?RADIANCE"),
+        "{message}"
+    );
+    let short_hdr = dir.join("short.hdr");
+    std::fs::write(&short_hdr, b"#?RADIANCE\n\n-Y 4 +X 4\n\x80\x80\x80\x80").expect("write");
+    let message = try_map("map_short_hdr", &short_hdr.display().to_string());
+    assert!(
+        message.contains("environment.map") && message.contains("short.hdr") && message.contains("scanline"),
+        "{message}"
+    );
 
     let nan = write_map("nan_pixels", 8, 4, |j, k| match (j, k) {
         (0, 0) => [f32::NAN, 1.0, 1.0],
@@ -632,4 +651,44 @@ fn raymarch_constant_map_equals_radiance() {
     let zt = z_test(&a, &va, &b, &vb, 0.01, 1e-6);
     eprintln!("raymarch, constant map vs radiance: {zt:?}");
     assert!(zt.pass(), "{zt:?}");
+}
+
+/// A Radiance `.hdr` map and an EXR holding the same values light a scene identically (bit
+/// for bit): the RGBE pixels are chosen so that their values are exact in `f32`.
+#[test]
+fn radiance_hdr_map_equals_the_same_exr_map() {
+    let (w, h) = (16, 8);
+    let rgbe = |j: usize, k: usize| -> [u8; 4] {
+        if j == 2 && (k == 5 || k == 6) {
+            [255, 230, 200, 140] // a small bright sun, 16x the sky
+        } else {
+            [(100 + 8 * j) as u8, (120 + 4 * k) as u8, 180, 130]
+        }
+    };
+    let mut bytes = format!("#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y {h} +X {w}\n").into_bytes();
+    for j in 0..h {
+        for k in 0..w {
+            bytes.extend_from_slice(&rgbe(j, k));
+        }
+    }
+    let hdr = scratch_dir("envmaps").join("same_as_exr.hdr");
+    std::fs::write(&hdr, &bytes).expect("write hdr");
+    let exr = write_map("same_as_hdr", w, h, |j, k| {
+        let [r, g, b, e] = rgbe(j, k);
+        let scale = 2f32.powi(i32::from(e) - 136);
+        [f32::from(r) * scale, f32::from(g) * scale, f32::from(b) * scale]
+    });
+    let render = |name: &str, map: &PathBuf| {
+        let built = scene(
+            name,
+            &format!(
+                "[integrator]\nmax_depth = 8\n\n[environment]\nmap = \"{}\"\nrotate_y = 40.0\n{FOG_BOX}",
+                map.display()
+            ),
+        );
+        render_built(&built, Some(4))
+    };
+    let (a, b) = (render("map_hdr", &hdr), render("map_exr", &exr));
+    assert!(a.rgba.iter().any(|p| p[0] > 0.0));
+    assert_eq!(a.rgba, b.rgba, "the .hdr and the .exr map must give the same image");
 }

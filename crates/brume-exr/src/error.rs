@@ -114,6 +114,18 @@ pub enum ExrError {
         reason: String,
     },
 
+    /// The file is not a readable Radiance RGBE image (bad signature, header or scanline,
+    /// truncated); `offset` is the byte where the problem starts.
+    #[error("{}: not a readable Radiance RGBE (.hdr) file: at byte {offset}: {reason}", path.display())]
+    Rgbe {
+        /// The `.hdr` file.
+        path: PathBuf,
+        /// Byte offset of the line or scanline at fault.
+        offset: usize,
+        /// What is wrong.
+        reason: String,
+    },
+
     /// The image has no colour channels `rgb()` can use.
     #[error(
         "{}: no colour channels: expected R, G and B (or one layer's L.R, L.G, L.B, or Y); found [{}]",

@@ -8,6 +8,8 @@
 //! file beside the destination, flushed, renamed over it, and the folder flushed, so an
 //! existing file is never left half-written. Errors name the file.
 //!
+//! Radiance RGBE (`.hdr`) images are read too ([`read_rgbe_limited`], for environment maps).
+//!
 //! Reading is bounded: only regular files are read, never more bytes than their size, and
 //! the header is parsed and checked against a memory limit before any sample buffer is
 //! allocated ([`read_exr_limited`]; see the `read` module's notes on what the `exr` crate
@@ -24,6 +26,7 @@ mod image;
 mod output;
 mod preview;
 mod read;
+mod rgbe;
 mod write;
 
 pub use error::ExrError;
@@ -31,4 +34,5 @@ pub use image::{Channel, Image};
 pub use output::{Inputs, OutputFile, OutputFormat, Staged};
 pub use preview::{MAGENTA, encode_png_preview, write_png_preview};
 pub use read::{DEFAULT_MAX_BYTES, ExrHeader, decode_exr, read_exr, read_exr_header, read_exr_limited};
+pub use rgbe::{decode_rgbe, read_rgbe_limited};
 pub use write::{encode_exr, write_exr};

@@ -221,7 +221,7 @@ pub fn decode_exr(source: &Path, bytes: Vec<u8>, max_bytes: u64) -> Result<Image
 /// Opens `path` if it is a regular file (following symlinks) and returns it with its size.
 /// The type is checked before opening, since opening a FIFO blocks until a writer comes,
 /// and again on the open handle, in case the path was replaced in between.
-fn open_regular_file(path: &Path) -> Result<(File, u64), ExrError> {
+pub(crate) fn open_regular_file(path: &Path) -> Result<(File, u64), ExrError> {
     let io_error = |action, source| ExrError::Io {
         path: path.to_path_buf(),
         action,

@@ -239,7 +239,7 @@ fn build_camera(desc: &SceneDesc) -> Camera {
 /// Most memory an environment map's decode may take (a 16k × 8k RGBA `f32` map is 2 GiB).
 const MAX_ENVIRONMENT_MAP_BYTES: u64 = 4 << 30;
 
-/// Reads an equirectangular map through the bounded EXR reader: RGB (or luminance),
+/// Reads an equirectangular map through the bounded EXR or RGBE reader (by extension): RGB (or luminance),
 /// non-finite and negative pixels zeroed with a warning, then the sampling distribution.
 fn load_environment_map(scene: &Path, map: &EnvMapDesc, warnings: &mut Vec<String>) -> Result<EnvMap, BuildError> {
     let key = "environment.map";
@@ -254,7 +254,11 @@ fn load_environment_map(scene: &Path, map: &EnvMapDesc, warnings: &mut Vec<Strin
         file: map.file.clone(),
         reason,
     };
-    let image = brume_exr::read_exr_limited(&map.file, MAX_ENVIRONMENT_MAP_BYTES).map_err(image_error)?;
+    let image = match crate::desc::MapFormat::of(&map.file) {
+        Some(crate::desc::MapFormat::Radiance) => brume_exr::read_rgbe_limited(&map.file, MAX_ENVIRONMENT_MAP_BYTES),
+        _ => brume_exr::read_exr_limited(&map.file, MAX_ENVIRONMENT_MAP_BYTES),
+    }
+    .map_err(image_error)?;
     if image.width == 0 || image.height == 0 {
         return Err(unusable(format!(
             "the map is {} x {} pixels: expected at least one pixel",

@@ -4,7 +4,7 @@
 //! These types carry no behaviour beyond [`TransformDesc::to_matrix`]; turning them into
 //! render objects (opening VDB and glTF files, building media) is the job of `build`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use glam::{DMat4, DQuat, DVec3};
 
@@ -186,13 +186,34 @@ pub struct EnvironmentDesc {
 /// An equirectangular environment map (`[environment] map = ...`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvMapDesc {
-    /// The linear EXR file, resolved against the scene's folder; it existed when the scene
-    /// loaded.
+    /// The linear EXR or Radiance `.hdr` file, resolved against the scene's folder; it
+    /// existed when the scene loaded.
     pub file: PathBuf,
     /// Multiplies the map's radiance; finite and >= 0 (default 1).
     pub scale: f32,
     /// Rotation about +Y in degrees, right-handed (default 0).
     pub rotate_y: f64,
+}
+
+/// The file formats an environment map may have, told by the file's extension (any case).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapFormat {
+    /// OpenEXR (`.exr`), linear.
+    Exr,
+    /// Radiance RGBE (`.hdr`, `.pic`), linear.
+    Radiance,
+}
+
+impl MapFormat {
+    /// The format of `path` by its extension, if it is one a map may have.
+    pub fn of(path: &Path) -> Option<Self> {
+        let extension = path.extension()?.to_str()?.to_ascii_lowercase();
+        match extension.as_str() {
+            "exr" => Some(Self::Exr),
+            "hdr" | "pic" => Some(Self::Radiance),
+            _ => None,
+        }
+    }
 }
 
 /// A delta light (`[[lights]]`).

@@ -550,15 +550,11 @@ impl Checker<'_> {
                 "no `radiance` with `map` (they exclude each other; use `scale` to scale the map)",
             ));
         }
-        let is_exr = Path::new(&map)
-            .extension()
-            .and_then(|extension| extension.to_str())
-            .is_some_and(|extension| extension.eq_ignore_ascii_case("exr"));
-        if !is_exr {
+        if crate::desc::MapFormat::of(Path::new(&map)).is_none() {
             return Err(self.invalid(
                 "environment.map",
                 format!("{map:?}"),
-                "the path of an equirectangular linear OpenEXR file (.exr)",
+                "the path of an equirectangular linear OpenEXR file (.exr) or Radiance RGBE file (.hdr)",
             ));
         }
         let file = self.existing_file(&map, "environment.map")?;
