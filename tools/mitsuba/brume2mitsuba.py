@@ -72,10 +72,49 @@ def index_to_world_matrix(grid) -> np.ndarray:
     return m
 
 
+def principled_as_v1(vol: dict, index: int, warn) -> dict:
+    """A volume with Blender's Principled Volume (`shader = { kind = "principled" }`) as the
+    equivalent v1 volume: sigma_t = density * k per channel, k = c + max(1 - c, 0) *
+    max(1 - sqrt(absorption_color), 0), albedo c / k (exact without a colour grid; with one
+    and no absorption colour the grid multiplies the albedo, exact where colour <= 1). Mitsuba
+    has no volume emission: emission and blackbody are dropped with a warning."""
+    sh = vol["shader"]
+    if sh.get("kind") != "principled":
+        raise bs.SceneError(f"volumes[{index}].shader.kind: expected \"principled\", got {sh.get('kind')!r}")
+    out = {k: v for k, v in vol.items() if k != "shader"}
+    color = [max(float(c), 0.0) for c in sh.get("color", [0.5, 0.5, 0.5])]
+    absorb = [max(1.0 - max(float(a), 0.0) ** 0.5, 0.0) for a in sh.get("absorption_color", [0.0, 0.0, 0.0])]
+    out["density_grid"] = sh.get("density_grid", "density")
+    out["anisotropy"] = float(sh.get("anisotropy", 0.0))
+    density = float(sh.get("density", 1.0))
+    if float(sh.get("emission_strength", 0.0)) > 1e-5 or float(sh.get("blackbody_intensity", 0.0)) > 1e-5:
+        warn(f"volume {index}: the principled shader's emission and blackbody are ignored: "
+             "Mitsuba 3.9.1 has no volume emission (not a reference for this volume's emission)")
+    if "color_grid" in sh:
+        if any(a != 1.0 for a in absorb):
+            raise bs.SceneError(f"volumes[{index}].shader: color_grid together with absorption_color is not exported "
+                                "(its extinction varies with the colour voxel by voxel)")
+        out["color_grid"] = sh["color_grid"]
+        out["density_scale"] = density
+        out["albedo"] = color
+        return out
+    k = [c + max(1.0 - c, 0.0) * a for c, a in zip(color, absorb)]
+    if max(k) <= 0.0:
+        out["density_scale"] = 0.0
+        out["albedo"] = [0.0, 0.0, 0.0]
+        return out
+    out["density_scale"] = density
+    out["extinction_color"] = k
+    out["albedo"] = [c / kk if kk > 0.0 else 0.0 for c, kk in zip(color, k)]
+    return out
+
+
 class DenseVolume:
     """A VDB density grid's active box as a dense array, padded by one background voxel."""
 
     def __init__(self, scene: bs.Scene, vol: dict, index: int):
+        if "shader" in vol:
+            vol = principled_as_v1(vol, index, scene.warn)
         self.path = scene.resolve(vol["file"])
         report = bs.validate_vdb(self.path, scene)
         name = bs.density_grid_name(vol, report)

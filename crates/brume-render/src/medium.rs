@@ -6,6 +6,15 @@
 //! per metre `Le(x) = emission_scale * emission_color * max(emission(x), 0)` added to
 //! dL/ds directly (the scene format's and Cycles' convention).
 //!
+//! Blender's Principled Volume ([`GridMedium::principled`], formulas in
+//! [`crate::principled`]) maps onto the same model: without a colour grid its extinction
+//! per unit density `k = c + max(1 − c, 0) · max(1 − sqrt(absorption_color), 0)` is a
+//! constant `extinction_color` and `c / k` the albedo; with one, `k` varies per point and
+//! the medium's channel ratios are looked up per point (`k(x) / K` against the bound `K`
+//! of `k` over the colour grid's values, so the scalar majorant of `density · K · grid`
+//! stays conservative). Its emission is `emission_strength · emission_color` plus the
+//! blackbody term of the temperature, per metre, wherever the medium is.
+//!
 //! All geometry is in f64 (world and index space); density lookups take an f32 index-space
 //! point, which stays precise because it lies inside the grid's index range.
 
@@ -15,8 +24,9 @@ use brume_vdb::{FloatAccessor, FloatGrid, Vec3Grid};
 use glam::{DMat4, DVec3, I64Vec3, Vec3};
 
 use crate::Ray;
-use crate::majorant::{Dda, MajorantGrid, extinction};
-use crate::phase::Phase;
+use crate::majorant::{Dda, MajorantGrid, box_range, extinction};
+use crate::phase::{HenyeyGreenstein, Phase};
+use crate::principled::{Blackbody, CLOSURE_WEIGHT_CUTOFF, absorption_factor, extinction_factor};
 
 /// Optical parameters of a grid medium.
 #[derive(Clone, Debug)]
@@ -41,6 +51,47 @@ pub struct Emission {
     pub radiance: Vec3,
     /// Maps the emission grid's index space to the world (scene transform included).
     pub index_to_world: DMat4,
+}
+
+/// Blender's Principled Volume on a density grid (see [`crate::principled`]); the
+/// inputs as the scene gives them (colours >= 0, numbers finite and >= 0).
+#[derive(Clone, Debug)]
+pub struct PrincipledParams {
+    /// `density`: multiplies the density grid's values.
+    pub density: f32,
+    /// `color`: the scatter colour.
+    pub color: Vec3,
+    /// `color_grid`: a vec3 grid multiplying `color`, with its index-to-world map (scene
+    /// transform included).
+    pub color_grid: Option<(Arc<Vec3Grid>, DMat4)>,
+    /// `anisotropy`: the Henyey-Greenstein g.
+    pub anisotropy: f32,
+    /// `absorption_color`.
+    pub absorption_color: Vec3,
+    /// `emission_strength`.
+    pub emission_strength: f32,
+    /// `emission_color`.
+    pub emission_color: Vec3,
+    /// `blackbody_intensity`.
+    pub blackbody_intensity: f32,
+    /// `blackbody_tint`.
+    pub blackbody_tint: Vec3,
+    /// `temperature`, kelvin.
+    pub temperature: f32,
+    /// `temperature_grid`: a float grid multiplying `temperature`, with its index-to-world
+    /// map (scene transform included).
+    pub temperature_grid: Option<(Arc<FloatGrid>, DMat4)>,
+}
+
+/// Where a medium's emission comes from, before it is placed.
+enum EmissionSource {
+    Grid(Emission),
+    Principled {
+        /// The temperature grid (or, without one, the density grid, for the accessor only).
+        grid: Arc<FloatGrid>,
+        index_to_world: DMat4,
+        kind: EmissionKind,
+    },
 }
 
 /// A ray in a medium's index space over the parameter interval where it crosses the
@@ -89,8 +140,12 @@ pub struct GridMedium {
     channel_ratio: Vec3,
     /// `channel_ratio != Vec3::ONE` (read per path and per shadow ray).
     chromatic: bool,
-    /// A vec3 grid multiplying the albedo voxel by voxel, clamped to [0, 1].
+    /// A vec3 grid multiplying the albedo voxel by voxel, clamped to [0, 1] (v1), or the
+    /// principled shader's colour grid.
     color: Option<ColorField>,
+    /// The channel ratios vary per point ([`GridMedium::sigma_t_rgb`]; a principled shader
+    /// with a colour grid and a chromatic extinction).
+    varying_ratio: bool,
 }
 
 #[derive(Debug)]
@@ -98,14 +153,50 @@ struct ColorField {
     grid: Arc<Vec3Grid>,
     /// Density index space to colour-grid index space.
     density_to_color: DMat4,
+    model: ColorModel,
+}
+
+/// What a colour grid's value means.
+#[derive(Clone, Copy, Debug)]
+enum ColorModel {
+    /// v1: a factor on the albedo, clamped to [0, 1].
+    Albedo,
+    /// Blender's Principled Volume: scatter colour `c = color · max(grid, 0)`, extinction per
+    /// unit density `k = extinction_factor(c, absorb)`, albedo `c / k`.
+    Principled {
+        color: Vec3,
+        absorb: Vec3,
+        /// `1 / K`, `K` the bound of every channel's `k` over the grid.
+        inv_k_max: f32,
+        /// `k` is 1 in every channel wherever the grid reaches (no absorption colour, `c <= 1`):
+        /// the albedo is `c` and the extinction grey.
+        grey: bool,
+    },
 }
 
 #[derive(Debug)]
 struct EmissionField {
+    /// The emission grid (v1), the temperature grid (principled), or without one the
+    /// density grid (its accessor is then unused).
     grid: Arc<FloatGrid>,
-    radiance: Vec3,
     /// Density index space to emission index space.
     density_to_emission: DMat4,
+    kind: EmissionKind,
+}
+
+/// How emitted radiance per metre follows from the emission field's grid value.
+#[derive(Clone, Copy, Debug)]
+enum EmissionKind {
+    /// v1: `radiance · max(grid(x), 0)`.
+    Grid { radiance: Vec3 },
+    /// Principled: `constant` plus the blackbody term of `temperature · max(grid(x), 0)` (the
+    /// grid's factor only `with_grid`).
+    Principled {
+        constant: Vec3,
+        blackbody: Option<Blackbody>,
+        temperature: f32,
+        with_grid: bool,
+    },
 }
 
 /// The coefficients of a medium at a point.
@@ -122,6 +213,11 @@ impl GridMedium {
     /// after the grid's own index-to-world map). Returns `None` for a grid with no active
     /// voxels (nothing to render).
     pub fn new(density: Arc<FloatGrid>, object_to_world: DMat4, params: &MediumParams, emission: Option<Emission>) -> Option<Self> {
+        Self::assemble(density, object_to_world, params, emission.map(EmissionSource::Grid))
+    }
+
+    /// The medium of [`GridMedium::new`] with any emission source.
+    fn assemble(density: Arc<FloatGrid>, object_to_world: DMat4, params: &MediumParams, emission: Option<EmissionSource>) -> Option<Self> {
         let (amin, amax) = density.active_index_bbox()?;
         let index_to_world = object_to_world * density.index_to_world();
         let world_to_index = index_to_world.inverse();
@@ -129,16 +225,28 @@ impl GridMedium {
         let mut lo = amin.as_i64vec3() - I64Vec3::ONE;
         let mut hi = amax.as_i64vec3() + I64Vec3::ONE;
         let emission = emission.map(|e| {
-            let density_to_emission = e.index_to_world.inverse() * index_to_world;
+            let (grid, grid_to_world, kind) = match e {
+                EmissionSource::Grid(e) => (e.grid, e.index_to_world, EmissionKind::Grid { radiance: e.radiance }),
+                EmissionSource::Principled {
+                    grid,
+                    index_to_world,
+                    kind,
+                } => (grid, index_to_world, kind),
+            };
             EmissionField {
-                grid: e.grid,
-                radiance: e.radiance,
-                density_to_emission,
+                grid,
+                density_to_emission: grid_to_world.inverse() * index_to_world,
+                kind,
             }
         });
         // Emission may extend beyond the density's active region: grow the bounds over it.
         let mut emission_bounds = None;
-        if let Some(em) = &emission {
+        // (A principled shader without a temperature grid emits inside the density's bounds.)
+        let grid_emission = emission.as_ref().filter(|em| match em.kind {
+            EmissionKind::Grid { .. } => true,
+            EmissionKind::Principled { with_grid, .. } => with_grid,
+        });
+        if let Some(em) = grid_emission {
             if let Some((emin, emax)) = em.grid.active_index_bbox() {
                 let to_density = em.density_to_emission.inverse();
                 let (elo, ehi) = transform_box(&to_density, emin.as_dvec3() - 1.0, emax.as_dvec3() + 1.0);
@@ -160,6 +268,9 @@ impl GridMedium {
             0.0
         };
         let needs_floor = |c_lo: I64Vec3, c_hi: I64Vec3| -> bool {
+            if let Some(em) = emission.as_ref().filter(|em| matches!(em.kind, EmissionKind::Principled { .. })) {
+                return em.bound(c_lo, c_hi).max_element() > 0.0;
+            }
             let (Some(em), Some((elo, ehi))) = (&emission, emission_bounds) else {
                 return false;
             };
@@ -196,15 +307,145 @@ impl GridMedium {
             channel_ratio,
             chromatic: channel_ratio != Vec3::ONE,
             color: None,
+            varying_ratio: false,
         })
+    }
+
+    /// Blender's Principled Volume on `density` (placed by `object_to_world` as in
+    /// [`GridMedium::new`]); the model is in the module docs and [`crate::principled`].
+    /// Returns `None` for a grid with no active voxels.
+    pub fn principled(density: Arc<FloatGrid>, object_to_world: DMat4, p: &PrincipledParams) -> Option<Self> {
+        let absorb = absorption_factor(p.absorption_color);
+        let color = p.color.max(Vec3::ZERO);
+        let phase = Phase::Hg(HenyeyGreenstein {
+            g: f64::from(p.anisotropy),
+        });
+        // Extinction per unit density and albedo: constants without a colour grid (in f64,
+        // so that a grey shader gives exactly 1 and `color`), bounds with one.
+        let (k, albedo, color_model) = match &p.color_grid {
+            None => {
+                let (c, a) = (color.as_dvec3(), absorb.as_dvec3());
+                let k = c + (DVec3::ONE - c).max(DVec3::ZERO) * a;
+                let albedo = DVec3::select(k.cmpgt(DVec3::ZERO), c / k, DVec3::ZERO);
+                (k.as_vec3(), albedo.as_vec3(), None)
+            }
+            Some((grid, _)) => {
+                let cmax = Vec3::from(grid.component_max()).max(Vec3::ZERO);
+                let c_hi = color * cmax;
+                let grey = absorb == Vec3::ONE && c_hi.cmple(Vec3::ONE).all();
+                // Padded against the f32 rounding of the lookups (which are clamped anyway).
+                let k_max = if grey {
+                    1.0
+                } else {
+                    (extinction_factor(c_hi, absorb).max_element() * (1.0 + 1e-5)).min(f32::MAX)
+                };
+                let model = ColorModel::Principled {
+                    color,
+                    absorb,
+                    inv_k_max: if k_max > 0.0 { 1.0 / k_max } else { 0.0 },
+                    grey,
+                };
+                (Vec3::splat(k_max), Vec3::ONE, Some(model))
+            }
+        };
+        // (A density whose product with `K` overflows an f32 saturates there.)
+        let (density_scale, extinction_color) = if k.max_element() > 0.0 {
+            (p.density.min(f32::MAX / k.max_element()), k)
+        } else {
+            (0.0, Vec3::ONE)
+        };
+        let params = MediumParams {
+            density_scale,
+            albedo,
+            phase,
+            extinction_color,
+        };
+        // Emission: the constant term (above Cycles' cutoff) and the blackbody term.
+        let constant = if p.emission_strength > CLOSURE_WEIGHT_CUTOFF {
+            (p.emission_color * p.emission_strength).min(Vec3::splat(f32::MAX))
+        } else {
+            Vec3::ZERO
+        };
+        let blackbody = (p.blackbody_intensity > CLOSURE_WEIGHT_CUTOFF).then_some(Blackbody {
+            intensity: p.blackbody_intensity,
+            tint: p.blackbody_tint,
+        });
+        let t_max = match &p.temperature_grid {
+            None => p.temperature,
+            Some((grid, _)) => {
+                let range = grid
+                    .active_index_bbox()
+                    .map(|(lo, hi)| grid.value_range(lo, hi))
+                    .unwrap_or(brume_vdb::ValueRange::EMPTY);
+                let mut max = grid.background().max(0.0);
+                if !range.is_empty() {
+                    max = max.max(range.max);
+                }
+                p.temperature * max
+            }
+        };
+        let blackbody = blackbody.filter(|bb| bb.bound(t_max).max_element() > 0.0);
+        let emission = (constant != Vec3::ZERO || blackbody.is_some()).then(|| {
+            let kind = EmissionKind::Principled {
+                constant,
+                blackbody,
+                temperature: p.temperature,
+                with_grid: p.temperature_grid.is_some(),
+            };
+            match &p.temperature_grid {
+                Some((grid, index_to_world)) => EmissionSource::Principled {
+                    grid: Arc::clone(grid),
+                    index_to_world: *index_to_world,
+                    kind,
+                },
+                None => EmissionSource::Principled {
+                    grid: Arc::clone(&density),
+                    index_to_world: object_to_world * density.index_to_world(),
+                    kind,
+                },
+            }
+        });
+        let mut medium = Self::assemble(density, object_to_world, &params, emission)?;
+        if let (Some((grid, index_to_world)), Some(model)) = (&p.color_grid, color_model) {
+            medium = medium.with_color_field(Arc::clone(grid), *index_to_world, model);
+            if let ColorModel::Principled {
+                grey: false, inv_k_max, ..
+            } = model
+            {
+                if inv_k_max > 0.0 {
+                    medium.varying_ratio = true;
+                    medium.chromatic = true;
+                }
+            }
+        }
+        Some(medium)
+    }
+
+    /// Per channel, an upper bound of the magnitude of the emitted radiance per metre
+    /// ([`GridMedium::emission_at`]) over the inclusive density-index-space box
+    /// `lo..=hi` grown by a voxel (the trilinear footprint of every point inside it). Zero
+    /// for a medium that does not emit; conservative, cheap (range queries on the VDB tree).
+    pub fn emission_bound(&self, lo: I64Vec3, hi: I64Vec3) -> Vec3 {
+        match &self.emission {
+            None => Vec3::ZERO,
+            Some(em) => em.bound(lo, hi + I64Vec3::ONE),
+        }
     }
 
     /// Multiplies the albedo by the vec3 grid `grid` (clamped to [0, 1] per component,
     /// non-finite components count as 0), placed in the world by `index_to_world` (its
     /// own index-to-world map with the scene transform).
-    pub fn with_color_grid(mut self, grid: Arc<Vec3Grid>, index_to_world: DMat4) -> Self {
+    pub fn with_color_grid(self, grid: Arc<Vec3Grid>, index_to_world: DMat4) -> Self {
+        self.with_color_field(grid, index_to_world, ColorModel::Albedo)
+    }
+
+    fn with_color_field(mut self, grid: Arc<Vec3Grid>, index_to_world: DMat4, model: ColorModel) -> Self {
         let density_to_color = index_to_world.inverse() * self.index_to_world;
-        self.color = Some(ColorField { grid, density_to_color });
+        self.color = Some(ColorField {
+            grid,
+            density_to_color,
+            model,
+        });
         self
     }
 
@@ -227,11 +468,61 @@ impl GridMedium {
         self.channel_ratio
     }
 
+    /// The constant channel ratios for a per-channel control extinction in ratio tracking;
+    /// `None` where they vary per point.
+    pub fn control_ratio(&self) -> Option<Vec3> {
+        (!self.varying_ratio).then_some(self.channel_ratio)
+    }
+
+    /// Extinction per channel at index-space point `p`: [`GridMedium::sigma_t`] times the
+    /// channel ratios (constant, or looked up in the colour grid), each at most it.
+    #[inline]
+    pub fn sigma_t_rgb(&self, acc: &mut FloatAccessor<'_>, p: Vec3) -> Vec3 {
+        let s = self.sigma_t(acc, p);
+        if !self.varying_ratio {
+            return self.channel_ratio * s;
+        }
+        if s == 0.0 {
+            return Vec3::ZERO;
+        }
+        self.ratio_at(p) * s
+    }
+
+    /// The principled shader's colour at `p` (scatter colour `c`) and its extinction per unit
+    /// density `k` per channel.
+    #[inline]
+    fn principled_color(c: &ColorField, color: Vec3, absorb: Vec3, p: Vec3) -> (Vec3, Vec3) {
+        let q = c.density_to_color.transform_point3(p.as_dvec3()).as_vec3();
+        let v = c.grid.sample_trilinear(q).map(|x| if x.is_finite() { x.max(0.0) } else { 0.0 });
+        let col = color * Vec3::from(v);
+        (col, extinction_factor(col, absorb))
+    }
+
+    /// Per-point channel ratios `k(x) / K` (media with `varying_ratio` only).
+    fn ratio_at(&self, p: Vec3) -> Vec3 {
+        let Some(c) = &self.color else { return self.channel_ratio };
+        let ColorModel::Principled {
+            color, absorb, inv_k_max, ..
+        } = c.model
+        else {
+            return self.channel_ratio;
+        };
+        let (_, k) = Self::principled_color(c, color, absorb, p);
+        (k * inv_k_max).min(Vec3::ONE)
+    }
+
     /// The albedo at density-index-space point `p`: the constant albedo, times the colour
     /// grid's trilinear value there (clamped to [0, 1]) if the medium has one.
     #[inline]
     pub fn albedo_at(&self, p: Vec3) -> Vec3 {
         let Some(c) = &self.color else { return self.albedo };
+        if let ColorModel::Principled { color, absorb, grey, .. } = c.model {
+            let (col, k) = Self::principled_color(c, color, absorb, p);
+            if grey {
+                return col.min(Vec3::ONE);
+            }
+            return Vec3::select(k.cmpgt(Vec3::ZERO), col / k, Vec3::ZERO).min(Vec3::ONE);
+        }
         let q = c.density_to_color.transform_point3(p.as_dvec3()).as_vec3();
         let v = c
             .grid
@@ -335,11 +626,37 @@ impl GridMedium {
     /// Emitted radiance per metre at density-index-space point `p` (zero without
     /// emission), looked up through `acc`, this medium's emission accessor
     /// ([`GridMedium::emission_accessor`]).
+    ///
+    /// This is the one place where a medium's emitted radiance at a point is computed (v1
+    /// grid emission and the principled shader's constant and blackbody terms). A principled
+    /// shader's blackbody term can be negative in green and blue below about 1900 K
+    /// (Blender's colour fit, which Cycles does not clamp); [`GridMedium::emission_bound`]
+    /// bounds its magnitude.
     pub fn emission_at(&self, acc: &mut FloatAccessor<'_>, p: Vec3) -> Vec3 {
         let Some(em) = &self.emission else { return Vec3::ZERO };
-        let q = em.density_to_emission.transform_point3(p.as_dvec3()).as_vec3();
-        let v = acc.sample_trilinear(q);
-        if v > 0.0 && v.is_finite() { em.radiance * v } else { Vec3::ZERO }
+        match em.kind {
+            EmissionKind::Grid { radiance } => {
+                let q = em.density_to_emission.transform_point3(p.as_dvec3()).as_vec3();
+                let v = acc.sample_trilinear(q);
+                if v > 0.0 && v.is_finite() { radiance * v } else { Vec3::ZERO }
+            }
+            EmissionKind::Principled {
+                constant,
+                blackbody,
+                temperature,
+                with_grid,
+            } => {
+                let Some(bb) = blackbody else { return constant };
+                let t = if with_grid {
+                    let q = em.density_to_emission.transform_point3(p.as_dvec3()).as_vec3();
+                    // `max` maps NaN to 0, as Cycles' `fmaxf`.
+                    temperature * acc.sample_trilinear(q).max(0.0)
+                } else {
+                    temperature
+                };
+                constant + bb.radiance(t)
+            }
+        }
     }
 
     /// An accessor for emission lookups, if the medium emits.
@@ -350,6 +667,38 @@ impl GridMedium {
     /// An accessor for density lookups (one per thread and medium).
     pub fn accessor(&self) -> FloatAccessor<'_> {
         self.density.accessor()
+    }
+}
+
+impl EmissionField {
+    /// Per channel, an upper bound of `|Le|` over the density-index-space box `lo..=hi`
+    /// (the grid's values over the box's image, background included where it leaves the
+    /// tree).
+    fn bound(&self, lo: I64Vec3, hi: I64Vec3) -> Vec3 {
+        let range_max = || {
+            let (blo, bhi) = transform_box(&self.density_to_emission, lo.as_dvec3(), hi.as_dvec3());
+            let limit = DVec3::splat(4.0e9);
+            let (blo, bhi) = (blo.clamp(-limit, limit), bhi.clamp(-limit, limit));
+            let r = box_range(
+                &self.grid,
+                blo.floor().as_i64vec3() - I64Vec3::ONE,
+                bhi.ceil().as_i64vec3() + I64Vec3::ONE,
+            );
+            if r.is_empty() { 0.0 } else { r.max.max(0.0) }
+        };
+        match self.kind {
+            EmissionKind::Grid { radiance } => radiance.abs() * range_max(),
+            EmissionKind::Principled {
+                constant,
+                blackbody,
+                temperature,
+                with_grid,
+            } => {
+                let Some(bb) = blackbody else { return constant.abs() };
+                let t_max = if with_grid { temperature * range_max() } else { temperature };
+                (constant.abs() + bb.bound(t_max)).min(Vec3::splat(f32::MAX))
+            }
+        }
     }
 }
 

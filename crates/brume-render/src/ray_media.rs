@@ -276,10 +276,10 @@ impl RayMedia {
     }
 
     /// The channel ratios for a per-channel control in ratio tracking: those of the one
-    /// medium crossed, `None` where media overlap.
+    /// medium crossed, `None` where media overlap or its ratios vary per point.
     pub fn control_ratio(&self, scene: &Scene) -> Option<Vec3> {
         match self.hits.as_slice() {
-            [(i, _)] => Some(scene.media[*i].channel_ratio()),
+            [(i, _)] => scene.media[*i].control_ratio(),
             _ => None,
         }
     }
@@ -291,7 +291,7 @@ impl RayMedia {
         for (i, lr) in &self.hits {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
-                sigma_t += m.channel_ratio() * m.sigma_t(&mut acc.accessors[*i], lr.at(t));
+                sigma_t += m.sigma_t_rgb(&mut acc.accessors[*i], lr.at(t));
             }
         }
         sigma_t
@@ -305,7 +305,7 @@ impl RayMedia {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
                 let p = lr.at(t);
-                sigma_t += m.channel_ratio() * m.sigma_t(&mut acc.accessors[*i], p);
+                sigma_t += m.sigma_t_rgb(&mut acc.accessors[*i], p);
                 if let Some(Some(em_acc)) = acc.emission.get_mut(*i) {
                     emission += m.emission_at(em_acc, p);
                 }
@@ -326,7 +326,7 @@ impl RayMedia {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
                 let p = lr.at(t);
-                let s = m.channel_ratio() * m.sigma_t(&mut acc.accessors[*i], p);
+                let s = m.sigma_t_rgb(&mut acc.accessors[*i], p);
                 if s.max_element() > 0.0 {
                     let ss = m.albedo_at(p) * s;
                     sigma_s += ss;

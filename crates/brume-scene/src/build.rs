@@ -17,13 +17,13 @@ use std::sync::Arc;
 use brume_render::phase::{Draine, HenyeyGreenstein, Phase};
 use brume_render::surfaces::Surfaces;
 use brume_render::{
-    Camera, CameraParams, Emission, EnvMap, FilterKind, GridMedium, Light, MediumParams, PixelFilter, Projection, RenderSettings, Scene,
-    SphereLight, ThinLens,
+    Camera, CameraParams, Emission, EnvMap, FilterKind, GridMedium, Light, MediumParams, PixelFilter, PrincipledParams, Projection,
+    RenderSettings, Scene, SphereLight, ThinLens,
 };
 use brume_vdb::{FloatGrid, GridClass, VdbError, VdbFile, Vec3Grid};
 use glam::{DVec3, Vec3};
 
-use crate::desc::{EnvMapDesc, FilterDesc, IntegratorDesc, LightDesc, PhaseDesc, ProjectionDesc, SceneDesc, VolumeDesc};
+use crate::desc::{EnvMapDesc, FilterDesc, IntegratorDesc, LightDesc, PhaseDesc, PrincipledDesc, ProjectionDesc, SceneDesc, VolumeDesc};
 
 /// Why a valid scene description could not be turned into a render scene.
 #[derive(Debug, thiserror::Error)]
@@ -316,6 +316,8 @@ fn file_id(path: &Path) -> std::io::Result<FileId> {
 enum Role {
     Density,
     Emission,
+    /// A principled shader's `temperature_grid`.
+    Temperature,
 }
 
 /// The open files and decoded grids of one build, each distinct one once.
@@ -426,6 +428,7 @@ impl<'s> GridCache<'s> {
             let what = match role {
                 Role::Density => "density",
                 Role::Emission => "emission",
+                Role::Temperature => "temperature (0 K)",
             };
             let nonfinite = grid.nonfinite_count();
             if nonfinite > 0 {
@@ -508,6 +511,9 @@ fn build_medium(
     warnings: &mut Vec<String>,
 ) -> Result<Option<GridMedium>, BuildError> {
     let file = grids.open(&format!("{}.file", vol.key), &vol.file)?;
+    if let Some(shader) = &vol.shader {
+        return build_principled(vol, shader, file, grids, warnings);
+    }
     let name = density_grid_name(scene, vol, grids.file(file))?;
     let key = format!("{}.density_grid", vol.key);
     let density = grids.grid(&key, vol, file, &name, Role::Density, warnings)?;
@@ -549,6 +555,51 @@ fn build_medium(
         }
         (medium, _) => medium,
     })
+}
+
+/// A volume with Blender's Principled Volume shader: only the grids it names are decoded
+/// (float grids for density and temperature, a vec3 grid for colour), each refused if
+/// missing or of the wrong type, naming the file, the grid and the key.
+fn build_principled(
+    vol: &VolumeDesc,
+    shader: &PrincipledDesc,
+    file: usize,
+    grids: &mut GridCache<'_>,
+    warnings: &mut Vec<String>,
+) -> Result<Option<GridMedium>, BuildError> {
+    let key = |name: &str| format!("{}.shader.{name}", vol.key);
+    let object_to_world = vol.transform.to_matrix();
+    let density = grids.grid(&key("density_grid"), vol, file, &shader.density_grid, Role::Density, warnings)?;
+    let color_grid = match &shader.color_grid {
+        None => None,
+        Some(name) => {
+            let grid = grids.vec3_grid(&key("color_grid"), file, name)?;
+            let index_to_world = object_to_world * grid.index_to_world();
+            Some((grid, index_to_world))
+        }
+    };
+    let temperature_grid = match &shader.temperature_grid {
+        None => None,
+        Some(name) => {
+            let grid = grids.grid(&key("temperature_grid"), vol, file, name, Role::Temperature, warnings)?;
+            let index_to_world = object_to_world * grid.index_to_world();
+            Some((grid, index_to_world))
+        }
+    };
+    let params = PrincipledParams {
+        density: shader.density,
+        color: Vec3::from(shader.color),
+        color_grid,
+        anisotropy: shader.anisotropy,
+        absorption_color: Vec3::from(shader.absorption_color),
+        emission_strength: shader.emission_strength,
+        emission_color: Vec3::from(shader.emission_color),
+        blackbody_intensity: shader.blackbody_intensity,
+        blackbody_tint: Vec3::from(shader.blackbody_tint),
+        temperature: shader.temperature,
+        temperature_grid,
+    };
+    Ok(GridMedium::principled(density, object_to_world, &params))
 }
 
 /// The render crate's phase function for a volume's `phase`.

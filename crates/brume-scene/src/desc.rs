@@ -341,10 +341,44 @@ pub struct VolumeDesc {
     pub extinction_color: [f32; 3],
     /// v2: name of a vec3 grid multiplying `albedo` voxel by voxel (clamped to [0, 1]).
     pub color_grid: Option<String>,
+    /// v2: Blender's Principled Volume (`shader = { kind = "principled", .. }`). With it the
+    /// v1 optical keys above are unused (they hold their defaults: the file may not set them).
+    pub shader: Option<PrincipledDesc>,
     /// Volume space (the grid's own VDB transform applied) to world.
     pub transform: TransformDesc,
     /// Where this volume sits in the scene file, e.g. `volumes[0]`, for error messages.
     pub key: String,
+}
+
+/// `shader = { kind = "principled", .. }`: Blender's Principled Volume, every input with
+/// Blender's default (see docs/scene-format.md). Colours are linear RGB, each component
+/// finite and >= 0; numbers finite.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PrincipledDesc {
+    /// `color` (default [0.5, 0.5, 0.5]): the scattering colour.
+    pub color: [f32; 3],
+    /// `color_grid`: a vec3 grid multiplying `color` (none: the factor 1).
+    pub color_grid: Option<String>,
+    /// `density` (default 1), >= 0.
+    pub density: f32,
+    /// `density_grid` (default "density").
+    pub density_grid: String,
+    /// `anisotropy` (default 0): Henyey-Greenstein g in (-1, 1).
+    pub anisotropy: f32,
+    /// `absorption_color` (default [0, 0, 0]).
+    pub absorption_color: [f32; 3],
+    /// `emission_strength` (default 0), >= 0.
+    pub emission_strength: f32,
+    /// `emission_color` (default [1, 1, 1]).
+    pub emission_color: [f32; 3],
+    /// `blackbody_intensity` (default 0), >= 0.
+    pub blackbody_intensity: f32,
+    /// `blackbody_tint` (default [1, 1, 1]).
+    pub blackbody_tint: [f32; 3],
+    /// `temperature` (default 1000), kelvin, >= 0.
+    pub temperature: f32,
+    /// `temperature_grid`: a float grid multiplying `temperature` (none: the factor 1).
+    pub temperature_grid: Option<String>,
 }
 
 /// A volume's phase function (`phase = { kind = .. }`). Every `g` is in (-1, 1) after

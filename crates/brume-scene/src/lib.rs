@@ -24,6 +24,7 @@ pub mod load;
 mod raw;
 mod validate;
 
+pub use desc::PrincipledDesc;
 pub use desc::{
     CameraDesc, EnvMapDesc, EnvironmentDesc, FilmDesc, FilterDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc, PhaseDesc,
     ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,

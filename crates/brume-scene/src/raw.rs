@@ -290,8 +290,30 @@ pub(crate) struct RawVolume {
     // v2, chromatic media (issue 12).
     pub extinction_color: Option<Triple>,
     pub color_grid: Option<String>,
+    // v2, Blender's Principled Volume (issue 12).
+    #[serde(default, deserialize_with = "table")]
+    pub shader: Option<RawShader>,
     #[serde(default, deserialize_with = "table")]
     pub transform: Option<RawTransform>,
+}
+
+/// `shader = { kind = "principled", .. }` of a volume (Blender's Principled Volume inputs).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawShader {
+    pub kind: Option<String>,
+    pub color: Option<Triple>,
+    pub color_grid: Option<String>,
+    pub density: Option<f64>,
+    pub density_grid: Option<String>,
+    pub anisotropy: Option<f64>,
+    pub absorption_color: Option<Triple>,
+    pub emission_strength: Option<f64>,
+    pub emission_color: Option<Triple>,
+    pub blackbody_intensity: Option<f64>,
+    pub blackbody_tint: Option<Triple>,
+    pub temperature: Option<f64>,
+    pub temperature_grid: Option<String>,
 }
 
 /// `phase = { kind = .., .. }` of a volume. The keys of every kind are accepted here;
@@ -365,6 +387,10 @@ impl Table for RawVolume {
 
 impl Table for RawPhase {
     const EXPECTING: &'static str = "a phase table { kind = \"hg\" | \"two_lobe\" | \"draine\" | \"cloud\", .. }";
+}
+
+impl Table for RawShader {
+    const EXPECTING: &'static str = "a shader table { kind = \"principled\", .. }";
 }
 
 impl Table for RawMaterial {

@@ -9,12 +9,12 @@ use glam::DVec3;
 
 use crate::desc::{
     CameraDesc, EnvMapDesc, EnvironmentDesc, FilmDesc, FilterDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc, PhaseDesc,
-    ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
+    PrincipledDesc, ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
 };
 use crate::error::SceneError;
 use crate::raw::{
-    RawCamera, RawEnvironment, RawFilm, RawFilter, RawIntegrator, RawLight, RawMesh, RawPhase, RawScale, RawScene, RawTransform, RawVolume,
-    Triple,
+    RawCamera, RawEnvironment, RawFilm, RawFilter, RawIntegrator, RawLight, RawMesh, RawPhase, RawScale, RawScene, RawShader, RawTransform,
+    RawVolume, Triple,
 };
 
 /// The largest film side, in pixels.
@@ -826,8 +826,11 @@ impl Checker<'_> {
     fn volume(&self, volume: RawVolume, key: String) -> Result<VolumeDesc> {
         let sub = |name: &str| format!("{key}.{name}");
 
-        let file = self.required(volume.file, &sub("file"), "the path of a .vdb file")?;
+        let file = self.required(volume.file.clone(), &sub("file"), "the path of a .vdb file")?;
         let file = self.existing_file(&file, &sub("file"))?;
+        if volume.shader.is_some() {
+            return self.principled_volume(volume, file, key.clone());
+        }
         let density_grid = self.grid_name(volume.density_grid, &sub("density_grid"))?;
 
         let scale_expected = "a finite number >= 0 (extinction per unit density, 1/m)";
@@ -921,8 +924,123 @@ impl Checker<'_> {
             emission_color,
             extinction_color,
             color_grid,
+            shader: None,
             transform,
             key,
+        })
+    }
+
+    // ---- Blender's Principled Volume (issue 12) ----
+
+    /// A volume with `shader = { kind = "principled", .. }`: the v1 optical keys are errors
+    /// (the shader's keys replace them), every shader key has Blender's default.
+    fn principled_volume(&self, mut volume: RawVolume, file: PathBuf, key: String) -> Result<VolumeDesc> {
+        let sub = |name: &str| format!("{key}.{name}");
+        let Some(shader) = volume.shader.take() else {
+            return Err(self.missing(&sub("shader"), "a shader table"));
+        };
+        let replaced = "no v1 optical key together with `shader` (the principled shader's own keys replace \
+                        density_grid, density_scale, albedo, anisotropy, phase, emission_grid, emission_scale, \
+                        emission_color, extinction_color and color_grid: set them inside `shader = { .. }`)";
+        let v1_keys: [(&str, Option<String>); 10] = [
+            ("density_grid", volume.density_grid.as_ref().map(|n| format!("{n:?}"))),
+            ("density_scale", volume.density_scale.map(show)),
+            ("albedo", volume.albedo.map(show_triple)),
+            ("anisotropy", volume.anisotropy.map(show)),
+            ("phase", volume.phase.as_ref().map(|_| "a phase table".to_owned())),
+            ("emission_grid", volume.emission_grid.as_ref().map(|n| format!("{n:?}"))),
+            ("emission_scale", volume.emission_scale.map(show)),
+            ("emission_color", volume.emission_color.map(show_triple)),
+            ("extinction_color", volume.extinction_color.map(show_triple)),
+            ("color_grid", volume.color_grid.as_ref().map(|n| format!("{n:?}"))),
+        ];
+        if let Some((name, Some(found))) = v1_keys.into_iter().find(|(_, v)| v.is_some()) {
+            return Err(self.invalid(&sub(name), found, replaced));
+        }
+        let shader = self.principled(shader, &sub("shader"))?;
+        let transform = self.transform(volume.transform, &key)?;
+        Ok(VolumeDesc {
+            file,
+            density_grid: Some(shader.density_grid.clone()),
+            density_scale: 1.0,
+            albedo: [1.0; 3],
+            phase: PhaseDesc::Hg { g: shader.anisotropy },
+            emission_grid: None,
+            emission_scale: 1.0,
+            emission_color: [1.0; 3],
+            extinction_color: [1.0; 3],
+            color_grid: None,
+            shader: Some(shader),
+            transform,
+            key,
+        })
+    }
+
+    /// The keys of `shader = { kind = "principled", .. }`, with Blender's defaults.
+    fn principled(&self, shader: RawShader, prefix: &str) -> Result<PrincipledDesc> {
+        let key = |name: &str| format!("{prefix}.{name}");
+        let kind = self.required(shader.kind, &key("kind"), "the shader's kind: \"principled\"")?;
+        if kind != "principled" {
+            return Err(self.invalid(
+                &key("kind"),
+                format!("{kind:?}"),
+                "the shader's kind: \"principled\" (Blender's Principled Volume)",
+            ));
+        }
+        let rgb = |value: Option<Triple>, name: &str, default: [f32; 3]| -> Result<[f32; 3]> {
+            match value {
+                None => Ok(default),
+                Some(v) => self.light_rgb(v, &key(name)),
+            }
+        };
+        let number = |value: Option<f64>, name: &str, default: f32, expected: &str| -> Result<f32> {
+            let Some(v) = value else { return Ok(default) };
+            if v >= 0.0 && v.is_finite() && (v as f32).is_finite() {
+                Ok(v as f32)
+            } else {
+                Err(self.invalid(&key(name), show(v), expected))
+            }
+        };
+        let fits = format!("a finite number >= 0 that fits a 32-bit float (at most {F32_MAX_TEXT})");
+        let color = rgb(shader.color, "color", [0.5; 3])?;
+        let color_grid = self.grid_name(shader.color_grid, &key("color_grid"))?;
+        let density = number(shader.density, "density", 1.0, &fits)?;
+        let density_grid = self
+            .grid_name(shader.density_grid, &key("density_grid"))?
+            .unwrap_or_else(|| "density".to_owned());
+        let anisotropy = self.asymmetry(shader.anisotropy.unwrap_or(0.0), &key("anisotropy"))?;
+        let absorption_color = rgb(shader.absorption_color, "absorption_color", [0.0; 3])?;
+        let emission_strength = number(shader.emission_strength, "emission_strength", 0.0, &fits)?;
+        let emission_color = rgb(shader.emission_color, "emission_color", [1.0; 3])?;
+        if emission_color.iter().any(|c| !(c * emission_strength).is_finite()) {
+            return Err(self.invalid(
+                &key("emission_strength"),
+                show(f64::from(emission_strength)),
+                &format!("a strength whose product with `emission_color` fits a 32-bit float (at most {F32_MAX_TEXT})"),
+            ));
+        }
+        let blackbody_intensity = number(shader.blackbody_intensity, "blackbody_intensity", 0.0, &fits)?;
+        let blackbody_tint = rgb(shader.blackbody_tint, "blackbody_tint", [1.0; 3])?;
+        let temperature = number(
+            shader.temperature,
+            "temperature",
+            1000.0,
+            "a temperature in kelvin: a finite number >= 0 (Blender treats negative temperatures as 0 K)",
+        )?;
+        let temperature_grid = self.grid_name(shader.temperature_grid, &key("temperature_grid"))?;
+        Ok(PrincipledDesc {
+            color,
+            color_grid,
+            density,
+            density_grid,
+            anisotropy,
+            absorption_color,
+            emission_strength,
+            emission_color,
+            blackbody_intensity,
+            blackbody_tint,
+            temperature,
+            temperature_grid,
         })
     }
 

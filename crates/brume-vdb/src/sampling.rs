@@ -399,4 +399,24 @@ impl SparseGrid<[f32; 3]> {
         let corners = CORNERS.map(|d| self.value(base.saturating_add(d)));
         [0, 1, 2].map(|c| trilinear(corners.map(|v| v[c]), f))
     }
+
+    /// Per component, the largest finite value stored anywhere in the grid (leaf voxels,
+    /// tiles and the background; `-inf` where there is none): an upper bound of every
+    /// trilinear lookup's finite components, up to the lookup's f32 rounding.
+    pub fn component_max(&self) -> [f32; 3] {
+        let mut max = [f32::NEG_INFINITY; 3];
+        let values = self
+            .leaf_values
+            .iter()
+            .chain(self.tile_values.iter())
+            .chain(std::iter::once(&self.background));
+        for v in values {
+            for c in 0..3 {
+                if v[c].is_finite() && v[c] > max[c] {
+                    max[c] = v[c];
+                }
+            }
+        }
+        max
+    }
 }
