@@ -47,7 +47,8 @@ fn box_absorb_loads_with_its_values() {
         IntegratorDesc {
             kind: IntegratorKind::VolPath,
             max_depth: 64,
-            step: 0.5
+            step: 0.5,
+            emission_nee: true,
         }
     );
     assert_eq!(scene.environment.as_ref().map(|e| e.radiance), Some([0.8, 0.9, 1.0]));
@@ -219,7 +220,8 @@ fn every_key_loads_and_matches_json() {
         IntegratorDesc {
             kind: IntegratorKind::RayMarch,
             max_depth: u32::MAX,
-            step: 0.25
+            step: 0.25,
+            emission_nee: true,
         }
     );
     assert_eq!(scene.environment.as_ref().map(|e| e.radiance), Some([0.0; 3]));
@@ -275,7 +277,8 @@ fn optional_tables_and_keys_take_their_defaults() {
         IntegratorDesc {
             kind: IntegratorKind::VolPath,
             max_depth: 64,
-            step: 0.5
+            step: 0.5,
+            emission_nee: true,
         }
     );
     assert_eq!(scene.environment, None);
@@ -289,7 +292,8 @@ fn optional_tables_and_keys_take_their_defaults() {
         IntegratorDesc {
             kind: IntegratorKind::RayMarch,
             max_depth: 64,
-            step: 0.5
+            step: 0.5,
+            emission_nee: true,
         }
     );
     let partial = format!("{minimal}\n[integrator]\nmax_depth = 2\n");
@@ -299,7 +303,8 @@ fn optional_tables_and_keys_take_their_defaults() {
         IntegratorDesc {
             kind: IntegratorKind::VolPath,
             max_depth: 2,
-            step: 0.5
+            step: 0.5,
+            emission_nee: true,
         }
     );
 

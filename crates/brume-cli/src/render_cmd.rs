@@ -245,7 +245,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     write_outputs(&out, &outputs, args.exposure, args.variance)?;
     let s = &out.stats;
     eprintln!(
-        "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}",
+        "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}{}",
         output.display(),
         settings.width,
         settings.height,
@@ -259,6 +259,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         s.shadow_rays,
         s.nonfinite_samples,
         s.nonfinite_voxels,
+        // Emission NEE: only where the scene's media emit.
+        if built.scene.volume_light.is_some() {
+            format!(", emission NEE samples {}", s.emission_nee_samples)
+        } else {
+            String::new()
+        },
     );
     if s.nonfinite_samples > 0 {
         eprintln!(
@@ -279,6 +285,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             "minorant_accepts": s.minorant_accepts, "delta_lookups": s.delta_lookups(),
             "shadow_rays": s.shadow_rays, "shadow_collisions": s.shadow_collisions,
             "nonfinite_samples": s.nonfinite_samples, "nonfinite_voxels": s.nonfinite_voxels,
+            "emission_nee_samples": s.emission_nee_samples,
             "grid_bytes": grid_bytes, "leaf_voxel_bytes": voxel_bytes, "film_bytes": out.film_bytes(),
             "rss_anon_start_kb": start_kb, "rss_anon_peak_load_kb": load_peak_kb, "rss_anon_peak_render_kb": render_peak_kb,
             "vm_hwm_kb": memory::status_kb("VmHWM"),

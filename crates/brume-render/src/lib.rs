@@ -25,6 +25,7 @@ pub mod stats;
 pub mod surface;
 pub mod surfaces;
 pub mod tracking;
+pub mod volume_light;
 
 use glam::DVec3;
 
@@ -38,6 +39,7 @@ pub use render::{RenderOutput, RenderSettings, render};
 pub use sampler::Sampler;
 pub use scene::Scene;
 pub use stats::RenderStats;
+pub use volume_light::VolumeLight;
 
 /// A world-space ray `o + t d`, `d` of unit length, in f64.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -30,6 +30,11 @@ impl<'s> MediaAccessors<'s> {
             emission: scene.media.iter().map(|m| m.emission_accessor()).collect(),
         }
     }
+
+    /// Medium `i`'s emission accessor (`None` if it does not emit).
+    pub fn emission_mut(&mut self, i: usize) -> Option<&mut FloatAccessor<'s>> {
+        self.emission.get_mut(i).and_then(Option::as_mut)
+    }
 }
 
 thread_local! {

@@ -8,6 +8,7 @@ use crate::light_tree::{LIGHT_TREE_MIN_LIGHTS, LightTree};
 use crate::lights::{Light, SphereLight};
 use crate::medium::GridMedium;
 use crate::surfaces::Surfaces;
+use crate::volume_light::VolumeLight;
 
 /// A scene ready to render. Built by `brume-scene`; the render crate does no I/O.
 #[derive(Debug)]
@@ -34,6 +35,11 @@ pub struct Scene {
     /// its exact contribution. Must be rebuilt ([`Scene::build_light_tree`]) if `lights`
     /// changes.
     pub light_tree: Option<LightTree>,
+    /// The emissive media as a light for next-event estimation (volpath), built by
+    /// [`Scene::new`] when a medium emits; `None` turns emission sampling off (emission is
+    /// then gathered by delta tracking only). Rebuild with [`Scene::build_volume_light`] if
+    /// `media` changes.
+    pub volume_light: Option<VolumeLight>,
 }
 
 /// From this many media on, [`Scene::new`] builds a volume BVH.
@@ -52,6 +58,7 @@ impl Scene {
             surfaces,
             volume_bvh: None,
             light_tree: None,
+            volume_light: None,
         };
         if scene.media.len() >= VOLUME_BVH_MIN_MEDIA {
             scene.build_volume_bvh();
@@ -60,7 +67,15 @@ impl Scene {
         if points >= LIGHT_TREE_MIN_LIGHTS {
             scene.build_light_tree();
         }
+        if scene.has_emission() {
+            scene.build_volume_light();
+        }
         scene
+    }
+
+    /// Builds (or rebuilds) the volume-emission light over the emitting media.
+    pub fn build_volume_light(&mut self) {
+        self.volume_light = VolumeLight::build(&self.media);
     }
 
     /// Builds (or rebuilds) the light tree over the point lights, whatever their number.

@@ -25,6 +25,8 @@ pub struct RenderStats {
     /// Majorant segments walked by delta and ratio tracking (the DDA's work: empty space
     /// and huge densities must keep it bounded by the image, not by the numbers).
     pub majorant_segments: u64,
+    /// Next-event-estimation samples of the emissive media (`crate::volume_light`).
+    pub emission_nee_samples: u64,
 }
 
 impl AddAssign for RenderStats {
@@ -38,6 +40,7 @@ impl AddAssign for RenderStats {
         self.nonfinite_samples += o.nonfinite_samples;
         self.nonfinite_voxels += o.nonfinite_voxels;
         self.majorant_segments += o.majorant_segments;
+        self.emission_nee_samples += o.emission_nee_samples;
     }
 }
 

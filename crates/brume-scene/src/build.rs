@@ -196,6 +196,10 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
     let mut scene = Scene::new(camera, lights, environment, media, surfaces);
     scene.environment_map = environment_map;
     scene.sphere_lights = sphere_lights;
+    if !desc.integrator.emission_nee {
+        // Emission gathered by delta tracking only.
+        scene.volume_light = None;
+    }
     Ok(BuiltScene {
         scene,
         settings,

@@ -144,6 +144,10 @@ pub struct IntegratorDesc {
     /// Ray-march step in voxels of the volume being marched; positive and finite.
     /// Default 0.5. Parsed for every kind, used only by [`IntegratorKind::RayMarch`].
     pub step: f64,
+    /// Extension `emission_nee`: whether volpath samples emissive media as lights for
+    /// next-event estimation (MIS-weighted with delta tracking's gathering). Default true;
+    /// without emission it changes nothing. Ignored by [`IntegratorKind::RayMarch`].
+    pub emission_nee: bool,
 }
 
 impl IntegratorDesc {
@@ -164,6 +168,7 @@ impl IntegratorDesc {
         kind: IntegratorKind::VolPath,
         max_depth: 64,
         step: 0.5,
+        emission_nee: true,
     };
 }
 

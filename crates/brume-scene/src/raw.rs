@@ -187,6 +187,8 @@ pub(crate) struct RawIntegrator {
     #[serde(default, deserialize_with = "whole")]
     pub max_depth: Option<i64>,
     pub step: Option<f64>,
+    // Extension: next-event estimation of emissive media (volpath).
+    pub emission_nee: Option<bool>,
 }
 
 /// `[environment]`.

@@ -520,7 +520,13 @@ impl Checker<'_> {
             Some(step) if step > 0.0 && step.is_finite() => step,
             Some(step) => return Err(self.invalid("integrator.step", show(step), step_expected)),
         };
-        Ok(IntegratorDesc { kind, max_depth, step })
+        let emission_nee = integrator.emission_nee.unwrap_or(defaults.emission_nee);
+        Ok(IntegratorDesc {
+            kind,
+            max_depth,
+            step,
+            emission_nee,
+        })
     }
 
     fn environment(&self, environment: RawEnvironment) -> Result<EnvironmentDesc> {

@@ -142,6 +142,9 @@ pub struct LightSelection {
     pub sphere: f64,
     /// The vertex (where the sphere lights' cones were seen from).
     pub from: DVec3,
+    /// Probability that the emissive media were the light chosen (0 where the integrator
+    /// does not sample them).
+    pub volume: f64,
 }
 
 impl LightSelection {
@@ -158,6 +161,21 @@ impl LightSelection {
     }
 }
 
+impl LightSelection {
+    /// The MIS weight of emission gathered by delta tracking along the phase/BSDF-sampled
+    /// direction `wi` (solid-angle density `dir_pdf`) from the vertex these probabilities
+    /// were drawn at: the power heuristic of `dir_pdf` against the volume light's
+    /// directional density there (1 where the emissive media were not light-sampled). The
+    /// light sample's own weight is its complement ([`volume_contribution`]).
+    #[inline]
+    pub fn volume_emission_weight(&self, scene: &Scene, dir_pdf: f64, wi: DVec3) -> f64 {
+        match &scene.volume_light {
+            Some(light) if self.volume > 0.0 => power_heuristic(dir_pdf, self.volume * light.directional_pdf(self.from, wi)),
+            _ => 1.0,
+        }
+    }
+}
+
 /// A sphere light's selection weight at `p` before the scattering mean: its radiance's
 /// channel sum times the solid angle it subtends (0 from inside).
 #[inline]
@@ -171,6 +189,13 @@ pub trait ShadowTransmittance {
     /// Transmittance along `ray` over `(0, t_max)`, media only, per channel (chromatic
     /// extinction; the same in every channel through grey media).
     fn media_transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut super::ThreadContext<'_>) -> Vec3;
+
+    /// Whether next-event estimation samples the emissive media ([`Scene::volume_light`]):
+    /// only an integrator that MIS-weights the emission it gathers along sampled
+    /// directions ([`LightSelection::volume_emission_weight`]) may say yes.
+    fn samples_volume_emission(&self) -> bool {
+        false
+    }
 
     /// Surface (and sphere light) occlusion, then media transmittance.
     #[inline]
@@ -262,6 +287,10 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
     for k in 0..n_spheres {
         total += w_sphere(k);
     }
+    // The emissive media (last, so that scenes without them draw as before).
+    let volume_light = scene.volume_light.as_ref().filter(|_| tracker.samples_volume_emission());
+    let w_volume = volume_light.map_or(0.0, |v| v.weight(p) * UNIFORM_SPHERE_PDF);
+    total += w_volume;
     if !(total > 0.0 && total.is_finite()) {
         return (Vec3::ZERO, LightSelection::default());
     }
@@ -270,6 +299,7 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
         area: w_area / total,
         sphere: if n_spheres > 0 { mean_value / total } else { 0.0 },
         from: p,
+        volume: w_volume / total,
     };
     // Candidate `i`: the light weighed one by one `i` below `n_delta`, then the light tree,
     // the environment, the area lights and the sphere lights.
@@ -278,9 +308,10 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
         Some(0) => w_tree,
         Some(1) => w_env,
         Some(2) => w_area,
-        Some(k) => w_sphere(k - 3),
+        Some(k) if k - 3 < n_spheres => w_sphere(k - 3),
+        Some(_) => w_volume,
     };
-    let n_candidates = n_delta + 3 + n_spheres;
+    let n_candidates = n_delta + 4 + n_spheres;
     let u = sampler.next_f64() * total;
     let mut acc = 0.0;
     let mut chosen = n_candidates;
@@ -326,8 +357,10 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
         env_contribution(tracker, scene, p, d_in, scat, p_choice, sampler, ctx)
     } else if chosen == n_delta + 2 {
         area_contribution(tracker, scene, p, d_in, scat, p_choice, sampler, ctx)
-    } else {
+    } else if chosen < n_delta + 3 + n_spheres {
         sphere_contribution(tracker, scene, chosen - n_delta - 3, p, d_in, scat, p_choice, sampler, ctx)
+    } else {
+        volume_contribution(tracker, scene, p, d_in, scat, p_choice, sampler, ctx)
     };
     (contribution, sel)
 }
@@ -512,4 +545,60 @@ fn sphere_contribution<T: ShadowTransmittance + ?Sized>(
         sampler,
         ctx,
     )
+}
+
+/// The emissive media's contribution, chosen with probability `p_choice`: a point `y` by
+/// power over the emissive cells ([`crate::volume_light`]), its emission over the volume
+/// density converted to the vertex's measure (`|p - y|² / pdf`), shadowed by surfaces and
+/// ratio-tracked transmittance, and MIS-weighted against the phase/BSDF sampling of its
+/// direction (the complement of [`LightSelection::volume_emission_weight`]).
+#[allow(clippy::too_many_arguments)]
+fn volume_contribution<T: ShadowTransmittance + ?Sized>(
+    tracker: &T,
+    scene: &Scene,
+    p: DVec3,
+    d_in: DVec3,
+    scat: &Scattering<'_>,
+    p_choice: f64,
+    sampler: &mut Sampler,
+    ctx: &mut super::ThreadContext<'_>,
+) -> Vec3 {
+    let Some(light) = &scene.volume_light else { return Vec3::ZERO };
+    ctx.stats.emission_nee_samples += 1;
+    let u = [
+        sampler.next_f64(),
+        sampler.next_f64(),
+        sampler.next_f64(),
+        sampler.next_f64(),
+        sampler.next_f64(),
+    ];
+    let Some(s) = light.sample(p, u) else { return Vec3::ZERO };
+    let to = s.y - p;
+    let dist2 = to.length_squared();
+    if !(dist2 > 0.0) {
+        return Vec3::ZERO;
+    }
+    let wi = to / dist2.sqrt();
+    let e = scat.eval(d_in, wi);
+    if e.value == Vec3::ZERO {
+        return Vec3::ZERO;
+    }
+    let le = light.emission(&scene.media, &mut ctx.accessors, s.y);
+    if le == Vec3::ZERO {
+        return Vec3::ZERO;
+    }
+    let o = scat.origin(p, wi);
+    let seg = s.y - o;
+    let t_max = seg.length();
+    if !(t_max > 0.0) {
+        return Vec3::ZERO;
+    }
+    let tr = tracker.shadow(scene, &Ray { o, d: seg / t_max }, t_max, sampler, ctx);
+    if tr == Vec3::ZERO {
+        return Vec3::ZERO;
+    }
+    let w = power_heuristic(p_choice * light.directional_pdf(p, wi), e.pdf);
+    // Per solid angle and metre along `wi`: `dV = t² dt dω`.
+    let pdf = p_choice * s.pdf * dist2;
+    le * e.value * (tr * (w / pdf) as f32)
 }

@@ -10,6 +10,10 @@
 //!   handled by weighting, not termination, as in Mitsuba 3's volpath).
 //! - **Emission** `Le` (radiance per metre) is gathered at every tentative collision as
 //!   `beta * Le / sigma_maj`, an unbiased estimate of `∫ T(t) Le(t) dt`.
+//!   Where the scene samples its emissive media as lights (`Scene::volume_light`), the
+//!   emission gathered along a phase/BSDF-sampled ray is weighted by the power heuristic of
+//!   the direction's density against the light's directional density
+//!   (`LightSelection::volume_emission_weight`; `crate::volume_light` has the pdfs).
 //!   Where the random number falls below the segment's minorant the collision is real
 //!   whatever the density: no lookup (the same outcome the lookup would give).
 //! - Shadow rays by **residual ratio tracking** (`tracking::ratio_tracking`): the
@@ -22,7 +26,8 @@
 //!   chooses uniformly; this lowers the variance on a sun-and-sky cloud by ~30%); the
 //!   environment is sampled uniformly over the sphere (a map by its importance
 //!   distribution, `envmap.rs`), area lights by area × radiance, sphere lights by the cone
-//!   they subtend, all combined with phase/BSDF sampling by the power heuristic; shadow
+//!   they subtend, emissive media by a point sampled by power over their cells, all
+//!   combined with phase/BSDF sampling by the power heuristic; shadow
 //!   rays test surfaces (and sphere lights) for occlusion before any medium work.
 //! - **Surfaces**: Lambertian (cosine-sampled), one- or two-sided; emitters hit by
 //!   BSDF/phase sampling count with their MIS weight. The medium walk of every segment
@@ -108,6 +113,14 @@ impl VolPath {
 
             // Sample the next real collision before it (delta tracking).
             let media = RayMedia::new(scene, &ray, t_surface);
+            // Emission gathered along this ray is MIS-weighted against the volume light's
+            // sampling at the previous vertex (`None`: full weight, the v1 code unchanged).
+            let emission_weight = match dir_pdf {
+                Some(pdf) if emits && selection.volume > 0.0 && !media.is_empty() => {
+                    Some(selection.volume_emission_weight(scene, pdf, ray.d) as f32)
+                }
+                _ => None,
+            };
             let mut collision: Option<(f64, f32)> = None;
             // Chromatic: the per-channel extinction at the collision; whether a null
             // collision left no channel able to continue.
@@ -127,7 +140,10 @@ impl VolPath {
                             (media.sigma_t_rgb(scene, acc, t), Vec3::ZERO)
                         };
                         if emits {
-                            l += beta * emission / seg.sigma_maj as f32;
+                            match emission_weight {
+                                None => l += beta * emission / seg.sigma_maj as f32,
+                                Some(w) => l += beta * emission * (w / seg.sigma_maj as f32),
+                            }
                         }
                         // Real or null with the hero channel's probabilities.
                         if u < f64::from(mis.of_hero(sigma_t)) {
@@ -161,7 +177,10 @@ impl VolPath {
                     };
                     // Gather emission at every tentative collision.
                     if emits {
-                        l += beta * emission / seg.sigma_maj as f32;
+                        match emission_weight {
+                            None => l += beta * emission / seg.sigma_maj as f32,
+                            Some(w) => l += beta * emission * (w / seg.sigma_maj as f32),
+                        }
                     }
                     if u < f64::from(sigma_t) {
                         stats.real_collisions += 1;
@@ -282,6 +301,12 @@ impl VolPath {
 }
 
 impl ShadowTransmittance for VolPath {
+    /// Volpath MIS-weights the emission delta tracking gathers, so it samples the
+    /// emissive media as lights (where the scene has [`Scene::volume_light`]).
+    fn samples_volume_emission(&self) -> bool {
+        true
+    }
+
     fn media_transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> Vec3 {
         transmittance_rgb(scene, ray, t_max, sampler, ctx)
     }
