@@ -16,12 +16,13 @@
 //! `p_V(y) t²`, and its *directional marginal*
 //! `q(x, ω) = ∫ p_V(x + tω) t² dt` is computed exactly by walking the cells along `ω`.
 //!
-//! MIS (see `docs/architecture.md`): weights depend on the direction only. Along a phase- or
-//! BSDF-sampled direction `ω` (density `p_dir`), delta tracking gathers the emission with
-//! weight `w_track = p_dir² / (p_dir² + (P_sel q)²)`; a light sample along `ω` has weight
-//! `1 − w_track`. Both techniques estimate the emission along `ω` without bias (delta
-//! tracking's collision estimator and a point sample with ratio-tracked transmittance), so
-//! the combination is unbiased.
+//! MIS (see `docs/architecture.md`): a light sample at `y` (direction `ω`, distance `t`)
+//! has weight `w_L = (P_sel q)² / ((P_sel q)² + p_dir²) · t² / (t² + r²)` (`p_dir` the
+//! phase/BSDF density of `ω`, `r` a cell width: [`VolumeLight::taper`]); delta tracking
+//! weights the emission it gathers at a tentative collision `y` along a sampled direction
+//! by `1 − w_L`. Both techniques estimate their share without bias (delta tracking's
+//! collision estimator and a point sample with ratio-tracked transmittance), and the
+//! weights sum to one at every point, so the combination is unbiased.
 
 use glam::{DMat4, DVec3, I64Vec3, Vec3};
 
@@ -43,6 +44,9 @@ const MAX_BOUND: f64 = 1e30;
 #[derive(Clone, Debug)]
 pub struct VolumeLight {
     media: Vec<EmissiveCells>,
+    /// Squared taper radius of the light's MIS weight ([`VolumeLight::taper`]): the
+    /// largest world cell width.
+    taper_r2: f64,
 }
 
 /// One emitting medium's cells.
@@ -88,7 +92,20 @@ impl VolumeLight {
             .filter(|(_, m)| m.emits())
             .filter_map(|(i, m)| EmissiveCells::build(i, m))
             .collect();
-        (!media.is_empty()).then_some(VolumeLight { media })
+        let r = media
+            .iter()
+            .map(|m| m.cell * m.index_to_world.determinant().abs().cbrt())
+            .fold(0.0, f64::max);
+        (!media.is_empty()).then_some(VolumeLight { media, taper_r2: r * r })
+    }
+
+    /// The distance taper of the light sample's MIS weight for a point at squared distance
+    /// `t2` from the vertex: `t² / (t² + r²)` with `r` a cell width. A point sample's
+    /// estimate grows as `1 / t²` near the vertex (infinite variance for vertices inside a
+    /// flame); tapered, it stays below `1 / (p_V r²)`, and tracking takes the rest.
+    #[inline]
+    pub fn taper(&self, t2: f64) -> f64 {
+        if t2 > 0.0 { t2 / (t2 + self.taper_r2) } else { 0.0 }
     }
 
     /// Light-selection weight at `x` (before the scattering's mean value): the power bound

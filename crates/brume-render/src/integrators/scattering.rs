@@ -162,16 +162,17 @@ impl LightSelection {
 }
 
 impl LightSelection {
-    /// The MIS weight of emission gathered by delta tracking along the phase/BSDF-sampled
+    /// The directional part of the light sample's MIS weight along the phase/BSDF-sampled
     /// direction `wi` (solid-angle density `dir_pdf`) from the vertex these probabilities
-    /// were drawn at: the power heuristic of `dir_pdf` against the volume light's
-    /// directional density there (1 where the emissive media were not light-sampled). The
-    /// light sample's own weight is its complement ([`volume_contribution`]).
+    /// were drawn at: the power heuristic of the volume light's directional density there
+    /// against `dir_pdf` (0 where the emissive media were not light-sampled). A point `y`
+    /// along `wi` has light weight `w_L = this · taper(|y - from|²)`; emission delta tracking
+    /// gathers there is weighted by `1 - w_L` ([`volume_contribution`] uses `w_L`).
     #[inline]
-    pub fn volume_emission_weight(&self, scene: &Scene, dir_pdf: f64, wi: DVec3) -> f64 {
+    pub fn volume_light_weight(&self, scene: &Scene, dir_pdf: f64, wi: DVec3) -> f64 {
         match &scene.volume_light {
-            Some(light) if self.volume > 0.0 => power_heuristic(dir_pdf, self.volume * light.directional_pdf(self.from, wi)),
-            _ => 1.0,
+            Some(light) if self.volume > 0.0 => power_heuristic(self.volume * light.directional_pdf(self.from, wi), dir_pdf),
+            _ => 0.0,
         }
     }
 }
@@ -550,8 +551,9 @@ fn sphere_contribution<T: ShadowTransmittance + ?Sized>(
 /// The emissive media's contribution, chosen with probability `p_choice`: a point `y` by
 /// power over the emissive cells ([`crate::volume_light`]), its emission over the volume
 /// density converted to the vertex's measure (`|p - y|² / pdf`), shadowed by surfaces and
-/// ratio-tracked transmittance, and MIS-weighted against the phase/BSDF sampling of its
-/// direction (the complement of [`LightSelection::volume_emission_weight`]).
+/// ratio-tracked transmittance, and MIS-weighted against delta tracking's gathering along
+/// phase/BSDF-sampled directions ([`LightSelection::volume_light_weight`] times the
+/// distance taper).
 #[allow(clippy::too_many_arguments)]
 fn volume_contribution<T: ShadowTransmittance + ?Sized>(
     tracker: &T,
@@ -597,7 +599,7 @@ fn volume_contribution<T: ShadowTransmittance + ?Sized>(
     if tr == Vec3::ZERO {
         return Vec3::ZERO;
     }
-    let w = power_heuristic(p_choice * light.directional_pdf(p, wi), e.pdf);
+    let w = power_heuristic(p_choice * light.directional_pdf(p, wi), e.pdf) * light.taper(dist2);
     // Per solid angle and metre along `wi`: `dV = t² dt dω`.
     let pdf = p_choice * s.pdf * dist2;
     le * e.value * (tr * (w / pdf) as f32)

@@ -12,8 +12,8 @@
 //!   `beta * Le / sigma_maj`, an unbiased estimate of `∫ T(t) Le(t) dt`.
 //!   Where the scene samples its emissive media as lights (`Scene::volume_light`), the
 //!   emission gathered along a phase/BSDF-sampled ray is weighted by the power heuristic of
-//!   the direction's density against the light's directional density
-//!   (`LightSelection::volume_emission_weight`; `crate::volume_light` has the pdfs).
+//!   the direction's density against the light's directional density, tapered near the
+//!   vertex (`LightSelection::volume_light_weight`; `crate::volume_light` has the pdfs).
 //!   Where the random number falls below the segment's minorant the collision is real
 //!   whatever the density: no lookup (the same outcome the lookup would give).
 //! - Shadow rays by **residual ratio tracking** (`tracking::ratio_tracking`): the
@@ -115,11 +115,16 @@ impl VolPath {
             let media = RayMedia::new(scene, &ray, t_surface);
             // Emission gathered along this ray is MIS-weighted against the volume light's
             // sampling at the previous vertex (`None`: full weight, the v1 code unchanged).
-            let emission_weight = match dir_pdf {
-                Some(pdf) if emits && selection.volume > 0.0 && !media.is_empty() => {
-                    Some(selection.volume_emission_weight(scene, pdf, ray.d) as f32)
+            let emission_mis = match (dir_pdf, &scene.volume_light) {
+                (Some(pdf), Some(light)) if emits && selection.volume > 0.0 && !media.is_empty() => {
+                    Some((light, selection.volume_light_weight(scene, pdf, ray.d), selection.from, ray))
                 }
                 _ => None,
+            };
+            // The weight at a tentative collision at `t`: 1 - the light sample's weight there.
+            let emission_weight = |t: f64| -> Option<f32> {
+                emission_mis
+                    .map(|(light, w_dir, from, ray)| (1.0 - w_dir * light.taper((ray.o + ray.d * t - from).length_squared())) as f32)
             };
             let mut collision: Option<(f64, f32)> = None;
             // Chromatic: the per-channel extinction at the collision; whether a null
@@ -140,7 +145,7 @@ impl VolPath {
                             (media.sigma_t_rgb(scene, acc, t), Vec3::ZERO)
                         };
                         if emits {
-                            match emission_weight {
+                            match emission_weight(t) {
                                 None => l += beta * emission / seg.sigma_maj as f32,
                                 Some(w) => l += beta * emission * (w / seg.sigma_maj as f32),
                             }
@@ -177,7 +182,7 @@ impl VolPath {
                     };
                     // Gather emission at every tentative collision.
                     if emits {
-                        match emission_weight {
+                        match emission_weight(t) {
                             None => l += beta * emission / seg.sigma_maj as f32,
                             Some(w) => l += beta * emission * (w / seg.sigma_maj as f32),
                         }
