@@ -286,3 +286,17 @@ file = "{box}"
     let out = render_with(&built);
     assert_eq!(out.stats.emission_nee_samples, 0);
 }
+
+/// `integrator.emission_nee` must be a boolean; the error names the key.
+#[test]
+fn emission_nee_key_must_be_boolean() {
+    let path = brume_tests::scratch_dir("scenes").join("emit_bad_key.toml");
+    std::fs::write(
+        &path,
+        "[camera]\nposition = [0.0, 0.0, 3.0]\nlook_at = [0.0, 0.0, 0.0]\n\n[integrator]\nemission_nee = 3\n",
+    )
+    .expect("write scene");
+    let err = brume_scene::load_scene(&path).expect_err("a non-boolean emission_nee is refused");
+    let msg = err.to_string();
+    assert!(msg.contains("integrator.emission_nee") && msg.contains("boolean"), "{msg}");
+}
