@@ -250,7 +250,7 @@ transform = {{ rotate = [-70.0, 30.0, 0.0], translate = [-0.3, 0.0, 0.4], scale 
     // voxels of 0.0375 m, scaled by 0.9, grown by a voxel each side), and more than the
     // flame's 3567 active voxels (each positive, so the reconstruction is positive within a
     // voxel of each).
-    let voxel = 0.0375 * 0.9;
+    let voxel: f64 = 0.0375 * 0.9;
     let (v_flame, v_bounds) = (3567.0 * voxel.powi(3), 29.0 * 29.0 * 42.0 * voxel.powi(3));
     assert!(
         volume > v_flame && volume < v_bounds,

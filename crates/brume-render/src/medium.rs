@@ -659,28 +659,6 @@ impl GridMedium {
         }
     }
 
-    /// A conservative per-channel bound of [`GridMedium::emission_at`] over every lookup
-    /// point of the inclusive density-index box `lo..=hi` (zero without emission, and zero
-    /// only where the medium truly emits nothing there). What the volume-emission light
-    /// (`crate::volume_light`) samples cells by; an emission model that changes
-    /// `emission_at` must change this with it.
-    pub fn emission_bound(&self, lo: I64Vec3, hi: I64Vec3) -> Vec3 {
-        let Some(em) = &self.emission else { return Vec3::ZERO };
-        let (blo, bhi) = transform_box(&em.density_to_emission, lo.as_dvec3(), hi.as_dvec3());
-        // A voxel of slack each side: the trilinear footprint's far corner and the f32
-        // rounding of lookup points.
-        let limit = DVec3::splat(f64::from(i32::MAX - 2));
-        let (a, b) = ((blo.floor() - 1.0).clamp(-limit, limit), (bhi.ceil() + 1.0).clamp(-limit, limit));
-        // The range of the finite values: a trilinear blend of them stays below their
-        // maximum (up to f32 rounding, padded), and one with a non-finite corner reads 0.
-        let range = em.grid.value_range(a.as_ivec3(), b.as_ivec3());
-        if range.max > 0.0 {
-            em.radiance * (range.max * (1.0 + 1e-5))
-        } else {
-            Vec3::ZERO
-        }
-    }
-
     /// The extinction floor kept wherever the medium emits (0 without emission): delta
     /// tracking's tentative collisions there have at least this density.
     pub fn emission_floor(&self) -> f32 {
