@@ -4,6 +4,8 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
+pub mod bvh_workload;
+
 /// One measured configuration.
 #[derive(Clone, Debug)]
 pub struct ErrorRecord {

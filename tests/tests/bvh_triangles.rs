@@ -278,6 +278,69 @@ fn occluded_agrees_with_intersect() {
     }
 }
 
+/// Occlusion stops at its first hit. Until then it traverses exactly as the closest-hit
+/// query does (same node ray, same order), so it never visits more nodes; on a ray
+/// through a stack of 400 quads it finds one hit, where a traversal that only left the
+/// leaf loop on a hit (the bug) found one per crossed triangle.
+#[test]
+fn occlusion_stops_at_the_first_hit() {
+    let layers = 400;
+    let mut triangles = Vec::new();
+    for k in 0..layers {
+        let z = k as f32 * 0.01;
+        let (a, b, c, d) = (
+            Vec3::new(-1.0, -1.0, z),
+            Vec3::new(1.0, -1.0, z),
+            Vec3::new(1.0, 1.0, z),
+            Vec3::new(-1.0, 1.0, z),
+        );
+        triangles.extend([[a, b, c], [a, c, d]]);
+    }
+    let bvh = TriangleBvh::build(triangles);
+    let mut rng = TestRng(17);
+    for _ in 0..200 {
+        let o = DVec3::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), -1.0);
+        let d = DVec3::new(rng.range(-0.05, 0.05), rng.range(-0.05, 0.05), 1.0);
+        let (blocked, occlusion) = bvh.occluded_with_stats(o, d, 0.0, 10.0);
+        assert!(blocked);
+        assert_eq!(occlusion.hits, 1, "o {o} d {d}: {occlusion:?}");
+        // The ray crosses every layer (each once, in one of its two triangles).
+        let crossed = (0..2 * layers as u32)
+            .filter(|&prim| reference_hit(&bvh.triangle(prim).expect("kept"), o, d).is_some_and(|(t, _, _)| t < 10.0))
+            .count();
+        assert!(crossed >= layers, "{crossed} crossed");
+        let (hit, closest) = bvh.intersect_with_stats(o, d, 0.0, 10.0);
+        assert_eq!(hit, bvh.intersect_brute_force(o, d, 0.0, 10.0));
+        assert!(
+            occlusion.nodes <= closest.nodes && occlusion.triangles <= closest.triangles,
+            "{occlusion:?} vs {closest:?}"
+        );
+    }
+    // Random soup: same answer as closest hit; never more nodes; equal work on misses.
+    let bvh = TriangleBvh::build(random_triangles(&mut rng, 3000));
+    let (mut occlusion_nodes, mut closest_nodes, mut fewer) = (0u64, 0u64, 0);
+    for _ in 0..20_000 {
+        let o = rng.point_in_ball(8.0);
+        let d = rng.unit_vector();
+        let t_max = rng.range(0.0, 16.0);
+        let (hit, closest) = bvh.intersect_with_stats(o, d, 0.0, t_max);
+        let (blocked, occlusion) = bvh.occluded_with_stats(o, d, 0.0, t_max);
+        assert_eq!(hit.is_some(), blocked, "o {o} d {d} t_max {t_max}");
+        assert!(occlusion.hits <= 1);
+        assert!(occlusion.nodes <= closest.nodes, "{occlusion:?} vs {closest:?}");
+        if !blocked {
+            assert_eq!(occlusion, closest, "a miss traverses the same way");
+        }
+        fewer += usize::from(occlusion.nodes < closest.nodes);
+        occlusion_nodes += u64::from(occlusion.nodes);
+        closest_nodes += u64::from(closest.nodes);
+    }
+    assert!(
+        fewer > 1000 && occlusion_nodes < closest_nodes,
+        "{fewer} rays, {occlusion_nodes} vs {closest_nodes} nodes"
+    );
+}
+
 #[test]
 fn zero_direction_components() {
     // A floor quad split along x = 0 and z = 0 into four pairs: rays straight down through

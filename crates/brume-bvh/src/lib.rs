@@ -52,5 +52,5 @@ mod volume;
 
 pub use build::BuildStats;
 pub use offset::offset_ray_origin;
-pub use triangle::{Hit, TriangleBvh};
+pub use triangle::{Hit, TraversalStats, TriangleBvh};
 pub use volume::{OrientedBox, VolumeBvh};

@@ -121,6 +121,30 @@ impl TriangleBvh {
     /// through a shared edge) the lowest primitive id wins, so the answer never depends on
     /// the tree's shape.
     pub fn intersect(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
+        self.intersect_counting(o, d, t_min, t_max, &mut NoCount)
+    }
+
+    /// [`Self::intersect`], also counting the work it did (for tests and benches).
+    pub fn intersect_with_stats(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> (Option<Hit>, TraversalStats) {
+        let mut stats = TraversalStats::default();
+        let hit = self.intersect_counting(o, d, t_min, t_max, &mut stats);
+        (hit, stats)
+    }
+
+    /// Whether `o + t d` hits any triangle with `t_min < t < t_max`. Traversal stops at
+    /// the first hit found.
+    pub fn occluded(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> bool {
+        self.occluded_counting(o, d, t_min, t_max, &mut NoCount)
+    }
+
+    /// [`Self::occluded`], also counting the work it did (for tests and benches).
+    pub fn occluded_with_stats(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> (bool, TraversalStats) {
+        let mut stats = TraversalStats::default();
+        let hit = self.occluded_counting(o, d, t_min, t_max, &mut stats);
+        (hit, stats)
+    }
+
+    fn intersect_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
         let ray = WatertightRay::new(o, d)?;
         if !(t_min <= t_max) || t_max.is_nan() {
             return None;
@@ -130,21 +154,32 @@ impl TriangleBvh {
         let mut best_t = t_max;
         let mut state = self.bvh.new_traversal(node_ray.direction);
         let mut node;
-        obvhs::traverse!(self.bvh, node, state, intersect_node(node, &node_ray, state.oct_inv4), {
-            let position = state.primitive_id as usize;
-            if let Some((t, b1, b2)) = ray.intersect(&self.triangles[position], t_min, best_t) {
-                let closer = match best {
-                    None => true,
-                    Some((best_t, best_position, _, _)) => t < best_t || (t == best_t && self.ids[position] < self.ids[best_position]),
-                };
-                if closer {
-                    best = Some((t, position, b1, b2));
-                    // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
-                    best_t = t.next_up_f64();
-                    node_ray.shorten(t);
+        obvhs::traverse!(
+            self.bvh,
+            node,
+            state,
+            {
+                count.node();
+                intersect_node(node, &node_ray, state.oct_inv4)
+            },
+            {
+                count.triangle();
+                let position = state.primitive_id as usize;
+                if let Some((t, b1, b2)) = ray.intersect(&self.triangles[position], t_min, best_t) {
+                    count.hit();
+                    let closer = match best {
+                        None => true,
+                        Some((best_t, best_position, _, _)) => t < best_t || (t == best_t && self.ids[position] < self.ids[best_position]),
+                    };
+                    if closer {
+                        best = Some((t, position, b1, b2));
+                        // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
+                        best_t = t.next_up_f64();
+                        node_ray.shorten(t);
+                    }
                 }
             }
-        });
+        );
         best.map(|(t, position, b1, b2)| Hit {
             t,
             prim: self.ids[position],
@@ -153,8 +188,7 @@ impl TriangleBvh {
         })
     }
 
-    /// Whether `o + t d` hits any triangle with `t_min < t < t_max`.
-    pub fn occluded(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> bool {
+    fn occluded_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
         let Some(ray) = WatertightRay::new(o, d) else { return false };
         if !(t_min <= t_max) || t_max.is_nan() {
             return false;
@@ -162,14 +196,27 @@ impl TriangleBvh {
         let node_ray = NodeRay::new(o, d, t_min, t_max);
         let mut state = self.bvh.new_traversal(node_ray.direction);
         let mut node;
-        let mut hit = false;
-        obvhs::traverse!(self.bvh, node, state, intersect_node(node, &node_ray, state.oct_inv4), {
-            if ray.intersect(&self.triangles[state.primitive_id as usize], t_min, t_max).is_some() {
-                hit = true;
-                break;
-            }
-        });
-        hit
+        // A plain `break` in the leaf block would leave only the macro's leaf loop and
+        // traversal would go on: the labelled block ends the whole traversal.
+        'traversal: {
+            obvhs::traverse!(
+                self.bvh,
+                node,
+                state,
+                {
+                    count.node();
+                    intersect_node(node, &node_ray, state.oct_inv4)
+                },
+                {
+                    count.triangle();
+                    if ray.intersect(&self.triangles[state.primitive_id as usize], t_min, t_max).is_some() {
+                        count.hit();
+                        break 'traversal true;
+                    }
+                }
+            );
+            false
+        }
     }
 
     /// The closest hit by testing every triangle, for tests: what [`Self::intersect`] must
@@ -192,6 +239,48 @@ impl TriangleBvh {
             }
         }
         best
+    }
+}
+
+/// Work counters of one query ([`TriangleBvh::intersect_with_stats`],
+/// [`TriangleBvh::occluded_with_stats`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TraversalStats {
+    /// Interior nodes whose children were tested against the ray.
+    pub nodes: u32,
+    /// Ray/triangle tests.
+    pub triangles: u32,
+    /// Ray/triangle tests that found a hit in the ray's (current) range.
+    pub hits: u32,
+}
+
+/// What a query counts: nothing in the render path ([`NoCount`]), or [`TraversalStats`].
+trait Counter {
+    fn node(&mut self);
+    fn triangle(&mut self);
+    fn hit(&mut self);
+}
+
+struct NoCount;
+
+impl Counter for NoCount {
+    #[inline(always)]
+    fn node(&mut self) {}
+    #[inline(always)]
+    fn triangle(&mut self) {}
+    #[inline(always)]
+    fn hit(&mut self) {}
+}
+
+impl Counter for TraversalStats {
+    fn node(&mut self) {
+        self.nodes += 1;
+    }
+    fn triangle(&mut self) {
+        self.triangles += 1;
+    }
+    fn hit(&mut self) {
+        self.hits += 1;
     }
 }
 
