@@ -121,3 +121,62 @@ fn grid_memory_stays_near_its_voxel_bytes() {
         assert!(ratio < limit, "{name}: the grid takes {ratio:.3}x its voxel bytes (limit {limit})");
     }
 }
+
+/// Leaf buffers decode in parallel (batches of ~512 kB, so cloud.vdb's 1.6 MB take several,
+/// the next read while the last expands): every grid, its statistics and ranges, and the
+/// first error of a damaged file are those of a one-thread decode.
+#[test]
+fn parallel_decode_equals_one_thread() {
+    let pool = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+    let (one, two) = (pool(1), pool(2));
+    let describe = |grid: Result<Grid, brume_vdb::VdbError>| match grid {
+        Err(e) => format!("error: {e}"),
+        Ok(Grid::Vec3(g)) => format!("vec3 {} {} {}", g.active_voxel_count(), g.memory_bytes(), g.negative_count()),
+        Ok(Grid::Float(g)) => {
+            let range = g.active_index_bbox().map(|(lo, hi)| g.value_range(lo, hi));
+            // Every voxel of the active box, bit for bit (as a position-weighted sum).
+            let mut voxels = 0u64;
+            if let Some((lo, hi)) = g.active_index_bbox() {
+                for x in lo.x..=hi.x {
+                    for y in lo.y..=hi.y {
+                        for z in lo.z..=hi.z {
+                            let bits = u64::from(g.value(IVec3::new(x, y, z)).to_bits());
+                            voxels = voxels.wrapping_mul(0x100_0000_01b3).wrapping_add(bits);
+                        }
+                    }
+                }
+            }
+            format!(
+                "float {voxels:x} {} {} {} {} {:?} {range:?} {:?}",
+                g.active_voxel_count(),
+                g.memory_bytes(),
+                g.nonfinite_count(),
+                g.negative_count(),
+                g.active_index_bbox(),
+                g.blocks().collect::<Vec<_>>()
+            )
+        }
+    };
+    let mut compared = 0;
+    for name in READABLE {
+        let path = assets().join(name);
+        let bytes = std::fs::read(&path).expect("reads");
+        // The file as it is, and with bytes of its second half (leaf buffers) damaged.
+        let mut damaged = bytes.clone();
+        for at in [damaged.len() * 3 / 4, damaged.len() * 5 / 8] {
+            damaged[at] ^= 0x5a;
+            damaged[at + 1] = 0xff;
+        }
+        for data in [bytes, damaged] {
+            // A damaged later grid's descriptor can make the header itself fail: skip those.
+            let Ok(file) = VdbFile::from_bytes(&path, data) else { continue };
+            for header in file.grids() {
+                let a = one.install(|| describe(file.read_grid(&header.name)));
+                let b = two.install(|| describe(file.read_grid(&header.name)));
+                assert_eq!(a, b, "{name}: {}", header.name);
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared >= 22, "{compared}");
+}

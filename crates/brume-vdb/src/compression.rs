@@ -6,7 +6,7 @@ use std::borrow::Cow;
 use std::io::Read;
 
 use crate::blosc;
-use crate::cursor::Cursor;
+use crate::cursor::{Ctx, Cursor};
 use crate::error::VdbError;
 use crate::mask::NodeMask;
 use crate::value::{GridValue, Scalar, stored_size};
@@ -83,6 +83,125 @@ pub(crate) fn read_compressed_values<T: GridValue>(
     background: T,
     out: &mut Vec<T>,
 ) -> Result<(), VdbError> {
+    let ctx = cur.ctx;
+    let frame = read_frame(cur, codec, count, value_mask, background)?;
+    out.clear();
+    out.resize(count, background);
+    frame.expand(&ctx, codec, value_mask, out)
+}
+
+/// A value array as stored: its framing (metadata byte, inactive values, selection mask)
+/// read, its data still compressed. Reading frames is sequential; expanding them
+/// ([`Frame::expand`]) is independent per array, so leaf buffers expand in parallel.
+pub(crate) struct Frame<'c, T> {
+    inactive0: T,
+    inactive1: T,
+    selection: NodeMask,
+    compacted: bool,
+    /// Offset of the data, for errors.
+    data_at: usize,
+    data: Data<'c>,
+}
+
+/// A value array's bytes as they are in the file.
+enum Data<'c> {
+    /// The values themselves (no compression, or stored uncompressed).
+    Plain(Cow<'c, [u8]>),
+    /// A blosc or zlib chunk of `n_bytes` bytes once decompressed; `size_at` is the offset
+    /// of its size field (errors name it).
+    Compressed {
+        blosc: bool,
+        chunk: Cow<'c, [u8]>,
+        n_bytes: usize,
+        size_at: usize,
+    },
+}
+
+impl<T: GridValue> Frame<'_, T> {
+    /// The same frame owning its bytes (to outlive the cursor's window).
+    pub(crate) fn into_owned(self) -> Frame<'static, T> {
+        let own = |bytes: Cow<'_, [u8]>| Cow::Owned(bytes.into_owned());
+        Frame {
+            inactive0: self.inactive0,
+            inactive1: self.inactive1,
+            selection: self.selection,
+            compacted: self.compacted,
+            data_at: self.data_at,
+            data: match self.data {
+                Data::Plain(bytes) => Data::Plain(own(bytes)),
+                Data::Compressed {
+                    blosc,
+                    chunk,
+                    n_bytes,
+                    size_at,
+                } => Data::Compressed {
+                    blosc,
+                    chunk: own(chunk),
+                    n_bytes,
+                    size_at,
+                },
+            },
+        }
+    }
+
+    /// Decompresses the data and writes the `out.len()` values of the array (active slots
+    /// in order from the stored values, inactive ones an inactive value when compacted);
+    /// slots without a stored value keep what `out` held.
+    pub(crate) fn expand(&self, ctx: &Ctx<'_>, codec: &Codec, value_mask: &NodeMask, out: &mut [T]) -> Result<(), VdbError> {
+        let decoded;
+        let bytes: &[u8] = match &self.data {
+            Data::Plain(bytes) => bytes,
+            Data::Compressed {
+                blosc,
+                chunk,
+                n_bytes,
+                size_at,
+            } => {
+                decoded = decompress(ctx, *blosc, chunk, *n_bytes, *size_at)?;
+                &decoded
+            }
+        };
+        let elem = stored_size::<T>(codec.stored);
+        if self.compacted {
+            // Active slots take the next stored value, inactive ones an inactive value.
+            let mut stored = bytes.chunks_exact(elem);
+            let mut slots = out.iter_mut();
+            for (&active_word, &select_word) in value_mask.words().iter().zip(self.selection.words()) {
+                for bit in 0..64 {
+                    let value = if (active_word >> bit) & 1 == 1 {
+                        match stored.next() {
+                            Some(chunk) => T::decode(chunk, codec.stored),
+                            None => return Err(ctx.corrupt(self.data_at, "fewer stored values than active voxels")),
+                        }
+                    } else if (select_word >> bit) & 1 == 1 {
+                        self.inactive1
+                    } else {
+                        self.inactive0
+                    };
+                    match slots.next() {
+                        Some(slot) => *slot = value,
+                        None => return Ok(()),
+                    }
+                }
+            }
+        } else {
+            for (slot, chunk) in out.iter_mut().zip(bytes.chunks_exact(elem)) {
+                *slot = T::decode(chunk, codec.stored);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Reads the framing of `count` values of a node whose value mask is `value_mask`, and
+/// the bytes of its data (not decompressed).
+pub(crate) fn read_frame<'c, T: GridValue>(
+    cur: &'c mut Cursor<'_>,
+    codec: &Codec,
+    count: usize,
+    value_mask: &NodeMask,
+    background: T,
+) -> Result<Frame<'c, T>, VdbError> {
     let meta_at = cur.pos();
     let metadata = cur.i8("compressed-values metadata byte")?;
     if !(0..=6).contains(&metadata) {
@@ -119,42 +238,25 @@ pub(crate) fn read_compressed_values<T: GridValue>(
     let data_at = cur.pos();
     // OpenVDB's half reader returns before touching the stream when there is nothing to
     // read; the full-precision path still writes an (empty) chunk.
-    let bytes = if n_stored == 0 && codec.stored == Scalar::F16 {
-        Cow::Borrowed(&[][..])
+    let data = if n_stored == 0 && codec.stored == Scalar::F16 {
+        Data::Plain(Cow::Borrowed(&[][..]))
     } else {
         read_data(cur, codec.compression, n_stored * elem)?
     };
-    out.clear();
-    out.reserve(count);
-    if compacted {
-        // Active slots take the next stored value, inactive ones an inactive value.
-        let mut stored = bytes.chunks_exact(elem);
-        for (&active_word, &select_word) in value_mask.words().iter().zip(selection.words()) {
-            for bit in 0..64 {
-                let value = if (active_word >> bit) & 1 == 1 {
-                    match stored.next() {
-                        Some(chunk) => T::decode(chunk, codec.stored),
-                        None => return Err(cur.ctx.corrupt(data_at, "fewer stored values than active voxels")),
-                    }
-                } else if (select_word >> bit) & 1 == 1 {
-                    inactive1
-                } else {
-                    inactive0
-                };
-                out.push(value);
-            }
-        }
-        out.truncate(count);
-    } else {
-        out.extend(bytes.chunks_exact(elem).take(count).map(|chunk| T::decode(chunk, codec.stored)));
-    }
-    Ok(())
+    Ok(Frame {
+        inactive0,
+        inactive1,
+        selection,
+        compacted,
+        data_at,
+        data,
+    })
 }
 
-/// Reads `n_bytes` bytes of value data stored with `compression`.
-fn read_data<'c>(cur: &'c mut Cursor<'_>, compression: Compression, n_bytes: usize) -> Result<Cow<'c, [u8]>, VdbError> {
+/// Reads the bytes of `n_bytes` bytes of value data stored with `compression`.
+fn read_data<'c>(cur: &'c mut Cursor<'_>, compression: Compression, n_bytes: usize) -> Result<Data<'c>, VdbError> {
     if !compression.has(Compression::BLOSC | Compression::ZIP) {
-        return Ok(Cow::Borrowed(cur.bytes(n_bytes, "uncompressed values")?));
+        return Ok(Data::Plain(Cow::Borrowed(cur.bytes(n_bytes, "uncompressed values")?)));
     }
     let kind = if compression.has(Compression::BLOSC) { "blosc" } else { "zip" };
     let size_at = cur.pos();
@@ -168,15 +270,25 @@ fn read_data<'c>(cur: &'c mut Cursor<'_>, compression: Compression, n_bytes: usi
                 format!("uncompressed {kind} chunk holds {n_raw} bytes, expected {n_bytes}"),
             ));
         }
-        return Ok(Cow::Borrowed(cur.bytes(n_bytes, "uncompressed values")?));
+        return Ok(Data::Plain(Cow::Borrowed(cur.bytes(n_bytes, "uncompressed values")?)));
     }
     let n_compressed = usize::try_from(n_compressed).unwrap_or(usize::MAX);
     if n_compressed > cur.remaining() {
         return Err(cur.ctx.truncated(size_at, &format!("{kind} chunk"), n_compressed, cur.remaining()));
     }
-    let ctx = cur.ctx;
     let chunk = cur.bytes(n_compressed, "compressed values")?;
-    let decoded = if compression.has(Compression::BLOSC) {
+    Ok(Data::Compressed {
+        blosc: compression.has(Compression::BLOSC),
+        chunk: Cow::Borrowed(chunk),
+        n_bytes,
+        size_at,
+    })
+}
+
+/// Decompresses a blosc or zlib chunk to exactly `n_bytes` bytes.
+fn decompress(ctx: &Ctx<'_>, blosc: bool, chunk: &[u8], n_bytes: usize, size_at: usize) -> Result<Vec<u8>, VdbError> {
+    let kind = if blosc { "blosc" } else { "zip" };
+    let decoded = if blosc {
         // OpenVDB pads very small inputs before compressing: accept a little more.
         blosc::decompress(chunk, n_bytes + 256).map_err(|e| ctx.corrupt(size_at, e))?
     } else {
@@ -190,7 +302,7 @@ fn read_data<'c>(cur: &'c mut Cursor<'_>, compression: Compression, n_bytes: usi
     }
     let mut decoded = decoded;
     decoded.truncate(n_bytes);
-    Ok(Cow::Owned(decoded))
+    Ok(decoded)
 }
 
 /// Inflates a zlib stream, reading at most `n_bytes + 1` bytes of output.
@@ -209,7 +321,6 @@ fn inflate(chunk: &[u8], n_bytes: usize) -> Result<Vec<u8>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cursor::Ctx;
     use std::io::Write;
     use std::path::Path;
 

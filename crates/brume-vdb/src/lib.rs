@@ -32,6 +32,13 @@
 //! [`VdbFile::open`] keeps the file open and decodes a grid through a 64 kB window of it
 //! (the cursor module), so loading never holds the whole file: the peak is the decoded grid
 //! plus the window and one chunk. A file that shrinks after it was opened is an error.
+//!
+//! # Parallel decoding
+//! Leaf buffers are read in batches of ~512 kB of file (their framing and bytes, in file
+//! order) and decompressed and expanded on the rayon pool of the caller, straight into the
+//! grid's value array, while the next batch is read; the peak grows by two batches. The
+//! grid, its statistics and the first error of a damaged file do not depend on the number
+//! of threads (`tests/tests/vdb_stream.rs`).
 
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]

@@ -10,7 +10,9 @@ use std::collections::HashMap;
 
 use glam::{DMat4, IVec3};
 
-use crate::compression::{Codec, read_compressed_values, read_full};
+use rayon::prelude::*;
+
+use crate::compression::{Codec, Frame, read_compressed_values, read_frame, read_full};
 use crate::cursor::Cursor;
 use crate::error::VdbError;
 use crate::grid::{
@@ -234,6 +236,12 @@ impl<T: GridValue> Builder<T> {
     }
 
     /// Reads every leaf's buffer: its value mask and its 512 values.
+    ///
+    /// The buffers are read in batches: the framing of each leaf (its mask, metadata and
+    /// the bytes of its chunk) in file order, then the batch's leaves are decompressed and
+    /// expanded in parallel on the rayon pool, straight into their place in the values,
+    /// while the next batch is read. The grid, its statistics and the first error (in file
+    /// order) are those of a sequential read on any number of threads.
     fn read_buffers(&mut self, cur: &mut Cursor<'_>) -> Result<(Vec<T>, Vec<[u64; 8]>), VdbError> {
         let n_leaves = self.leaf_origins.len();
         // Each leaf buffer takes at least its mask and the metadata byte.
@@ -242,21 +250,45 @@ impl<T: GridValue> Builder<T> {
                 .ctx
                 .truncated(cur.pos(), &format!("buffers of {n_leaves} leaves"), n_leaves * 65, cur.remaining()));
         }
-        let mut values = Vec::with_capacity(n_leaves * LEAF_VOXELS);
+        let (codec, background) = (self.codec, self.background);
+        let mut values: Vec<T> = Vec::with_capacity(n_leaves * LEAF_VOXELS);
         let mut masks = Vec::with_capacity(n_leaves);
-        let mut leaf_buf = Vec::with_capacity(LEAF_VOXELS);
-        for leaf_idx in 0..n_leaves {
-            let origin = self.leaf_origins.get(leaf_idx).copied().unwrap_or(IVec3::ZERO);
-            let mask = NodeMask::read(cur, LEAF_VOXELS, "leaf value mask")?;
-            read_compressed_values(cur, &self.codec, LEAF_VOXELS, &mask, self.background, &mut leaf_buf)?;
-            leaf_buf.resize(LEAF_VOXELS, self.background);
-            self.add_leaf_stats(origin, &mask, &leaf_buf);
-            values.extend_from_slice(&leaf_buf);
-            let mut words = [0u64; 8];
-            words.copy_from_slice(mask.words());
-            masks.push(words);
+        let mut batch = read_leaf_batch(cur, &codec, background, n_leaves);
+        loop {
+            let LeafBatch { leaves, error } = batch;
+            let start = values.len();
+            values.resize(start + leaves.len() * LEAF_VOXELS, background);
+            let out = &mut values[start..];
+            let origins = self.leaf_origins.get(masks.len()..masks.len() + leaves.len()).unwrap_or(&[]);
+            let more = error.is_none() && masks.len() + leaves.len() < n_leaves;
+            let ctx = cur.ctx;
+            let (summaries, next) = rayon::join(
+                || {
+                    out.par_chunks_mut(LEAF_VOXELS)
+                        .zip(leaves.par_iter())
+                        .zip(origins.par_iter())
+                        .map(|((out, leaf), &origin)| {
+                            leaf.frame.expand(&ctx, &codec, &leaf.mask, out)?;
+                            Ok(LeafSummary::of(origin, &leaf.mask, out))
+                        })
+                        .collect::<Vec<Result<LeafSummary, VdbError>>>()
+                },
+                || more.then(|| read_leaf_batch(cur, &codec, background, n_leaves - masks.len() - leaves.len())),
+            );
+            for (leaf, summary) in leaves.iter().zip(summaries) {
+                self.add_leaf_summary(summary?);
+                let mut words = [0u64; 8];
+                words.copy_from_slice(leaf.mask.words());
+                masks.push(words);
+            }
+            if let Some(error) = error {
+                return Err(error);
+            }
+            match next {
+                Some(next) => batch = next,
+                None => return Ok((values, masks)),
+            }
         }
-        Ok((values, masks))
     }
 
     /// Stores a tile value, sharing it with the previous one when bitwise equal.
@@ -293,11 +325,71 @@ impl<T: GridValue> Builder<T> {
         }
     }
 
-    /// Counts a leaf's active voxels, their bounds and its non-finite values.
-    fn add_leaf_stats(&mut self, origin: IVec3, mask: &NodeMask, values: &[T]) {
-        let n_on = mask.count_on();
-        if n_on > 0 {
-            self.stats.active_voxel_count += n_on as u64;
+    /// Adds a leaf's counts, bounds and value range (leaves in file order).
+    fn add_leaf_summary(&mut self, leaf: LeafSummary) {
+        if let Some((lo, hi)) = leaf.active_bbox {
+            self.stats.active_voxel_count += leaf.active as u64;
+            self.stats.extend_bbox(lo, hi);
+        }
+        self.stats.nonfinite_count += leaf.nonfinite as u64;
+        self.stats.negative_count += leaf.negative as u64;
+        self.leaf_ranges.push(leaf.range);
+    }
+}
+
+/// Compressed bytes of leaf buffers read per batch (the batches in flight are the only
+/// memory the parallel decode adds: two of them, next to a grid of many megabytes).
+const BATCH_BYTES: usize = 1 << 19;
+/// Leaves per batch at most (uncompressed files).
+const BATCH_LEAVES: usize = 2048;
+
+/// One leaf buffer as read from the file, not yet expanded.
+struct LeafFrame<T> {
+    mask: NodeMask,
+    frame: Frame<'static, T>,
+}
+
+/// Consecutive leaf buffers, and the error that ended the batch early (reported once the
+/// leaves before it are expanded, so that an earlier leaf's error comes first).
+struct LeafBatch<T> {
+    leaves: Vec<LeafFrame<T>>,
+    error: Option<VdbError>,
+}
+
+/// Reads up to `left` leaf buffers' framing and bytes, about [`BATCH_BYTES`] of them.
+fn read_leaf_batch<T: GridValue>(cur: &mut Cursor<'_>, codec: &Codec, background: T, left: usize) -> LeafBatch<T> {
+    let mut leaves = Vec::new();
+    let batch_start = cur.pos();
+    while leaves.len() < left.min(BATCH_LEAVES) && cur.pos() - batch_start < BATCH_BYTES {
+        let leaf = NodeMask::read(cur, LEAF_VOXELS, "leaf value mask")
+            .and_then(|mask| Ok((read_frame(cur, codec, LEAF_VOXELS, &mask, background)?.into_owned(), mask)));
+        match leaf {
+            Ok((frame, mask)) => leaves.push(LeafFrame { mask, frame }),
+            Err(error) => {
+                return LeafBatch {
+                    leaves,
+                    error: Some(error),
+                };
+            }
+        }
+    }
+    LeafBatch { leaves, error: None }
+}
+
+/// What a leaf adds to the grid's statistics and ranges.
+struct LeafSummary {
+    active: usize,
+    /// Inclusive bounds of its active voxels (none when it has none).
+    active_bbox: Option<(IVec3, IVec3)>,
+    nonfinite: usize,
+    negative: usize,
+    range: ValueRange,
+}
+
+impl LeafSummary {
+    fn of<T: GridValue>(origin: IVec3, mask: &NodeMask, values: &[T]) -> Self {
+        let active = mask.count_on();
+        let active_bbox = (active > 0).then(|| {
             let mut lo = IVec3::splat(LEAF_DIM);
             let mut hi = IVec3::splat(-1);
             for n in mask.iter_on() {
@@ -305,13 +397,15 @@ impl<T: GridValue> Builder<T> {
                 lo = lo.min(local);
                 hi = hi.max(local);
             }
-            self.stats.extend_bbox(origin + lo, origin + hi);
+            (origin + lo, origin + hi)
+        });
+        LeafSummary {
+            active,
+            active_bbox,
+            nonfinite: values.iter().filter(|v| !v.is_finite_value()).count(),
+            negative: values.iter().filter(|v| v.is_negative_value()).count(),
+            range: T::leaf_range(values),
         }
-        let n_nonfinite = values.iter().filter(|v| !v.is_finite_value()).count();
-        self.stats.nonfinite_count += n_nonfinite as u64;
-        let n_negative = values.iter().filter(|v| v.is_negative_value()).count();
-        self.stats.negative_count += n_negative as u64;
-        self.leaf_ranges.push(T::leaf_range(values));
     }
 }
 
