@@ -112,6 +112,8 @@ pub enum GridValues {
     Float(Vec<([i32; 3], f32)>),
     /// A vec3s grid's active voxels (`Tree_vec3s_5_4_3`, class "unknown").
     Vec3(Vec<([i32; 3], [f32; 3])>),
+    /// A vec3s grid of class "staggered" (face-centred components, as Blender's velocity).
+    Vec3Staggered(Vec<([i32; 3], [f32; 3])>),
 }
 
 /// One grid of a multi-grid file: voxels only (no tiles), zero background.
@@ -133,6 +135,7 @@ pub fn vdb_bytes(spec: &VdbSpec) -> Vec<u8> {
     let voxels: Vec<([i32; 3], [f32; 3])> = spec.voxels.iter().map(|&(c, v)| (c, [v; 3])).collect();
     let grid = Grid {
         name: &spec.name,
+        class: "fog volume",
         components: 1,
         voxels: &voxels,
         tiles: &spec.tiles,
@@ -150,10 +153,15 @@ pub fn multi_grid_bytes(grids: &[GridSpec]) -> Vec<u8> {
     for g in grids {
         let (components, voxels): (usize, Vec<([i32; 3], [f32; 3])>) = match &g.values {
             GridValues::Float(v) => (1, v.iter().map(|&(c, x)| (c, [x; 3])).collect()),
-            GridValues::Vec3(v) => (3, v.clone()),
+            GridValues::Vec3(v) | GridValues::Vec3Staggered(v) => (3, v.clone()),
         };
         let grid = Grid {
             name: &g.name,
+            class: match &g.values {
+                GridValues::Float(_) => "fog volume",
+                GridValues::Vec3(_) => "unknown",
+                GridValues::Vec3Staggered(_) => "staggered",
+            },
             components,
             voxels: &voxels,
             tiles: &[],
@@ -188,6 +196,8 @@ fn file_header(grid_count: i32) -> Vec<u8> {
 /// One grid to write: `components` 1 (float: the first of each triple) or 3 (vec3s).
 struct Grid<'a> {
     name: &'a str,
+    /// The `class` metadata.
+    class: &'a str,
     components: usize,
     voxels: &'a [([i32; 3], [f32; 3])],
     tiles: &'a [VdbTile],
@@ -245,7 +255,7 @@ fn put_grid(f: &mut Vec<u8>, spec: &Grid<'_>) {
     f.extend(1u32.to_le_bytes()); // grid metadata: the class
     put_string(f, "class");
     put_string(f, "string");
-    put_string(f, if comp == 1 { "fog volume" } else { "unknown" });
+    put_string(f, spec.class);
     let v = spec.voxel_size;
     if spec.translation == [0.0; 3] {
         put_string(f, "UniformScaleMap");

@@ -4,6 +4,7 @@
 
 mod budget;
 mod compare;
+mod frames;
 mod info;
 mod memory;
 mod render_cmd;
@@ -63,19 +64,23 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            // One line: the context chain, leaving out causes a message already quotes.
-            let mut msg = e.to_string();
-            for cause in e.chain().skip(1) {
-                let text = cause.to_string();
-                if !msg.contains(&text) {
-                    msg.push_str(": ");
-                    msg.push_str(&text);
-                }
-            }
-            eprintln!("brume: error: {msg}");
+            eprintln!("brume: error: {}", one_line(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// An error on one line: the context chain, leaving out causes a message already quotes.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !msg.contains(&text) {
+            msg.push_str(": ");
+            msg.push_str(&text);
+        }
+    }
+    msg
 }
 
 /// The instruction-set extensions this build was compiled for that the CPU lacks.

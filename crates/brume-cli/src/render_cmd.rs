@@ -64,6 +64,10 @@ pub struct RenderArgs {
     /// (peak RssAnon while loading and while rendering, sampled every 5 ms; Linux only).
     #[arg(long)]
     pub stats_json: bool,
+    // ---- Animation (issue 14) ----
+    /// Frame sequences: --frame, --frames, --keep-going.
+    #[command(flatten)]
+    pub animation: crate::frames::FrameArgs,
 }
 
 /// Bytes a pixel costs at the peak of a render and its writes: brume-render's
@@ -82,7 +86,7 @@ fn film_bytes_per_pixel(variance: bool) -> u64 {
 const MAX_THREADS_PER_CORE: usize = 4;
 
 /// The flags' values, checked before anything is loaded.
-struct Flags {
+pub(crate) struct Flags {
     budget: Budget,
     max_depth: Option<u32>,
     threads: Option<usize>,
@@ -138,10 +142,10 @@ struct Outputs {
 /// `.exr`) and the `--preview` against the output policy and `inputs`. A `film.output` must
 /// stay in the scene's folder unless `--allow-output-outside`: a scene file from elsewhere
 /// must not choose where to write.
-fn check_outputs(args: &RenderArgs, desc: &SceneDesc, inputs: &[PathBuf]) -> Result<Outputs> {
+fn check_outputs(args: &RenderArgs, cli_output: Option<&Path>, desc: &SceneDesc, inputs: &[PathBuf]) -> Result<Outputs> {
     let inputs = Inputs::new(inputs);
     let scene = args.scene.display();
-    let exr = match (&args.output, &desc.film.output) {
+    let exr = match (cli_output, &desc.film.output) {
         (Some(path), _) => OutputFile::check(path, OutputFormat::Exr, &inputs).context("-o")?,
         (None, Some(path)) => {
             let folder = args.scene.parent().unwrap_or(Path::new(""));
@@ -155,8 +159,13 @@ fn check_outputs(args: &RenderArgs, desc: &SceneDesc, inputs: &[PathBuf]) -> Res
                 })
             })?
         }
-        (None, None) => OutputFile::check(&args.scene.with_extension("exr"), OutputFormat::Exr, &inputs)
-            .context("the default output (the scene's name with .exr)")?,
+        (None, None) => match crate::frames::default_output(args, desc) {
+            // A frame given on the command line: the scene's name, `_`, the frame, `.exr`.
+            Some(path) => OutputFile::check(&path, OutputFormat::Exr, &inputs)
+                .context("the default output of a frame (the scene's name with _FRAME.exr)")?,
+            None => OutputFile::check(&args.scene.with_extension("exr"), OutputFormat::Exr, &inputs)
+                .context("the default output (the scene's name with .exr)")?,
+        },
     };
     let preview = match &args.preview {
         Some(path) => Some(OutputFile::check(path, OutputFormat::Png, &inputs).context("--preview")?),
@@ -165,15 +174,43 @@ fn check_outputs(args: &RenderArgs, desc: &SceneDesc, inputs: &[PathBuf]) -> Res
     Ok(Outputs { exr, preview })
 }
 
-/// Runs `brume render`: checks the flags, parses the scene, checks the film's memory and
-/// every output, loads the assets, checks the outputs against them, and only then renders.
+/// Runs `brume render`: one frame, or (`--frames`) a sequence of them
+/// ([`crate::frames::run`]).
 pub fn run(args: &RenderArgs) -> Result<()> {
-    let t_start = Instant::now();
     let flags = check_flags(args)?;
+    if args.animation.frames.is_some() {
+        return crate::frames::run(args, &flags);
+    }
+    render_frame(args, &flags, args.animation.frame, &mut None, &mut Vec::new()).map(|_| ())
+}
+
+/// What a frame's render reports to a sequence: its counters and times.
+pub(crate) struct FrameSummary {
+    /// The render's counters.
+    pub stats: brume_render::RenderStats,
+    /// Seconds loading and rendering.
+    pub load_seconds: f64,
+    /// Seconds rendering.
+    pub render_seconds: f64,
+}
+
+/// Renders one frame (`None`: the scene's own, if any): checks the flags, parses the scene,
+/// checks the film's memory and every output, loads the assets (reusing the surfaces of
+/// `reuse`, the previous frame's, and leaving this frame's there), checks the outputs
+/// against them, and only then renders.
+pub(crate) fn render_frame(
+    args: &RenderArgs,
+    flags: &Flags,
+    frame: Option<u64>,
+    reuse: &mut Option<brume_scene::build::FrameReuse>,
+    written: &mut Vec<(u64, PathBuf)>,
+) -> Result<FrameSummary> {
+    let t_start = Instant::now();
     // Memory is measured only when the statistics are asked for (the sampler polls /proc).
     let start_kb = args.stats_json.then(|| memory::status_kb("RssAnon")).flatten();
     let load_memory = args.stats_json.then(PeakSampler::start);
-    let desc = brume_scene::load_scene(&args.scene)?;
+    let desc = brume_scene::load_scene_frame(&args.scene, frame)?;
+    let cli_output = crate::frames::frame_output(args.output.as_deref(), desc.animation.and_then(|a| a.frame))?;
     let (width, height) = (desc.film.width, desc.film.height);
     let per_pixel = film_bytes_per_pixel(args.variance);
     let film_bytes = u64::from(width)
@@ -192,9 +229,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .chain(desc.volumes.iter().map(|v| v.file.clone()))
         .chain(desc.meshes.iter().map(|m| m.file.clone()))
         .collect();
-    check_outputs(args, &desc, &named)?;
-    let built = brume_scene::build::build_scene(&desc)?;
-    let outputs = check_outputs(args, &desc, &built.inputs)?;
+    check_outputs(args, cli_output.as_deref(), &desc, &named)?;
+    let mut built = brume_scene::build::build_scene_reusing(&desc, reuse.take())?;
+    let outputs = check_outputs(args, cli_output.as_deref(), &desc, &built.inputs)?;
     for w in &built.warnings {
         eprintln!("brume: warning: {w}");
     }
@@ -220,6 +257,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         }),
     };
     let output = outputs.exr.path().to_path_buf();
+    if let Some(frame) = frame {
+        crate::frames::check_new_output(written, frame, &output)?;
+        written.push((frame, output.clone()));
+    }
 
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(n) = flags.threads {
@@ -243,9 +284,11 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     bar.finish_and_clear();
 
     write_outputs(&out, &outputs, args.exposure, args.variance)?;
+    *reuse = Some(built.take_reuse());
     let s = &out.stats;
     eprintln!(
-        "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}",
+        "brume: {}{} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}{}",
+        crate::frames::frame_prefix(&desc),
         output.display(),
         settings.width,
         settings.height,
@@ -259,6 +302,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         s.shadow_rays,
         s.nonfinite_samples,
         s.nonfinite_voxels,
+        crate::frames::stats_suffix(s, built.surfaces_reused),
     );
     if s.nonfinite_samples > 0 {
         eprintln!(
@@ -282,10 +326,17 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             "grid_bytes": grid_bytes, "leaf_voxel_bytes": voxel_bytes, "film_bytes": out.film_bytes(),
             "rss_anon_start_kb": start_kb, "rss_anon_peak_load_kb": load_peak_kb, "rss_anon_peak_render_kb": render_peak_kb,
             "vm_hwm_kb": memory::status_kb("VmHWM"),
+            "frame": desc.animation.and_then(|a| a.frame),
+            "time_samples": s.time_samples, "advected_lookups": s.advected_lookups,
+            "surfaces_reused": built.surfaces_reused,
         });
         println!("{json}");
     }
-    Ok(())
+    Ok(FrameSummary {
+        stats: out.stats,
+        load_seconds,
+        render_seconds,
+    })
 }
 
 /// Encodes and stages every output, then commits them: a failure while writing any of them

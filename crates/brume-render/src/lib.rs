@@ -33,10 +33,10 @@ pub use envmap::{EnvMap, Environment};
 pub use filter::{FilterKind, PixelFilter};
 pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::{Light, SphereLight};
-pub use medium::{Emission, GridMedium, MediumParams};
+pub use medium::{Emission, GridMedium, MediumParams, Velocity};
 pub use render::{RenderOutput, RenderSettings, render};
 pub use sampler::Sampler;
-pub use scene::Scene;
+pub use scene::{MotionBlur, Scene};
 pub use stats::RenderStats;
 
 /// A world-space ray `o + t d`, `d` of unit length, in f64.

@@ -143,6 +143,22 @@ impl MajorantGrid {
         floor: f32,
         needs_floor: &dyn Fn(I64Vec3, I64Vec3) -> bool,
     ) -> Self {
+        Self::build_dilated(density, density_scale, lo, hi, I64Vec3::ZERO, floor, needs_floor)
+    }
+
+    /// [`Self::build`] for a medium whose lookups may be displaced by up to `dilation`
+    /// voxels per axis (motion blur's advection): each cell bounds the density of its box
+    /// grown by `dilation` (and asks `needs_floor` about that grown box). Zero dilation is
+    /// [`Self::build`] exactly.
+    pub fn build_dilated(
+        density: &FloatGrid,
+        density_scale: f32,
+        lo: I64Vec3,
+        hi: I64Vec3,
+        dilation: I64Vec3,
+        floor: f32,
+        needs_floor: &dyn Fn(I64Vec3, I64Vec3) -> bool,
+    ) -> Self {
         let extent = (hi - lo).max(I64Vec3::ONE);
         let mut cell = 8i64;
         while (0..3).map(|a| i128::from(extent[a] / cell + 2)).product::<i128>() > i128::from(MAX_CELLS) {
@@ -157,8 +173,8 @@ impl MajorantGrid {
         for x in 0..dims[0] {
             for y in 0..dims[1] {
                 for z in 0..dims[2] {
-                    let c_lo = origin + I64Vec3::new(x.into(), y.into(), z.into()) * cell;
-                    let c_hi = c_lo + I64Vec3::splat(cell);
+                    let c_lo = origin + I64Vec3::new(x.into(), y.into(), z.into()) * cell - dilation;
+                    let c_hi = c_lo + I64Vec3::splat(cell) + 2 * dilation;
                     let range = box_range(density, c_lo, c_hi);
                     let mut s = majorant_of(density_scale, range.max);
                     if floor > 0.0 && s < floor && needs_floor(c_lo, c_hi) {

@@ -12,7 +12,7 @@
 use std::sync::Arc;
 
 use brume_vdb::{FloatAccessor, FloatGrid, Vec3Grid};
-use glam::{DMat4, DVec3, I64Vec3, Vec3};
+use glam::{DMat3, DMat4, DVec3, I64Vec3, Mat3, Vec3};
 
 use crate::Ray;
 use crate::majorant::{Dda, MajorantGrid, extinction};
@@ -91,6 +91,40 @@ pub struct GridMedium {
     chromatic: bool,
     /// A vec3 grid multiplying the albedo voxel by voxel, clamped to [0, 1].
     color: Option<ColorField>,
+    /// Motion blur: the velocity field advecting every lookup (`None`: a static medium).
+    velocity: Option<VelocityField>,
+}
+
+/// A velocity field for motion blur (issue 14), as the scene gives it.
+#[derive(Clone, Debug)]
+pub struct Velocity {
+    /// The vec3 velocity grid (VDB world units per second; NaN components read as 0).
+    pub grid: Arc<Vec3Grid>,
+    /// Whether the grid is staggered (face-centred, `class = staggered`).
+    pub staggered: bool,
+    /// Maps the velocity grid's index space to the world (scene transform included).
+    pub index_to_world: DMat4,
+    /// `velocity_scale`.
+    pub scale: f64,
+    /// The largest |time| in seconds a camera sample may carry (from the shutter).
+    pub max_time: f64,
+}
+
+/// The advection of a medium's lookups: the grids seen at `p` at time `t` are those at
+/// `p - to_index · v(p) · t` (first-order Eulerian, as Cycles).
+#[derive(Debug)]
+struct VelocityField {
+    grid: Arc<Vec3Grid>,
+    staggered: bool,
+    /// Density index space to velocity index space (`None`: the same space).
+    density_to_velocity: Option<DMat4>,
+    /// A velocity (VDB world units per second) to the density-index displacement per
+    /// second, `velocity_scale` included: the linear part of the density grid's own
+    /// world-to-index map (the scene transform maps velocities and points alike, so it
+    /// cancels).
+    to_index: Mat3,
+    /// The majorant dilation, voxels per axis.
+    dilation: I64Vec3,
 }
 
 #[derive(Debug)]
@@ -122,6 +156,19 @@ impl GridMedium {
     /// after the grid's own index-to-world map). Returns `None` for a grid with no active
     /// voxels (nothing to render).
     pub fn new(density: Arc<FloatGrid>, object_to_world: DMat4, params: &MediumParams, emission: Option<Emission>) -> Option<Self> {
+        Self::with_motion(density, object_to_world, params, emission, None)
+    }
+
+    /// [`GridMedium::new`] with motion blur by `velocity`: every lookup is advected
+    /// ([`GridMedium::advect`]), the bounds and every majorant cell grow by the largest
+    /// displacement the velocity grid allows over the shutter. `None` is `new` exactly.
+    pub fn with_motion(
+        density: Arc<FloatGrid>,
+        object_to_world: DMat4,
+        params: &MediumParams,
+        emission: Option<Emission>,
+        velocity: Option<Velocity>,
+    ) -> Option<Self> {
         let (amin, amax) = density.active_index_bbox()?;
         let index_to_world = object_to_world * density.index_to_world();
         let world_to_index = index_to_world.inverse();
@@ -180,7 +227,11 @@ impl GridMedium {
             let max = ec.max_element();
             (params.density_scale * max, ec / max)
         };
-        let majorant = MajorantGrid::build(&density, density_scale, lo, hi, floor, &needs_floor);
+        // Motion blur: the bounds and each cell's footprint grow by the largest displacement.
+        let velocity = velocity.map(|v| velocity_field(&density, index_to_world, v));
+        let dilation = velocity.as_ref().map_or(I64Vec3::ZERO, |v| v.dilation);
+        let (lo, hi) = (lo - dilation, hi + dilation);
+        let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, dilation, floor, &needs_floor);
         Some(GridMedium {
             density,
             world_to_index,
@@ -196,6 +247,7 @@ impl GridMedium {
             channel_ratio,
             chromatic: channel_ratio != Vec3::ONE,
             color: None,
+            velocity,
         })
     }
 
@@ -312,11 +364,12 @@ impl GridMedium {
 
     /// The majorant segments along a local ray. Optically thick cells are refined (see
     /// [`Dda`]); in an emitting medium every refined segment keeps the emission floor, so
-    /// that a huge extinction stays bounded work there too.
+    /// that a huge extinction stays bounded work there too. A motion-blurred medium keeps
+    /// its dilated coarse cells (the refinement bounds the density along the ray itself,
+    /// not along its advected points).
     pub fn segments(&self, lr: &LocalRay) -> Dda<'_> {
-        let dda = self
-            .majorant
-            .segments(lr.o, lr.d, lr.inv_d, lr.t_min, lr.t_max, Some((&self.density, self.density_scale)));
+        let refine = self.velocity.is_none().then_some((&*self.density, self.density_scale));
+        let dda = self.majorant.segments(lr.o, lr.d, lr.inv_d, lr.t_min, lr.t_max, refine);
         if self.emission.is_some() {
             dda.with_floor(self.emission_floor)
         } else {
@@ -368,4 +421,61 @@ pub fn transform_box(m: &DMat4, lo: DVec3, hi: DVec3) -> (DVec3, DVec3) {
         out_hi = out_hi.max(q);
     }
     (out_lo, out_hi)
+}
+
+/// Motion blur (issue 14).
+impl GridMedium {
+    /// Whether the medium is advected by a velocity field.
+    #[inline]
+    pub fn has_velocity(&self) -> bool {
+        self.velocity.is_some()
+    }
+
+    /// The majorant dilation in voxels per axis (zero for a static medium).
+    pub fn motion_dilation(&self) -> I64Vec3 {
+        self.velocity.as_ref().map_or(I64Vec3::ZERO, |v| v.dilation)
+    }
+
+    /// The point whose grids are seen at density-index-space point `p` at time `time`
+    /// (seconds from the frame): `p - v(p) · time`, `v` the velocity field there (scale
+    /// and units folded in), or `p` itself for a static medium. The ONE place lookups are
+    /// displaced: every grid of the medium (density, emission, colour, ...) is looked up at
+    /// the point this returns.
+    #[inline]
+    pub fn advect(&self, p: Vec3, time: f32) -> Vec3 {
+        let Some(v) = &self.velocity else { return p };
+        let q = match &v.density_to_velocity {
+            None => p,
+            Some(m) => m.transform_point3(p.as_dvec3()).as_vec3(),
+        };
+        let u = Vec3::from(v.grid.sample_vector_finite(q, v.staggered));
+        p - v.to_index * (u * time)
+    }
+}
+
+/// The advection of a medium with density index-to-world map `index_to_world`, and the
+/// majorant dilation it needs: per axis, `Σ_j |to_index[a][j]| · max |v_j| · max |t|`
+/// voxels rounded up, plus one for the f32 arithmetic of the lookup point.
+fn velocity_field(density: &FloatGrid, index_to_world: DMat4, v: Velocity) -> VelocityField {
+    let to_index = DMat3::from_mat4(density.world_to_index()) * v.scale;
+    let density_to_velocity = v.index_to_world.inverse() * index_to_world;
+    let density_to_velocity = (!density_to_velocity.abs_diff_eq(DMat4::IDENTITY, 1e-12)).then_some(density_to_velocity);
+    let vmax = DVec3::from(v.grid.component_abs_max().map(f64::from));
+    let rows = to_index.transpose();
+    let limit = (1i64 << 32) as f64;
+    let dilation = I64Vec3::from_array([0, 1, 2].map(|a| {
+        let d = rows.col(a).abs().dot(vmax) * v.max_time.abs();
+        if d.is_finite() {
+            (d.ceil() + 1.0).min(limit) as i64
+        } else {
+            limit as i64
+        }
+    }));
+    VelocityField {
+        grid: v.grid,
+        staggered: v.staggered,
+        density_to_velocity,
+        to_index: to_index.as_mat3(),
+        dilation,
+    }
 }

@@ -20,6 +20,11 @@ use crate::tracking::{MajorantSegment, MergedSegments};
 pub struct MediaAccessors<'s> {
     accessors: Vec<FloatAccessor<'s>>,
     emission: Vec<Option<FloatAccessor<'s>>>,
+    /// Motion blur: the current camera sample's time, seconds from the frame (0 without
+    /// blur); every ray of the path (shadow rays too) is looked up at it.
+    pub time: f32,
+    /// Motion blur: lookup points advected so far (moved to the stats per tile).
+    pub advected: u64,
 }
 
 impl<'s> MediaAccessors<'s> {
@@ -28,6 +33,22 @@ impl<'s> MediaAccessors<'s> {
         MediaAccessors {
             accessors: scene.media.iter().map(|m| m.accessor()).collect(),
             emission: scene.media.iter().map(|m| m.emission_accessor()).collect(),
+            time: 0.0,
+            advected: 0,
+        }
+    }
+
+    /// The density-index-space point medium `m` is looked up at for parameter `t` of
+    /// its local ray `lr`: the ray's point advected to the sample's time (itself for a
+    /// static medium, [`crate::GridMedium::advect`]).
+    #[inline(always)]
+    fn point(&mut self, m: &crate::GridMedium, lr: &LocalRay, t: f64) -> Vec3 {
+        let p = lr.at(t);
+        if m.has_velocity() {
+            self.advected += 1;
+            m.advect(p, self.time)
+        } else {
+            p
         }
     }
 }
@@ -214,7 +235,9 @@ impl RayMedia {
         let mut sigma_t = 0.0;
         for (i, lr) in &self.hits {
             if t >= lr.t_min && t <= lr.t_max {
-                sigma_t += scene.media[*i].sigma_t(&mut acc.accessors[*i], lr.at(t));
+                let m = &scene.media[*i];
+                let p = acc.point(m, lr, t);
+                sigma_t += m.sigma_t(&mut acc.accessors[*i], p);
             }
         }
         sigma_t
@@ -227,7 +250,7 @@ impl RayMedia {
         for (i, lr) in &self.hits {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
-                let p = lr.at(t);
+                let p = acc.point(m, lr, t);
                 c.sigma_t += m.sigma_t(&mut acc.accessors[*i], p);
                 // Emitting media (only they) have an emission accessor.
                 if let Some(Some(em_acc)) = acc.emission.get_mut(*i) {
@@ -244,7 +267,11 @@ impl RayMedia {
             let (i, lr) = &self.hits[0];
             let m = &scene.media[*i];
             return Scatter {
-                albedo: if m.has_color_grid() { m.albedo_at(lr.at(t)) } else { m.albedo() },
+                albedo: if m.has_color_grid() {
+                    m.albedo_at(acc.point(m, lr, t))
+                } else {
+                    m.albedo()
+                },
                 phase: PhaseMix::One(m.phase()),
             };
         }
@@ -253,7 +280,7 @@ impl RayMedia {
         for (i, lr) in &self.hits {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
-                let p = lr.at(t);
+                let p = acc.point(m, lr, t);
                 let s = m.sigma_t(&mut acc.accessors[*i], p);
                 if s > 0.0 {
                     let ss = m.albedo_at(p) * s;
@@ -291,7 +318,8 @@ impl RayMedia {
         for (i, lr) in &self.hits {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
-                sigma_t += m.channel_ratio() * m.sigma_t(&mut acc.accessors[*i], lr.at(t));
+                let p = acc.point(m, lr, t);
+                sigma_t += m.channel_ratio() * m.sigma_t(&mut acc.accessors[*i], p);
             }
         }
         sigma_t
@@ -304,7 +332,7 @@ impl RayMedia {
         for (i, lr) in &self.hits {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
-                let p = lr.at(t);
+                let p = acc.point(m, lr, t);
                 sigma_t += m.channel_ratio() * m.sigma_t(&mut acc.accessors[*i], p);
                 if let Some(Some(em_acc)) = acc.emission.get_mut(*i) {
                     emission += m.emission_at(em_acc, p);
@@ -325,7 +353,7 @@ impl RayMedia {
         for (i, lr) in &self.hits {
             if t >= lr.t_min && t <= lr.t_max {
                 let m = &scene.media[*i];
-                let p = lr.at(t);
+                let p = acc.point(m, lr, t);
                 let s = m.channel_ratio() * m.sigma_t(&mut acc.accessors[*i], p);
                 if s.max_element() > 0.0 {
                     let ss = m.albedo_at(p) * s;

@@ -224,6 +224,7 @@ fn render_tile(
     for ((x, y), a) in tile.pixels().zip(acc.iter_mut()) {
         accumulate_pixel(scene, integrator, settings, x, y, 0..settings.spp, a, ctx);
     }
+    ctx.stats.advected_lookups += std::mem::take(&mut ctx.accessors.advected);
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -241,6 +242,12 @@ fn accumulate_pixel(
     for s in samples {
         let mut sampler = Sampler::new(settings.seed, pixel, u64::from(s));
         let ray = scene.camera.sample_ray(x, y, &mut sampler);
+        // Motion blur: the sample's time, the next number of its own stream (drawn only
+        // with a shutter, so that static renders keep their streams bit for bit).
+        if let Some(motion) = &scene.motion {
+            ctx.accessors.time = motion.time(sampler.next_f64());
+            ctx.stats.time_samples += 1;
+        }
         let sample = integrator.radiance(scene, ray, &mut sampler, ctx);
         ctx.stats.camera_samples += 1;
         if sample.radiance.is_finite() {

@@ -34,6 +34,32 @@ pub struct Scene {
     /// its exact contribution. Must be rebuilt ([`Scene::build_light_tree`]) if `lights`
     /// changes.
     pub light_tree: Option<LightTree>,
+    /// Motion blur (issue 14): the shutter camera samples draw their time from; `None`
+    /// (the default) draws no time and advects nothing.
+    pub motion: Option<MotionBlur>,
+}
+
+/// The shutter of a motion-blurred render, in seconds relative to the frame the files
+/// hold (`open <= close`, not both zero).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotionBlur {
+    /// Shutter open, seconds.
+    pub open: f64,
+    /// Shutter close, seconds.
+    pub close: f64,
+}
+
+impl MotionBlur {
+    /// The time of a camera sample from a uniform `u` in [0, 1): uniform in the shutter.
+    #[inline]
+    pub fn time(&self, u: f64) -> f32 {
+        (self.open + (self.close - self.open) * u) as f32
+    }
+
+    /// The largest |time| a sample may carry.
+    pub fn max_abs_time(&self) -> f64 {
+        self.open.abs().max(self.close.abs())
+    }
 }
 
 /// From this many media on, [`Scene::new`] builds a volume BVH.
@@ -52,6 +78,7 @@ impl Scene {
             surfaces,
             volume_bvh: None,
             light_tree: None,
+            motion: None,
         };
         if scene.media.len() >= VOLUME_BVH_MIN_MEDIA {
             scene.build_volume_bvh();

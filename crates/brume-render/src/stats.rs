@@ -25,6 +25,10 @@ pub struct RenderStats {
     /// Majorant segments walked by delta and ratio tracking (the DDA's work: empty space
     /// and huge densities must keep it bounded by the image, not by the numbers).
     pub majorant_segments: u64,
+    /// Motion blur: camera samples given a time in the shutter (0 without blur).
+    pub time_samples: u64,
+    /// Motion blur: lookup points advected by a velocity field (0 without blur).
+    pub advected_lookups: u64,
 }
 
 impl AddAssign for RenderStats {
@@ -38,6 +42,8 @@ impl AddAssign for RenderStats {
         self.nonfinite_samples += o.nonfinite_samples;
         self.nonfinite_voxels += o.nonfinite_voxels;
         self.majorant_segments += o.majorant_segments;
+        self.time_samples += o.time_samples;
+        self.advected_lookups += o.advected_lookups;
     }
 }
 

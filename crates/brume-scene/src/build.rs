@@ -17,13 +17,13 @@ use std::sync::Arc;
 use brume_render::phase::{Draine, HenyeyGreenstein, Phase};
 use brume_render::surfaces::Surfaces;
 use brume_render::{
-    Camera, CameraParams, Emission, EnvMap, FilterKind, GridMedium, Light, MediumParams, PixelFilter, Projection, RenderSettings, Scene,
-    SphereLight, ThinLens,
+    Camera, CameraParams, Emission, EnvMap, FilterKind, GridMedium, Light, MediumParams, MotionBlur, PixelFilter, Projection,
+    RenderSettings, Scene, SphereLight, ThinLens, Velocity,
 };
 use brume_vdb::{FloatGrid, GridClass, VdbError, VdbFile, Vec3Grid};
 use glam::{DVec3, Vec3};
 
-use crate::desc::{EnvMapDesc, FilterDesc, IntegratorDesc, LightDesc, PhaseDesc, ProjectionDesc, SceneDesc, VolumeDesc};
+use crate::desc::{EnvMapDesc, FilterDesc, IntegratorDesc, LightDesc, MeshDesc, PhaseDesc, ProjectionDesc, SceneDesc, VolumeDesc};
 
 /// Why a valid scene description could not be turned into a render scene.
 #[derive(Debug, thiserror::Error)]
@@ -98,6 +98,35 @@ pub struct BuiltScene {
     pub inputs: Vec<PathBuf>,
     /// What loading the grids cost, each distinct grid counted once.
     pub grids: GridLoadStats,
+    /// Whether the surfaces came from the previous frame's build
+    /// ([`build_scene_reusing`]) instead of being loaded and built again.
+    pub surfaces_reused: bool,
+    /// The meshes the surfaces were built from, with the warnings and inputs of loading
+    /// them (handed to the next frame's build).
+    mesh_part: (Vec<MeshDesc>, Vec<String>, Vec<PathBuf>),
+}
+
+/// What one frame's build hands to the next (issue 14): the surfaces (glTF meshes and
+/// their BVH), reused when the next frame names the same meshes.
+#[derive(Debug)]
+pub struct FrameReuse {
+    meshes: Vec<MeshDesc>,
+    surfaces: Option<Surfaces>,
+    warnings: Vec<String>,
+    inputs: Vec<PathBuf>,
+}
+
+impl BuiltScene {
+    /// Moves the surfaces out (the scene keeps none) for [`build_scene_reusing`].
+    pub fn take_reuse(&mut self) -> FrameReuse {
+        let (meshes, warnings, inputs) = std::mem::take(&mut self.mesh_part);
+        FrameReuse {
+            meshes,
+            surfaces: self.scene.surfaces.take(),
+            warnings,
+            inputs,
+        }
+    }
 }
 
 /// The grids a build decoded: each distinct (file, grid) once, however many volumes
@@ -116,15 +145,33 @@ pub struct GridLoadStats {
 
 /// Loads every grid `desc` references and assembles the render scene.
 pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
+    build_scene_reusing(desc, None)
+}
+
+/// [`build_scene`] for a frame of a sequence: the surfaces of `previous` (the last frame's
+/// [`BuiltScene::take_reuse`]) are reused as they are when `desc` names the same meshes
+/// (same files, transforms and materials), instead of being loaded and built again.
+pub fn build_scene_reusing(desc: &SceneDesc, previous: Option<FrameReuse>) -> Result<BuiltScene, BuildError> {
     let scene_path = desc.source.clone();
     let mut warnings = Vec::new();
     let mut inputs = vec![scene_path.clone()];
     inputs.extend(desc.volumes.iter().map(|vol| vol.file.clone()));
-    let surfaces = build_surfaces(desc, &mut warnings, &mut inputs)?;
+    let (surfaces, mesh_part, surfaces_reused) = match previous.filter(|p| p.meshes == desc.meshes) {
+        Some(p) => (p.surfaces, (p.meshes, p.warnings, p.inputs), true),
+        None => {
+            let (mut mesh_warnings, mut mesh_inputs) = (Vec::new(), Vec::new());
+            let surfaces = build_surfaces(desc, &mut mesh_warnings, &mut mesh_inputs)?;
+            (surfaces, (desc.meshes.clone(), mesh_warnings, mesh_inputs), false)
+        }
+    };
+    warnings.extend(mesh_part.1.iter().cloned());
+    inputs.extend(mesh_part.2.iter().cloned());
+    // v2 (issue 14): the shutter in seconds, `None` without blur.
+    let shutter = desc.animation.and_then(|a| a.shutter_seconds());
     let mut grids = GridCache::new(&scene_path);
     let mut media = Vec::new();
     for vol in &desc.volumes {
-        let medium = build_medium(&scene_path, vol, &mut grids, &mut warnings)?;
+        let medium = build_medium(&scene_path, vol, &mut grids, &mut warnings, shutter)?;
         match medium {
             Some(m) => media.push(m),
             None => warnings.push(format!(
@@ -196,6 +243,10 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
     let mut scene = Scene::new(camera, lights, environment, media, surfaces);
     scene.environment_map = environment_map;
     scene.sphere_lights = sphere_lights;
+    // Motion blur only where a medium moves: otherwise no sample draws a time.
+    if let Some((open, close)) = shutter.filter(|_| scene.media.iter().any(GridMedium::has_velocity)) {
+        scene.motion = Some(MotionBlur { open, close });
+    }
     Ok(BuiltScene {
         scene,
         settings,
@@ -204,6 +255,8 @@ pub fn build_scene(desc: &SceneDesc) -> Result<BuiltScene, BuildError> {
         warnings,
         inputs,
         grids: grids.stats,
+        surfaces_reused,
+        mesh_part,
     })
 }
 
@@ -506,6 +559,7 @@ fn build_medium(
     vol: &VolumeDesc,
     grids: &mut GridCache<'_>,
     warnings: &mut Vec<String>,
+    shutter: Option<(f64, f64)>,
 ) -> Result<Option<GridMedium>, BuildError> {
     let file = grids.open(&format!("{}.file", vol.key), &vol.file)?;
     let name = density_grid_name(scene, vol, grids.file(file))?;
@@ -533,7 +587,19 @@ fn build_medium(
         phase: phase(vol.phase),
         extinction_color: Vec3::from(vol.extinction_color),
     };
-    let medium = GridMedium::new(density, object_to_world, &params, emission);
+    let velocity = velocity(scene, vol, grids, file, object_to_world, shutter, warnings)?;
+    let medium = GridMedium::with_motion(density, object_to_world, &params, emission, velocity);
+    if let Some(m) = medium.as_ref().filter(|m| m.has_velocity()) {
+        let d = m.motion_dilation();
+        warnings.push(format!(
+            "{}: {}: motion blur dilates each majorant cell by [{}, {}, {}] voxels (the largest displacement over the shutter): expect more null collisions",
+            vol.file.display(),
+            vol.key,
+            d.x,
+            d.y,
+            d.z
+        ));
+    }
     // v2: the colour grid multiplying the albedo (decoded only when named).
     let color = match &vol.color_grid {
         None => None,
@@ -617,4 +683,53 @@ fn build_surfaces(desc: &SceneDesc, warnings: &mut Vec<String>, inputs: &mut Vec
         return Ok(None);
     }
     Ok(Some(Surfaces::new(meshes, materials)))
+}
+
+/// The velocity field of a motion-blurred volume (issue 14): decoded only with an open
+/// shutter; with a closed one the grid is still checked to exist and be a vec3 grid (from
+/// the file's grid descriptors, nothing decoded). NaN components are warned about and read
+/// as zero.
+fn velocity(
+    scene: &Path,
+    vol: &VolumeDesc,
+    grids: &mut GridCache<'_>,
+    file: usize,
+    object_to_world: glam::DMat4,
+    shutter: Option<(f64, f64)>,
+    warnings: &mut Vec<String>,
+) -> Result<Option<Velocity>, BuildError> {
+    let Some(name) = &vol.velocity_grid else { return Ok(None) };
+    let key = format!("{}.velocity_grid", vol.key);
+    let Some((open, close)) = shutter else {
+        let vdb = grids.file(file);
+        let index = vdb.find_grid(name).map_err(|source| grids.vdb_error(&key, source))?;
+        let header = &vdb.grids()[index];
+        if header.value_type.is_scalar() {
+            return Err(BuildError::Unusable {
+                scene: scene.to_path_buf(),
+                key,
+                file: vol.file.clone(),
+                reason: format!(
+                    "grid \"{name}\" holds {} values: expected a vec3 grid (vec3s or vec3d) of velocities",
+                    header.value_type.as_str()
+                ),
+            });
+        }
+        return Ok(None);
+    };
+    let grid = grids.vec3_grid(&key, file, name)?;
+    let nonfinite = grid.nonfinite_count();
+    if nonfinite > 0 {
+        warnings.push(format!(
+            "{}: grid \"{name}\": {nonfinite} non-finite velocity voxels (NaN or infinite components) are treated as zero velocity",
+            vol.file.display()
+        ));
+    }
+    Ok(Some(Velocity {
+        staggered: matches!(grid.class(), GridClass::Staggered),
+        index_to_world: object_to_world * grid.index_to_world(),
+        grid,
+        scale: vol.velocity_scale,
+        max_time: open.abs().max(close.abs()),
+    }))
 }

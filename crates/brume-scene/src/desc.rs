@@ -27,6 +27,33 @@ pub struct SceneDesc {
     pub volumes: Vec<VolumeDesc>,
     /// Surfaces from glTF files (`[[meshes]]`), in file order.
     pub meshes: Vec<MeshDesc>,
+    /// v2: `[animation]` (issue 14); `None` when the table is absent.
+    pub animation: Option<AnimationDesc>,
+}
+
+/// The frame, frame rate and shutter (`[animation]`, v2, issue 14).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnimationDesc {
+    /// The frame rendered: the loader's frame (the command line's `--frame`) if given, else
+    /// `animation.frame`; `None` when neither is (then no path may hold a `#` pattern).
+    pub frame: Option<u64>,
+    /// Frames per second, positive and finite; default 24.
+    pub fps: f64,
+    /// Shutter open and close in frames relative to `frame`, `open <= close`, each at most
+    /// [`AnimationDesc::MAX_SHUTTER`] in magnitude; default `[0, 0]` (no blur).
+    pub shutter: [f64; 2],
+}
+
+impl AnimationDesc {
+    /// The largest shutter bound, in frames.
+    pub const MAX_SHUTTER: f64 = 1000.0;
+
+    /// The shutter in seconds relative to the frame, `None` when it is closed (`[0, 0]`,
+    /// or any open == close: no blur).
+    pub fn shutter_seconds(&self) -> Option<(f64, f64)> {
+        let [open, close] = self.shutter;
+        (open < close).then(|| (open / self.fps, close / self.fps))
+    }
 }
 
 /// The image to produce (`[film]`).
@@ -341,6 +368,10 @@ pub struct VolumeDesc {
     pub extinction_color: [f32; 3],
     /// v2: name of a vec3 grid multiplying `albedo` voxel by voxel (clamped to [0, 1]).
     pub color_grid: Option<String>,
+    /// v2 (issue 14): name of the vec3 velocity grid that motion-blurs the volume.
+    pub velocity_grid: Option<String>,
+    /// v2 (issue 14): multiplier on the velocities, finite; default 1.
+    pub velocity_scale: f64,
     /// Volume space (the grid's own VDB transform applied) to world.
     pub transform: TransformDesc,
     /// Where this volume sits in the scene file, e.g. `volumes[0]`, for error messages.

@@ -96,6 +96,29 @@ pub enum SceneError {
         /// What the path is instead of a readable regular file.
         problem: brume_vdb::input::FileProblem,
     },
+
+    /// A frame's file of a `#` frame pattern is not a readable regular file (issue 14).
+    #[error(
+        "{}: `{key}`: frame {frame}: {} {problem}: expected the frame's file of the pattern {pattern:?} ({present})",
+        path.display(),
+        file.display()
+    )]
+    MissingFrame {
+        /// The scene file.
+        path: PathBuf,
+        /// The key path that names the pattern.
+        key: String,
+        /// The frame asked for.
+        frame: u64,
+        /// The pattern as written in the scene.
+        pattern: String,
+        /// The frame's file, resolved against the scene's folder.
+        file: PathBuf,
+        /// What the path is instead of a readable regular file.
+        problem: brume_vdb::input::FileProblem,
+        /// The frames whose files are present, e.g. "frames present: 1-12".
+        present: String,
+    },
 }
 
 impl SceneError {
@@ -108,7 +131,8 @@ impl SceneError {
             | Self::Parse { path, .. }
             | Self::Missing { path, .. }
             | Self::Invalid { path, .. }
-            | Self::MissingFile { path, .. } => path,
+            | Self::MissingFile { path, .. }
+            | Self::MissingFrame { path, .. } => path,
         }
     }
 
@@ -117,7 +141,11 @@ impl SceneError {
         match self {
             Self::Read { .. } | Self::NotAFile { .. } | Self::UnsupportedFormat { .. } => None,
             Self::Parse { key, .. } if key.is_empty() => None,
-            Self::Parse { key, .. } | Self::Missing { key, .. } | Self::Invalid { key, .. } | Self::MissingFile { key, .. } => Some(key),
+            Self::Parse { key, .. }
+            | Self::Missing { key, .. }
+            | Self::Invalid { key, .. }
+            | Self::MissingFile { key, .. }
+            | Self::MissingFrame { key, .. } => Some(key),
         }
     }
 }

@@ -18,6 +18,7 @@
 pub mod build;
 pub mod desc;
 pub mod error;
+pub mod frames;
 pub mod gltf;
 pub mod load;
 
@@ -25,8 +26,8 @@ mod raw;
 mod validate;
 
 pub use desc::{
-    CameraDesc, EnvMapDesc, EnvironmentDesc, FilmDesc, FilterDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc, PhaseDesc,
-    ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
+    AnimationDesc, CameraDesc, EnvMapDesc, EnvironmentDesc, FilmDesc, FilterDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc,
+    PhaseDesc, ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
 };
 pub use error::SceneError;
-pub use load::{SceneFormat, load_scene, parse_scene_str};
+pub use load::{SceneFormat, load_scene, load_scene_frame, parse_scene_str, parse_scene_str_frame};

@@ -39,6 +39,15 @@ impl SceneFormat {
 /// unsupported extension, an unreadable file, bad syntax, an unknown key, a wrong type, a
 /// missing or unacceptable value, or a referenced file that does not exist.
 pub fn load_scene(path: &Path) -> Result<SceneDesc, SceneError> {
+    load_scene_frame(path, None)
+}
+
+/// [`load_scene`] at frame `frame` (the command line's `--frame`, which wins over
+/// `animation.frame`): `#` frame patterns in paths are replaced by it (issue 14).
+///
+/// # Errors
+/// As [`load_scene`]; a missing frame file is a [`SceneError::MissingFrame`].
+pub fn load_scene_frame(path: &Path, frame: Option<u64>) -> Result<SceneDesc, SceneError> {
     let format = SceneFormat::from_path(path).ok_or_else(|| SceneError::UnsupportedFormat { path: path.to_path_buf() })?;
     // Metadata first: a directory, FIFO or link loop is named as such, and never opened.
     brume_vdb::input::check_regular_file(path).map_err(|problem| SceneError::NotAFile {
@@ -49,7 +58,7 @@ pub fn load_scene(path: &Path) -> Result<SceneDesc, SceneError> {
         path: path.to_path_buf(),
         source,
     })?;
-    parse_scene_str(&text, format, path)
+    parse_scene_str_frame(&text, format, path, frame)
 }
 
 /// Parses and validates scene text. `path_for_errors` is the file the text stands for: it
@@ -59,11 +68,19 @@ pub fn load_scene(path: &Path) -> Result<SceneDesc, SceneError> {
 /// # Errors
 /// As [`load_scene`], except for reading the file.
 pub fn parse_scene_str(text: &str, format: SceneFormat, path_for_errors: &Path) -> Result<SceneDesc, SceneError> {
+    parse_scene_str_frame(text, format, path_for_errors, None)
+}
+
+/// [`parse_scene_str`] at frame `frame` (see [`load_scene_frame`]).
+///
+/// # Errors
+/// As [`load_scene_frame`], except for reading the file.
+pub fn parse_scene_str_frame(text: &str, format: SceneFormat, path_for_errors: &Path, frame: Option<u64>) -> Result<SceneDesc, SceneError> {
     let raw = match format {
         SceneFormat::Toml => parse_toml(text, path_for_errors)?,
         SceneFormat::Json => parse_json(text, path_for_errors)?,
     };
-    validate_scene(raw, path_for_errors)
+    validate_scene(raw, path_for_errors, frame)
 }
 
 /// Parses TOML into the raw schema, keeping the key path and line of the first problem.

@@ -132,6 +132,23 @@ pub(crate) struct RawScene {
     pub volumes: Option<Vec<RawVolume>>,
     #[serde(default, deserialize_with = "tables")]
     pub meshes: Option<Vec<RawMesh>>,
+    /// v2: `[animation]` (issue 14).
+    #[serde(default, deserialize_with = "table")]
+    pub animation: Option<RawAnimation>,
+}
+
+/// `[animation]` (v2, issue 14).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawAnimation {
+    #[serde(default, deserialize_with = "whole")]
+    pub frame: Option<i64>,
+    pub fps: Option<f64>,
+    pub shutter: Option<[f64; 2]>,
+}
+
+impl Table for RawAnimation {
+    const EXPECTING: &'static str = "an [animation] table { frame, fps, shutter }";
 }
 
 /// `[film]`.
@@ -290,6 +307,9 @@ pub(crate) struct RawVolume {
     // v2, chromatic media (issue 12).
     pub extinction_color: Option<Triple>,
     pub color_grid: Option<String>,
+    // v2, motion blur (issue 14).
+    pub velocity_grid: Option<String>,
+    pub velocity_scale: Option<f64>,
     #[serde(default, deserialize_with = "table")]
     pub transform: Option<RawTransform>,
 }
@@ -328,7 +348,7 @@ pub(crate) struct RawMesh {
 
 impl Table for RawScene {
     const EXPECTING: &'static str =
-        "a scene: a table (a JSON object) of the tables film, camera, integrator, environment, lights, volumes, meshes";
+        "a scene: a table (a JSON object) of the tables film, camera, integrator, environment, lights, volumes, meshes, animation";
 }
 
 impl Table for RawFilm {

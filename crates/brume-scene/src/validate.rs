@@ -8,13 +8,13 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 
 use crate::desc::{
-    CameraDesc, EnvMapDesc, EnvironmentDesc, FilmDesc, FilterDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc, PhaseDesc,
-    ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
+    AnimationDesc, CameraDesc, EnvMapDesc, EnvironmentDesc, FilmDesc, FilterDesc, IntegratorDesc, IntegratorKind, LightDesc, MeshDesc,
+    PhaseDesc, ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
 };
 use crate::error::SceneError;
 use crate::raw::{
-    RawCamera, RawEnvironment, RawFilm, RawFilter, RawIntegrator, RawLight, RawMesh, RawPhase, RawScale, RawScene, RawTransform, RawVolume,
-    Triple,
+    RawAnimation, RawCamera, RawEnvironment, RawFilm, RawFilter, RawIntegrator, RawLight, RawMesh, RawPhase, RawScale, RawScene,
+    RawTransform, RawVolume, Triple,
 };
 
 /// The largest film side, in pixels.
@@ -34,11 +34,16 @@ const F32_MAX_TEXT: &str = "3.4e38";
 type Result<T> = std::result::Result<T, SceneError>;
 
 /// Validates a parsed scene; `path` is the scene file, whose folder relative paths use.
-pub(crate) fn validate_scene(raw: RawScene, path: &Path) -> Result<SceneDesc> {
-    let checker = Checker {
+pub(crate) fn validate_scene(raw: RawScene, path: &Path, frame: Option<u64>) -> Result<SceneDesc> {
+    let mut checker = Checker {
         path,
         base: path.parent().unwrap_or(Path::new("")),
+        frame: None,
     };
+    // v2 (issue 14): the frame comes first, frame patterns in paths need it.
+    let animation = raw.animation.map(|animation| checker.animation(animation)).transpose()?;
+    checker.frame = frame.or(animation.and_then(|a| a.frame));
+    let animation = animation.map(|a| AnimationDesc { frame: checker.frame, ..a });
     // Version 2 is a superset of version 1, so the number only refuses files from a future
     // format whose keys could mean something this Brume does not know.
     if let Some(version) = raw.version.filter(|v| !(1..=2).contains(v)) {
@@ -73,6 +78,7 @@ pub(crate) fn validate_scene(raw: RawScene, path: &Path) -> Result<SceneDesc> {
         lights,
         volumes,
         meshes,
+        animation,
     })
 }
 
@@ -119,6 +125,8 @@ fn show_triple(values: Triple) -> String {
 struct Checker<'a> {
     path: &'a Path,
     base: &'a Path,
+    /// The frame `#` patterns are replaced by (issue 14).
+    frame: Option<u64>,
 }
 
 impl Checker<'_> {
@@ -271,7 +279,10 @@ impl Checker<'_> {
             .ok()
             .filter(|spp| *spp >= 1)
             .ok_or_else(|| self.invalid("film.spp", spp.to_string(), spp_expected))?;
-        let output = film.output.map(|output| self.resolve(&output, "film.output")).transpose()?;
+        let output = film
+            .output
+            .map(|output| self.resolve(&self.frame_path(&output, "film.output")?, "film.output"))
+            .transpose()?;
         let filter = match film.filter {
             None => FilterDesc::Box,
             Some(filter) => self.filter(filter)?,
@@ -827,7 +838,7 @@ impl Checker<'_> {
         let sub = |name: &str| format!("{key}.{name}");
 
         let file = self.required(volume.file, &sub("file"), "the path of a .vdb file")?;
-        let file = self.existing_file(&file, &sub("file"))?;
+        let file = self.existing_frame_file(&file, &sub("file"))?;
         let density_grid = self.grid_name(volume.density_grid, &sub("density_grid"))?;
 
         let scale_expected = "a finite number >= 0 (extinction per unit density, 1/m)";
@@ -909,6 +920,20 @@ impl Checker<'_> {
         };
         let color_grid = self.grid_name(volume.color_grid, &sub("color_grid"))?;
 
+        // v2: motion blur (issue 14).
+        let velocity_grid = self.grid_name(volume.velocity_grid, &sub("velocity_grid"))?;
+        let velocity_scale = match (volume.velocity_scale, &velocity_grid) {
+            (None, _) => 1.0,
+            (Some(scale), None) => {
+                return Err(self.invalid(
+                    &sub("velocity_scale"),
+                    show(scale),
+                    "no `velocity_scale` without `velocity_grid` (set it to the velocity grid's name)",
+                ));
+            }
+            (Some(scale), Some(_)) => self.finite(scale, &sub("velocity_scale"), "a finite number (multiplies the velocities)")?,
+        };
+
         let transform = self.transform(volume.transform, &key)?;
         Ok(VolumeDesc {
             file,
@@ -921,6 +946,8 @@ impl Checker<'_> {
             emission_color,
             extinction_color,
             color_grid,
+            velocity_grid,
+            velocity_scale,
             transform,
             key,
         })
@@ -1040,7 +1067,7 @@ impl Checker<'_> {
         if !is_gltf {
             return Err(self.invalid(&file_key, format!("{file:?}"), file_expected));
         }
-        let file = self.existing_file(&file, &file_key)?;
+        let file = self.existing_frame_file(&file, &file_key)?;
         let transform = self.transform(mesh.transform, &key)?;
         let base_color_override = match mesh.material {
             None => None,
@@ -1056,5 +1083,85 @@ impl Checker<'_> {
             base_color_override,
             key,
         })
+    }
+}
+
+/// Animation and frame patterns (v2, issue 14).
+impl Checker<'_> {
+    /// `[animation]`; `frame_override` is the loader's frame (it wins over `frame`).
+    fn animation(&self, animation: RawAnimation) -> Result<AnimationDesc> {
+        let frame = match animation.frame {
+            None => None,
+            Some(frame) => Some(
+                u64::try_from(frame)
+                    .ok()
+                    .ok_or_else(|| self.invalid("animation.frame", frame.to_string(), "a whole frame number >= 0"))?,
+            ),
+        };
+        let fps_expected = "a positive, finite number of frames per second";
+        let fps = animation.fps.unwrap_or(24.0);
+        if !(fps > 0.0 && fps.is_finite()) {
+            return Err(self.invalid("animation.fps", show(fps), fps_expected));
+        }
+        let shutter = animation.shutter.unwrap_or([0.0, 0.0]);
+        let [open, close] = shutter;
+        let bound = AnimationDesc::MAX_SHUTTER;
+        if !(open.abs() <= bound && close.abs() <= bound && open <= close) {
+            return Err(self.invalid(
+                "animation.shutter",
+                show_list(&shutter),
+                "[open, close]: two finite numbers of frames relative to `frame`, open <= close, each at most 1000 in magnitude ([0, 0]: no blur)",
+            ));
+        }
+        Ok(AnimationDesc { frame, fps, shutter })
+    }
+
+    /// `relative` with its `#` run replaced by the frame; unchanged without one. Two runs,
+    /// or a run without a frame, are errors naming `key`.
+    fn frame_path(&self, relative: &str, key: &str) -> Result<String> {
+        Ok(self
+            .frame_pattern(relative, key)?
+            .map_or_else(|| relative.to_owned(), |(_, path)| path))
+    }
+
+    /// The `#` run of `relative` and the path at the frame, `None` without a run.
+    fn frame_pattern(&self, relative: &str, key: &str) -> Result<Option<(crate::frames::FramePattern, String)>> {
+        match crate::frames::find_pattern(relative) {
+            Ok(None) => Ok(None),
+            Err(runs) => Err(self.invalid(
+                key,
+                format!("{relative:?}"),
+                &format!("a path with at most one run of `#` (the frame number's place); this one has {runs}"),
+            )),
+            Ok(Some(pattern)) => match self.frame {
+                Some(frame) => Ok(Some((pattern, pattern.substitute(relative, frame)))),
+                None => Err(self.invalid(
+                    key,
+                    format!("{relative:?}"),
+                    "a frame to replace the `#` run with: set `frame` in [animation] or pass --frame",
+                )),
+            },
+        }
+    }
+
+    /// [`Self::existing_file`] after the frame pattern: a missing frame's file names the
+    /// frame and the frames present.
+    fn existing_frame_file(&self, relative: &str, key: &str) -> Result<PathBuf> {
+        let Some((pattern, path)) = self.frame_pattern(relative, key)? else {
+            return self.existing_file(relative, key);
+        };
+        let file = self.resolve(&path, key)?;
+        match brume_vdb::input::check_regular_file(&file) {
+            Ok(_) => Ok(file),
+            Err(problem) => Err(SceneError::MissingFrame {
+                path: self.path.to_path_buf(),
+                key: key.to_owned(),
+                frame: self.frame.unwrap_or_default(),
+                pattern: relative.to_owned(),
+                file,
+                problem,
+                present: crate::frames::describe_present(&pattern.present(self.base, relative, 100_000)),
+            }),
+        }
     }
 }

@@ -400,3 +400,48 @@ impl SparseGrid<[f32; 3]> {
         [0, 1, 2].map(|c| trilinear(corners.map(|v| v[c]), f))
     }
 }
+
+/// Velocity fields (motion blur, issue 14): sampling that reads non-finite components as
+/// zero and knows OpenVDB's staggered (face-centred) layout, and the bound of the values a
+/// lookup can return.
+impl SparseGrid<[f32; 3]> {
+    /// The vector at index-space point `p`, each non-finite stored component read as 0.
+    /// A cell-centred grid is interpolated trilinearly component by component; a staggered
+    /// one (`class = staggered`, MAC layout: voxel `ijk`'s x component sits on the face at
+    /// `ijk - (0.5, 0, 0)`, and so on) as OpenVDB's `StaggeredBoxSampler`: component `c`
+    /// interpolated trilinearly at `p + 0.5 e_c`.
+    pub fn sample_vector_finite(&self, p: Vec3, staggered: bool) -> [f32; 3] {
+        let finite = |x: f32| if x.is_finite() { x } else { 0.0 };
+        if !staggered {
+            let (base, f) = split_point(p);
+            let corners = CORNERS.map(|d| self.value(base.saturating_add(d)));
+            return [0, 1, 2].map(|c| trilinear(corners.map(|v| finite(v[c])), f));
+        }
+        [0, 1, 2].map(|c| {
+            let mut q = p;
+            q[c] += 0.5;
+            let (base, f) = split_point(q);
+            trilinear(CORNERS.map(|d| finite(self.value(base.saturating_add(d))[c])), f)
+        })
+    }
+
+    /// The largest magnitude of each component over every stored value (leaf voxels,
+    /// tiles and the background), non-finite components left out: no lookup of
+    /// [`Self::sample_vector_finite`] returns a component larger in magnitude.
+    pub fn component_abs_max(&self) -> [f32; 3] {
+        let mut max = [0.0f32; 3];
+        let values = self
+            .leaf_values
+            .iter()
+            .chain(&self.tile_values)
+            .chain(std::iter::once(&self.background));
+        for v in values {
+            for c in 0..3 {
+                if v[c].is_finite() {
+                    max[c] = max[c].max(v[c].abs());
+                }
+            }
+        }
+        max
+    }
+}

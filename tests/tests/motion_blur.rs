@@ -1,0 +1,467 @@
+//! Velocity motion blur and frame sequences (issue 14).
+//!
+//! - A homogeneous absorbing box moving at a uniform velocity (rotated and scaled by the
+//!   volume's transform, `velocity_scale` applied): each pixel is z-tested against the
+//!   closed form, the time average over the shutter of `exp(-sigma ∫ρ(x - v t))` along the
+//!   very camera rays the renderer traced, integrated over time in the test (Simpson). The
+//!   same render is far from the static closed form (the test can fail).
+//! - Majorants stay conservative: sigma_t at advected points never exceeds the majorant of
+//!   the un-advected point's cell.
+//! - A closed shutter, or no velocity grid: bit-identical to a static render, no time drawn,
+//!   nothing advected (counters).
+//! - The staggered (face-centred) layout is sampled as OpenVDB's StaggeredBoxSampler.
+//! - Bad input: a velocity grid of the wrong type (open or closed shutter), NaN velocities
+//!   (warned, read as zero: bit-identical to zeros), two `#` runs, a frame whose file is
+//!   missing (naming the frame and the frames present).
+//!
+//! Statistical tolerance: Sidak-corrected per-value z-tests at family-wise 1% plus the
+//! image-mean z-test (`ZTest::pass`), fixed seeds.
+
+use std::path::{Path, PathBuf};
+
+use brume_render::{Ray, RenderOutput, Sampler, VolPath, render};
+use brume_scene::build::{BuiltScene, build_scene};
+use brume_tests::stats::z_test;
+use brume_tests::vdb_write::{GridSpec, GridValues, write_multi_grid_vdb};
+use brume_tests::{density_integral, scratch_dir};
+use glam::{DMat4, DQuat, DVec3};
+
+/// The moving box's velocity in the VDB's own units (m/s), and the scene's scale on it.
+const VELOCITY: [f32; 3] = [3.2, 0.8, -0.4];
+const VELOCITY_SCALE: f64 = 0.5;
+/// The volume's transform: rotate_y 30°, uniform scale 1.2.
+const ROTATE_Y: f64 = 30.0;
+const SCALE: f64 = 1.2;
+/// fps 1 and a shutter of [-0.25, 0.25] frames: times in [-0.25, 0.25] s.
+const SHUTTER: [f64; 2] = [-0.25, 0.25];
+
+/// A folder holding `box.vdb`: a density cube of 8³ voxels (1 m, value 1, centred on the
+/// origin), and vec3 grids "velocity" (uniform `VELOCITY` on a coarser 0.5 m grid covering
+/// [-3, 4] m, so that every lookup near the box reads it exactly), "nanvel" (the same with
+/// one NaN component inside the box's reach) and "zerovel" (that component 0).
+fn assets(name: &str) -> PathBuf {
+    let dir = scratch_dir(&format!("motion_blur_{name}"));
+    let density: Vec<([i32; 3], f32)> = (0..8)
+        .flat_map(|i| (0..8).flat_map(move |j| (0..8).map(move |k| ([i, j, k], 1.0))))
+        .collect();
+    let velocity = |hole: Option<f32>| -> Vec<([i32; 3], [f32; 3])> {
+        (-6..=8)
+            .flat_map(|i| (-6..=8).flat_map(move |j| (-6..=8).map(move |k| [i, j, k])))
+            .map(|c| match hole {
+                Some(x) if c == [1, 0, 0] => (c, [x, VELOCITY[1], VELOCITY[2]]),
+                _ => (c, VELOCITY),
+            })
+            .collect()
+    };
+    let grids = [
+        GridSpec {
+            name: "density".into(),
+            values: GridValues::Float(density),
+            voxel_size: 0.125,
+            translation: [-0.4375; 3],
+        },
+        GridSpec {
+            name: "velocity".into(),
+            values: GridValues::Vec3(velocity(None)),
+            voxel_size: 0.5,
+            translation: [0.0; 3],
+        },
+        GridSpec {
+            name: "nanvel".into(),
+            values: GridValues::Vec3(velocity(Some(f32::NAN))),
+            voxel_size: 0.5,
+            translation: [0.0; 3],
+        },
+        GridSpec {
+            name: "zerovel".into(),
+            values: GridValues::Vec3(velocity(Some(0.0))),
+            voxel_size: 0.5,
+            translation: [0.0; 3],
+        },
+    ];
+    write_multi_grid_vdb(&dir.join("box.vdb"), &grids);
+    dir
+}
+
+/// The scene text: the box as an absorber (sigma_t 2) before a white environment, 12x9;
+/// `volume` is added to the `[[volumes]]` table, `rest` at the end.
+fn scene_text(spp: u32, volume: &str, rest: &str) -> String {
+    format!(
+        r#"
+[film]
+width = 12
+height = 9
+spp = {spp}
+seed = 3
+
+[camera]
+position = [0.0, 0.0, 3.0]
+look_at = [0.0, 0.0, 0.0]
+up = [0.0, 1.0, 0.0]
+fov_y = 40.0
+
+[environment]
+radiance = [1.0, 1.0, 1.0]
+
+[[volumes]]
+file = "box.vdb"
+density_grid = "density"
+density_scale = 2.0
+albedo = [0.0, 0.0, 0.0]
+transform = {{ rotate_y = {ROTATE_Y}, scale = {SCALE} }}
+{volume}
+
+{rest}
+"#
+    )
+}
+
+fn animation() -> String {
+    format!("[animation]\nframe = 1\nfps = 1.0\nshutter = [{}, {}]", SHUTTER[0], SHUTTER[1])
+}
+
+fn build_in(dir: &Path, name: &str, text: &str) -> Result<BuiltScene, String> {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).expect("write the scene");
+    let desc = brume_scene::load_scene(&path).map_err(|e| e.to_string())?;
+    build_scene(&desc).map_err(|e| e.to_string())
+}
+
+fn build_ok(dir: &Path, name: &str, text: &str) -> BuiltScene {
+    build_in(dir, name, text).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn render_built(built: &BuiltScene) -> RenderOutput {
+    render(&built.scene, &VolPath::new(64), &built.settings, &|_| {})
+}
+
+/// The world velocity of the box: the transform's linear part times the scaled velocity.
+fn world_velocity() -> DVec3 {
+    let v = DVec3::from(VELOCITY.map(f64::from)) * VELOCITY_SCALE;
+    let m = DMat4::from_scale_rotation_translation(DVec3::splat(SCALE), DQuat::from_rotation_y(ROTATE_Y.to_radians()), DVec3::ZERO);
+    m.transform_vector3(v)
+}
+
+/// The optical depth per unit sigma_t of the static box along `ray`.
+fn depth(built: &BuiltScene, ray: &Ray) -> f64 {
+    density_integral(&built.scene.media[0], ray, 0.0, f64::INFINITY)
+}
+
+/// Per pixel, the mean over its samples' camera rays (the first two numbers of each
+/// sample's stream) of `f(ray)`.
+fn per_pixel(built: &BuiltScene, f: &dyn Fn(&Ray) -> f64) -> Vec<f64> {
+    let (w, h, spp) = (built.settings.width, built.settings.height, built.settings.spp);
+    let mut out = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let mut sum = 0.0;
+            for s in 0..spp {
+                let mut smp = Sampler::new(built.settings.seed, u64::from(y * w + x), u64::from(s));
+                let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                sum += f(&ray);
+            }
+            out.push(sum / f64::from(spp));
+        }
+    }
+    out
+}
+
+/// The time average over the shutter of `exp(-2 ∫ρ(x - v t) ds)` along `ray`: the box
+/// moved by `v t` is the static box seen from the origin moved by `-v t`. Composite
+/// Simpson over 64 intervals of time.
+fn moving_transmittance(built: &BuiltScene, ray: &Ray) -> f64 {
+    let v = world_velocity();
+    let (t0, t1) = (SHUTTER[0], SHUTTER[1]);
+    let n = 64;
+    let h = (t1 - t0) / f64::from(n);
+    let f = |t: f64| {
+        let moved = Ray {
+            o: ray.o - v * t,
+            d: ray.d,
+        };
+        (-2.0 * depth(built, &moved)).exp()
+    };
+    let mut sum = f(t0) + f(t1);
+    for i in 1..n {
+        sum += f(t0 + h * f64::from(i)) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    sum * h / 3.0 / (t1 - t0)
+}
+
+/// Red channel values and variances of a render.
+fn red(out: &RenderOutput) -> (Vec<f64>, Vec<f64>) {
+    (
+        out.rgba.iter().map(|p| f64::from(p[0])).collect(),
+        out.variance.iter().map(|v| f64::from(v[0])).collect(),
+    )
+}
+
+#[test]
+fn moving_box_matches_the_time_averaged_closed_form_per_pixel() {
+    let dir = assets("closed_form");
+    let volume = format!("velocity_grid = \"velocity\"\nvelocity_scale = {VELOCITY_SCALE}");
+    let built = build_ok(&dir, "moving", &scene_text(256, &volume, &animation()));
+    assert!(built.scene.motion.is_some());
+    assert!(built.scene.media[0].has_velocity());
+    let out = render_built(&built);
+    // Every sample drew a time; every lookup in the box was advected.
+    assert_eq!(out.stats.time_samples, 12 * 9 * 256);
+    assert!(out.stats.advected_lookups > 0);
+    let expect = per_pixel(&built, &|ray| moving_transmittance(&built, ray));
+    let (a, va) = red(&out);
+    let zt = z_test(&a, &va, &expect, &vec![0.0; expect.len()], 0.01, 1e-6);
+    assert!(zt.pass(), "moving box vs the time-averaged closed form: {zt:?}");
+    // The static closed form is far off: the blur is really there.
+    let still = per_pixel(&built, &|ray| (-2.0 * depth(&built, ray)).exp());
+    let zs = z_test(&a, &va, &still, &vec![0.0; still.len()], 0.01, 1e-6);
+    assert!(
+        !zs.pass() && zs.failures > 10,
+        "the moving box should not match the static one: {zs:?}"
+    );
+    // The cost of the dilated majorants, for the record.
+    let static_built = build_ok(&dir, "static", &scene_text(256, "", ""));
+    let static_out = render_built(&static_built);
+    eprintln!(
+        "null collisions: static {} ({:.3} per real), blurred {} ({:.3} per real); dilation {:?} voxels",
+        static_out.stats.null_collisions,
+        static_out.stats.null_per_real(),
+        out.stats.null_collisions,
+        out.stats.null_per_real(),
+        built.scene.media[0].motion_dilation()
+    );
+}
+
+#[test]
+fn advected_lookups_stay_under_the_majorant() {
+    let dir = assets("majorant");
+    let volume = format!("velocity_grid = \"velocity\"\nvelocity_scale = {VELOCITY_SCALE}");
+    let built = build_ok(&dir, "moving", &scene_text(1, &volume, &animation()));
+    let m = &built.scene.media[0];
+    let motion = built.scene.motion.expect("motion blur");
+    let mut acc = m.accessor();
+    let mut rng = Sampler::new(11, 0, 0);
+    let mut inside = 0;
+    for _ in 0..200_000 {
+        // Index-space points around the box, well beyond its static support.
+        let p = glam::Vec3::new(
+            rng.next_f32() * 24.0 - 8.0,
+            rng.next_f32() * 24.0 - 8.0,
+            rng.next_f32() * 24.0 - 8.0,
+        );
+        let time = motion.time(rng.next_f64());
+        let s = m.sigma_t(&mut acc, m.advect(p, time));
+        let maj = m.majorant().sigma_at(p.as_dvec3());
+        assert!(s <= maj, "sigma_t {s} above the majorant {maj} at {p} (time {time})");
+        inside += usize::from(s > 0.0);
+    }
+    assert!(inside > 1000, "too few points in the moving box: {inside}");
+}
+
+#[test]
+fn closed_shutter_or_no_velocity_is_bit_identical_and_does_no_extra_work() {
+    let dir = assets("identical");
+    let reference = render_built(&build_ok(&dir, "plain", &scene_text(8, "", "")));
+    assert_eq!((reference.stats.time_samples, reference.stats.advected_lookups), (0, 0));
+    let closed = "[animation]\nframe = 1\nfps = 24.0\nshutter = [0.0, 0.0]";
+    let cases = [
+        ("closed", "velocity_grid = \"velocity\"".to_owned(), closed.to_owned()),
+        ("no_velocity", String::new(), animation()),
+        (
+            "equal_bounds",
+            "velocity_grid = \"velocity\"".to_owned(),
+            "[animation]\nshutter = [0.5, 0.5]".to_owned(),
+        ),
+    ];
+    for (name, volume, rest) in cases {
+        let built = build_ok(&dir, name, &scene_text(8, &volume, &rest));
+        assert!(built.scene.motion.is_none(), "{name}");
+        assert!(!built.scene.media[0].has_velocity(), "{name}");
+        let out = render_built(&built);
+        assert_eq!(out.stats, reference.stats, "{name}: counters differ");
+        assert!(
+            out.rgba
+                .iter()
+                .zip(&reference.rgba)
+                .all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)),
+            "{name}: image differs"
+        );
+    }
+}
+
+#[test]
+fn nan_velocities_are_warned_and_read_as_zero() {
+    let dir = assets("nan");
+    let nan = build_ok(&dir, "nan", &scene_text(16, "velocity_grid = \"nanvel\"", &animation()));
+    assert!(
+        nan.warnings
+            .iter()
+            .any(|w| w.contains("nanvel") && w.contains("1 non-finite velocity")),
+        "{:?}",
+        nan.warnings
+    );
+    let zero = build_ok(&dir, "zero", &scene_text(16, "velocity_grid = \"zerovel\"", &animation()));
+    let (a, b) = (render_built(&nan), render_built(&zero));
+    assert!(a.rgba.iter().all(|p| p.iter().all(|c| c.is_finite())));
+    assert!(a.rgba.iter().zip(&b.rgba).all(|(x, y)| x.map(f32::to_bits) == y.map(f32::to_bits)));
+    assert_eq!(a.stats, b.stats);
+}
+
+#[test]
+fn velocity_grid_of_the_wrong_type_is_refused() {
+    let dir = assets("wrong_type");
+    for (name, rest) in [("open", animation()), ("closed", "[animation]\nshutter = [0.0, 0.0]".to_owned())] {
+        let e = build_in(&dir, name, &scene_text(1, "velocity_grid = \"density\"", &rest)).expect_err("a float velocity grid");
+        for part in ["volumes[0].velocity_grid", "density", "vec3", "box.vdb"] {
+            assert!(e.contains(part), "{name}: expected {part:?} in: {e}");
+        }
+        let e = build_in(&dir, name, &scene_text(1, "velocity_grid = \"nothere\"", &rest)).expect_err("a missing grid");
+        assert!(e.contains("volumes[0].velocity_grid") && e.contains("nothere"), "{e}");
+    }
+    let e = build_in(&dir, "scale_alone", &scene_text(1, "velocity_scale = 2.0", "")).expect_err("scale without grid");
+    assert!(e.contains("volumes[0].velocity_scale") && e.contains("velocity_grid"), "{e}");
+    for (shutter, what) in [("[0.3, 0.1]", "open <= close"), ("[0.0, 1e9]", "1000")] {
+        let e = build_in(
+            &dir,
+            "bad_shutter",
+            &scene_text(1, "", &format!("[animation]\nshutter = {shutter}")),
+        )
+        .expect_err(shutter);
+        assert!(e.contains("animation.shutter") && e.contains(what), "{e}");
+    }
+    let e = build_in(&dir, "bad_fps", &scene_text(1, "", "[animation]\nfps = 0.0")).expect_err("fps 0");
+    assert!(e.contains("animation.fps"), "{e}");
+    let e = build_in(&dir, "unknown", &scene_text(1, "", "[animation]\nspeed = 2.0")).expect_err("unknown key");
+    assert!(e.contains("speed"), "{e}");
+}
+
+#[test]
+fn staggered_velocity_is_face_centred() {
+    let dir = scratch_dir("motion_blur_staggered");
+    // Component x = i, y = 10 j, z = 100 k at voxel (i, j, k).
+    let voxels: Vec<([i32; 3], [f32; 3])> = (0..6)
+        .flat_map(|i| (0..6).flat_map(move |j| (0..6).map(move |k| [i, j, k])))
+        .map(|[i, j, k]| ([i, j, k], [i as f32, 10.0 * j as f32, 100.0 * k as f32]))
+        .collect();
+    let path = dir.join("stag.vdb");
+    let grid = |name: &str, staggered: bool| GridSpec {
+        name: name.into(),
+        values: if staggered {
+            GridValues::Vec3Staggered(voxels.clone())
+        } else {
+            GridValues::Vec3(voxels.clone())
+        },
+        voxel_size: 1.0,
+        translation: [0.0; 3],
+    };
+    write_multi_grid_vdb(&path, &[grid("stag", true), grid("cell", false)]);
+    let file = brume_vdb::VdbFile::open(&path).expect("opens");
+    let stag = file.read_vec3_grid_at(0).expect("vec3");
+    let cell = file.read_vec3_grid_at(1).expect("vec3");
+    assert!(matches!(stag.class(), brume_vdb::GridClass::Staggered));
+    let p = glam::Vec3::new(2.0, 3.0, 1.25);
+    // Cell-centred: the linear field itself.
+    assert_eq!(cell.sample_vector_finite(p, false), [2.0, 30.0, 125.0]);
+    // Staggered: voxel i's x component sits at i - 0.5, so the field at p is half a voxel
+    // further along each component's own axis.
+    assert_eq!(stag.sample_vector_finite(p, true), [2.5, 35.0, 175.0]);
+    assert_eq!(stag.component_abs_max(), [5.0, 50.0, 500.0]);
+}
+
+#[test]
+fn frame_patterns_substitute_and_name_the_missing_frame() {
+    let dir = assets("frames");
+    for frame in [1, 2, 3] {
+        std::fs::copy(dir.join("box.vdb"), dir.join(format!("seq_{frame:03}.vdb"))).expect("copy");
+    }
+    let text = |file: &str, rest: &str| scene_text(1, "", rest).replace("file = \"box.vdb\"", &format!("file = \"{file}\""));
+    let path = dir.join("seq.toml");
+    std::fs::write(&path, text("seq_###.vdb", "[animation]\nframe = 2")).expect("write");
+    let desc = brume_scene::load_scene(&path).expect("frame 2");
+    assert_eq!(desc.volumes[0].file, dir.join("seq_002.vdb"));
+    let desc = brume_scene::load_scene_frame(&path, Some(3)).expect("frame 3 from the command line");
+    assert_eq!(desc.volumes[0].file, dir.join("seq_003.vdb"));
+    assert_eq!(desc.animation.and_then(|a| a.frame), Some(3));
+    let e = brume_scene::load_scene_frame(&path, Some(7)).expect_err("no frame 7").to_string();
+    for part in ["volumes[0].file", "frame 7", "seq_007.vdb", "frames present: 1-3"] {
+        assert!(e.contains(part), "expected {part:?} in: {e}");
+    }
+    // Two runs, and a pattern without a frame.
+    std::fs::write(&path, text("seq_##_##.vdb", "[animation]\nframe = 2")).expect("write");
+    let e = brume_scene::load_scene(&path).expect_err("two runs").to_string();
+    assert!(
+        e.contains("volumes[0].file") && e.contains("one run of `#`") && e.contains("has 2"),
+        "{e}"
+    );
+    std::fs::write(&path, text("seq_###.vdb", "")).expect("write");
+    let e = brume_scene::load_scene(&path).expect_err("no frame").to_string();
+    assert!(e.contains("volumes[0].file") && e.contains("--frame"), "{e}");
+    // film.output takes the frame too.
+    let film = scene_text(1, "", "[animation]\nframe = 42").replace("seed = 3", "seed = 3\noutput = \"out_#####.exr\"");
+    std::fs::write(&path, film).expect("write");
+    let desc = brume_scene::load_scene(&path).expect("output pattern");
+    assert_eq!(desc.film.output, Some(dir.join("out_00042.exr")));
+}
+
+/// Blender's own velocity grid (`blender_smoke_dev.vdb`: half-float vec3s, class
+/// `staggered`): it decodes, the medium is advected, and every advected lookup stays
+/// under the (dilated) majorant of its point's cell.
+#[test]
+fn blender_staggered_velocity_stays_under_the_majorant() {
+    let dir = scratch_dir("motion_blur_blender");
+    let text = format!(
+        r#"
+[film]
+width = 8
+height = 6
+spp = 4
+[camera]
+position = [0.0, 0.5, 4.0]
+look_at = [0.0, 0.5, 0.0]
+up = [0.0, 1.0, 0.0]
+fov_y = 40.0
+[environment]
+radiance = [1.0, 1.0, 1.0]
+[animation]
+frame = 1
+fps = 24.0
+shutter = [-0.5, 0.5]
+[[volumes]]
+file = "{file}"
+density_grid = "density"
+density_scale = 20.0
+albedo = [0.8, 0.8, 0.8]
+velocity_grid = "velocity"
+velocity_scale = 4.0
+"#,
+        file = brume_tests::asset("blender_smoke_dev.vdb")
+    );
+    let built = build_ok(&dir, "blender", &text);
+    let m = &built.scene.media[0];
+    assert!(m.has_velocity());
+    let d = m.motion_dilation();
+    assert!(d.min_element() >= 1 && d.max_element() < 64, "dilation {d}");
+    let motion = built.scene.motion.expect("motion blur");
+    let (lo, hi) = m.density().active_index_bbox().expect("active voxels");
+    let (lo, hi) = (lo.as_vec3() - 4.0, hi.as_vec3() + 4.0);
+    let mut acc = m.accessor();
+    let mut rng = Sampler::new(5, 0, 0);
+    let (mut moved, mut inside) = (0, 0);
+    for _ in 0..200_000 {
+        let u = glam::Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32());
+        let p = lo + (hi - lo) * u;
+        let time = motion.time(rng.next_f64());
+        let q = m.advect(p, time);
+        moved += usize::from(q != p);
+        let s = m.sigma_t(&mut acc, q);
+        inside += usize::from(s > 0.0);
+        let maj = m.majorant().sigma_at(p.as_dvec3());
+        assert!(
+            s <= maj,
+            "sigma_t {s} above the majorant {maj} at {p} (advected to {q}, time {time})"
+        );
+    }
+    assert!(moved > 10_000 && inside > 1000, "moved {moved}, inside {inside}");
+    let out = render_built(&built);
+    assert!(out.rgba.iter().all(|p| p.iter().all(|c| c.is_finite())));
+    assert!(out.stats.advected_lookups > 0 && out.stats.time_samples == 8 * 6 * 4);
+}
