@@ -25,6 +25,8 @@ const SCENES: &[(&str, u32)] = &[
     ("cloud_hdri_small", 256),
     ("fog_spot_sphere", 256),
     ("two_lobe_cloud", 256),
+    // Motion blur (issue 14): the box at a uniform velocity, against Mitsuba's time average.
+    ("moving_box", 512),
 ];
 
 /// Tolerance of the image mean ratio (the z-test of the mean is the sharper check; this one
@@ -259,4 +261,12 @@ fn v2_golden_comparison_rejects_wrong_renders() {
     let out = render_built(&built, Some(spp("fog_spot_sphere")));
     let cmp = compare_with_reference("fog_spot_sphere_narrow_beam", &out, &reference("fog_spot_sphere"));
     assert!(!cmp.z_test.pass(), "a narrower spot beam went unnoticed: {cmp:?}");
+}
+
+/// Motion blur (issue 14): box.vdb moving at a uniform velocity (a half-float staggered
+/// velocity grid, as Blender writes it), against the average of Mitsuba renders of the box
+/// translated to stratified times in the shutter.
+#[test]
+fn moving_box_matches_mitsuba() {
+    golden("moving_box");
 }

@@ -75,7 +75,7 @@ def index_to_world_matrix(grid) -> np.ndarray:
 class DenseVolume:
     """A VDB density grid's active box as a dense array, padded by one background voxel."""
 
-    def __init__(self, scene: bs.Scene, vol: dict, index: int):
+    def __init__(self, scene: bs.Scene, vol: dict, index: int, shift=None):
         self.path = scene.resolve(vol["file"])
         report = bs.validate_vdb(self.path, scene)
         name = bs.density_grid_name(vol, report)
@@ -111,6 +111,9 @@ class DenseVolume:
         self.data_xyz = dense
         self.index_to_world = index_to_world_matrix(grid)
         self.object_to_world = bs.scene_transform(vol.get("transform"))
+        if shift is not None:
+            # Motion blur (issue 14): the volume moved by a world translation.
+            self.object_to_world = bs.translate(shift) @ self.object_to_world
         # Array element k of N sits at u = (k + 0.5) / N: index i0 - 0.5 + u N = i0 + k.
         self.grid_to_world = (self.object_to_world @ self.index_to_world
                               @ bs.translate(self.i0 - 0.5) @ bs.scale(self.shape))
@@ -232,7 +235,8 @@ def mitsuba_phase(lobes):
             "phase_0": {"type": "hg", "g": g1}, "phase_1": {"type": "hg", "g": g2}}
 
 
-def build_scene_dict(mi, scene: bs.Scene, spp: int, seed: int, max_depth: int, alpha: bool, tmpdir: Path):
+def build_scene_dict(mi, scene: bs.Scene, spp: int, seed: int, max_depth: int, alpha: bool, tmpdir: Path,
+                     shifts=None):
     T = lambda m: mi.ScalarTransform4f(np.asarray(m, dtype=np.float64).tolist())  # noqa: E731
     film, cam = scene.film, scene.camera
     d = {
@@ -240,7 +244,9 @@ def build_scene_dict(mi, scene: bs.Scene, spp: int, seed: int, max_depth: int, a
         "integrator": {"type": "volpath", "max_depth": int(max_depth)},
     }
 
-    volumes = [dv for dv in (DenseVolume(scene, v, i) for i, v in enumerate(scene.volumes)) if not dv.empty]
+    shifts = shifts or {}
+    volumes = [dv for dv in (DenseVolume(scene, v, i, shifts.get(i)) for i, v in enumerate(scene.volumes))
+               if not dv.empty]
     if any(v.chromatic for v in volumes):
         # Chromatic extinction: Mitsuba's spectral-MIS path tracer (volpath would pick one
         # channel per path: unbiased, much noisier).
@@ -410,13 +416,56 @@ def write_exr(mi, path: Path, arr: np.ndarray):
     bmp.write(str(path))
 
 
-def load(mi, scene: bs.Scene, args, spp: int, seed: int):
-    """Builds and loads the Mitsuba scene; returns (mitsuba scene, seconds)."""
+def load(mi, scene: bs.Scene, args, spp: int, seed: int, shifts=None):
+    """Builds and loads the Mitsuba scene (volume i moved by `shifts[i]`, metres); returns
+    (mitsuba scene, seconds)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="brume2mitsuba-") as tmp:
-        d = build_scene_dict(mi, scene, spp, seed, scene.max_depth(args.max_depth), args.alpha, Path(tmp))
+        d = build_scene_dict(mi, scene, spp, seed, scene.max_depth(args.max_depth), args.alpha, Path(tmp), shifts)
         scene_obj = mi.load_dict(d)
     return scene_obj, time.perf_counter() - t0
+
+
+# ----------------------------------------------------------------------------- motion blur (issue 14)
+
+
+def motion_blur(scene: bs.Scene):
+    """The shutter in seconds and each moving volume's uniform world velocity (m/s), or None.
+
+    Mitsuba 3 has no volume motion blur: a reference averages static renders of the volumes
+    translated to times in the shutter, which is exact only for a uniform velocity field,
+    so any other velocity grid is refused."""
+    anim = scene.data.get("animation") or {}
+    fps = float(anim.get("fps", 24.0))
+    open_f, close_f = (float(x) for x in anim.get("shutter", [0.0, 0.0]))
+    moving = {i: v for i, v in enumerate(scene.volumes) if "velocity_grid" in v}
+    if not (open_f < close_f) or not moving:
+        return None
+    vdb = read_openvdb()
+    velocity = {}
+    for i, vol in moving.items():
+        path, name = scene.resolve(vol["file"]), vol["velocity_grid"]
+        try:
+            grid = vdb.read(str(path), name)
+        except Exception as e:  # OpenVDB raises its own types
+            raise bs.SceneError(f"{path}: grid '{name}': {e}") from e
+        if not grid.valueTypeName.startswith("vec3"):
+            raise bs.SceneError(f"{path}: grid '{name}' holds {grid.valueTypeName}, expected a vec3 velocity grid")
+        values = np.array([item.value for item in grid.citerOnValues()], dtype=np.float64)
+        if len(values) == 0 or not np.isfinite(values).all() or np.ptp(values, axis=0).max() > 1e-6 * max(1.0, np.abs(values).max()):
+            raise bs.SceneError(f"{path}: grid '{name}': the Mitsuba reference needs a uniform, finite velocity "
+                                "(every active voxel the same vector)")
+        scene.warn(f"volume {i}: velocity grid '{name}' taken as uniform everywhere (its edges are not modelled)")
+        linear = bs.scene_transform(vol.get("transform"))[:3, :3]
+        velocity[i] = linear @ values[0] * float(vol.get("velocity_scale", 1.0))
+    return {"open": open_f / fps, "close": close_f / fps, "velocity": velocity}
+
+
+def motion_times(motion, k: int, seed: int) -> list:
+    """One time per chunk, stratified over the shutter (a uniform sample of each of k strata)."""
+    rng = np.random.default_rng(seed)
+    width = (motion["close"] - motion["open"]) / k
+    return [float(motion["open"] + width * (c + rng.random())) for c in range(k)]
 
 
 def main(argv=None) -> int:
@@ -442,6 +491,8 @@ def main(argv=None) -> int:
         if args.reference:
             return reference(mi, args, out)
         scene = bs.load_scene(args.scene)
+        if motion_blur(scene) is not None:
+            scene.warn("motion blur ignored: a single render shows the frame; --reference averages the shutter")
         spp = args.spp or int(scene.film.get("spp", 64))
         seed = args.seed if args.seed is not None else int(scene.film.get("seed", 0))
         scene_obj, load_s = load(mi, scene, args, spp, seed)
@@ -461,9 +512,15 @@ def reference(mi, args, out: Path) -> int:
         sys.exit("error: --reference needs K >= 2 chunks for a variance")
     seeds = list(range(args.seed_base, args.seed_base + k))
     scene = bs.load_scene(args.scene)
+    motion = motion_blur(scene)
+    chunk_times = motion_times(motion, k, args.seed_base) if motion is not None else None
     scene_obj, load_s = load(mi, scene, args, n, seeds[0])
     chunks, times = [], []
-    for s in seeds:
+    for c, s in enumerate(seeds):
+        if chunk_times is not None:
+            # Motion blur: this chunk renders the volumes moved to its time in the shutter.
+            t = chunk_times[c]
+            scene_obj, _ = load(mi, scene, args, n, s, {i: w * t for i, w in motion["velocity"].items()})
         arr, sec = render_array(mi, scene_obj, s, n)
         chunks.append(arr)
         times.append(sec)
@@ -499,6 +556,14 @@ def reference(mi, args, out: Path) -> int:
         "nonfinite_fraction": float(1.0 - finite.mean()),
         "warnings": scene.warnings,
     }
+    if chunk_times is not None:
+        info["motion_blur"] = {
+            "shutter_seconds": [motion["open"], motion["close"]],
+            "chunk_times_seconds": chunk_times,
+            "world_velocity": {str(i): [float(x) for x in w] for i, w in motion["velocity"].items()},
+            "note": "time average of static renders with each volume translated by its uniform world velocity "
+                    "times the chunk's time (stratified over the shutter, one stratum per chunk)",
+        }
     Path(str(stem) + ".json").write_text(json.dumps(info, indent=1) + "\n")
     print(f"reference: {k} x {n} spp, noise_relmse {info['noise_relmse']:.3e}, "
           f"render {sum(times):.1f} s -> {out}, {stem}.var.exr, {stem}.json")
