@@ -27,7 +27,8 @@ pub struct SceneDesc {
     pub volumes: Vec<VolumeDesc>,
     /// Surfaces from glTF files (`[[meshes]]`), in file order.
     pub meshes: Vec<MeshDesc>,
-    /// v2: `[animation]` (issue 14); `None` when the table is absent.
+    /// v2: `[animation]` (issue 14); `None` when the table is absent and the loader was
+    /// given no frame (with a frame and no table: that frame, 24 fps, a closed shutter).
     pub animation: Option<AnimationDesc>,
 }
 

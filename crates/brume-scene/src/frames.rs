@@ -62,6 +62,11 @@ impl FramePattern {
             Some(slash) => (base.join(&before[..slash]), &before[slash + 1..]),
             None => (base.to_path_buf(), before),
         };
+        let folder = if folder.as_os_str().is_empty() {
+            Path::new(".").to_path_buf()
+        } else {
+            folder
+        };
         let Ok(entries) = std::fs::read_dir(folder) else {
             return Vec::new();
         };

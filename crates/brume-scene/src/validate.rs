@@ -43,7 +43,16 @@ pub(crate) fn validate_scene(raw: RawScene, path: &Path, frame: Option<u64>) -> 
     // v2 (issue 14): the frame comes first, frame patterns in paths need it.
     let animation = raw.animation.map(|animation| checker.animation(animation)).transpose()?;
     checker.frame = frame.or(animation.and_then(|a| a.frame));
-    let animation = animation.map(|a| AnimationDesc { frame: checker.frame, ..a });
+    // A frame from the loader without an [animation] table: a static frame of a sequence.
+    let animation = match (animation, checker.frame) {
+        (Some(a), frame) => Some(AnimationDesc { frame, ..a }),
+        (None, Some(frame)) => Some(AnimationDesc {
+            frame: Some(frame),
+            fps: 24.0,
+            shutter: [0.0, 0.0],
+        }),
+        (None, None) => None,
+    };
     // Version 2 is a superset of version 1, so the number only refuses files from a future
     // format whose keys could mean something this Brume does not know.
     if let Some(version) = raw.version.filter(|v| !(1..=2).contains(v)) {
