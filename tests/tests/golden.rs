@@ -28,6 +28,8 @@ const SCENES: &[(&str, u32)] = &[
     // Blender's fire with the principled shader: a Cycles 3.4 reference (tools/blender/golden.sh),
     // tested by fire_floor_matches_cycles with Cycles' measured step bias.
     ("fire_floor", 256),
+    // Motion blur (issue 14): the box at a uniform velocity, against Mitsuba's time average.
+    ("moving_box", 512),
 ];
 
 /// Tolerance of the image mean ratio (the z-test of the mean is the sharper check; this one
@@ -458,4 +460,12 @@ fn fire_floor_comparison_rejects_a_hotter_fire() {
     let out = render_built(&built, Some(spp(name)));
     let cmp = compare_with_cycles("fire_floor_hotter", &out, &reference(name), &tol);
     assert!(!cmp.pass(), "a 3% hotter fire went unnoticed: {cmp:?}");
+}
+
+/// Motion blur (issue 14): box.vdb moving at a uniform velocity (a half-float staggered
+/// velocity grid, as Blender writes it), against the average of Mitsuba renders of the box
+/// translated to stratified times in the shutter.
+#[test]
+fn moving_box_matches_mitsuba() {
+    golden("moving_box");
 }

@@ -35,10 +35,10 @@ pub use envmap::{EnvMap, Environment};
 pub use filter::{FilterKind, PixelFilter};
 pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::{Light, SphereLight};
-pub use medium::{Emission, GridMedium, MediumParams, PrincipledParams};
+pub use medium::{Emission, GridMedium, MediumParams, PrincipledParams, Velocity};
 pub use render::{RenderOutput, RenderSettings, render};
 pub use sampler::Sampler;
-pub use scene::Scene;
+pub use scene::{MotionBlur, Scene};
 pub use stats::RenderStats;
 pub use volume_light::VolumeLight;
 

@@ -27,6 +27,10 @@ pub struct RenderStats {
     pub majorant_segments: u64,
     /// Next-event-estimation samples of the emissive media (`crate::volume_light`).
     pub emission_nee_samples: u64,
+    /// Motion blur: camera samples given a time in the shutter (0 without blur).
+    pub time_samples: u64,
+    /// Motion blur: lookup points advected by a velocity field (0 without blur).
+    pub advected_lookups: u64,
 }
 
 impl AddAssign for RenderStats {
@@ -41,6 +45,8 @@ impl AddAssign for RenderStats {
         self.nonfinite_voxels += o.nonfinite_voxels;
         self.majorant_segments += o.majorant_segments;
         self.emission_nee_samples += o.emission_nee_samples;
+        self.time_samples += o.time_samples;
+        self.advected_lookups += o.advected_lookups;
     }
 }
 
