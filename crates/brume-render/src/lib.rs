@@ -6,6 +6,7 @@
 //! conservative majorant, so the unbiased estimators stay unbiased.
 #![forbid(unsafe_code)]
 
+pub mod accum;
 pub mod camera;
 pub mod envmap;
 pub mod filter;
@@ -22,6 +23,7 @@ pub mod sampler;
 pub mod scene;
 pub mod spectral;
 pub mod stats;
+pub mod sum_film;
 pub mod surface;
 pub mod surfaces;
 pub mod tracking;

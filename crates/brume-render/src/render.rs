@@ -5,9 +5,9 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
+use crate::accum::PixelSums;
 use crate::integrators::{Integrator, ThreadContext};
 use crate::sampler::Sampler;
 use crate::scene::Scene;
@@ -118,7 +118,7 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
                     progress(acc.len() as u64 * u64::from(settings.spp));
                     let stats = ctx.stats;
                     if let Ok(mut film) = image.lock() {
-                        film.put(tile, &acc, settings.spp, stats);
+                        film.put(tile, &acc, stats);
                     }
                 }
             });
@@ -157,11 +157,11 @@ struct Film {
 
 impl Film {
     /// Writes a finished tile (its pixels in row-major order) and adds its statistics.
-    fn put(&mut self, tile: &Tile, acc: &[PixelAccum], spp: u32, stats: RenderStats) {
+    fn put(&mut self, tile: &Tile, acc: &[PixelAccum], stats: RenderStats) {
         for ((x, y), a) in tile.pixels().zip(acc) {
             let i = y as usize * self.width as usize + x as usize;
             if let (Some(c), Some(v)) = (self.rgba.get_mut(i), self.variance.get_mut(i)) {
-                (*c, *v) = a.finish(spp);
+                (*c, *v) = a.finish();
             }
         }
         self.stats += stats;
@@ -175,30 +175,9 @@ impl RenderOutput {
     }
 }
 
-/// Running sums of one pixel's samples.
-#[derive(Clone, Copy, Debug, Default)]
-struct PixelAccum {
-    sum: DVec3,
-    sum2: DVec3,
-    alpha: f64,
-}
-
-impl PixelAccum {
-    /// Mean RGBA and the variance of the RGB mean over `spp` samples.
-    fn finish(&self, spp: u32) -> ([f32; 4], [f32; 3]) {
-        let n = f64::from(spp.max(1));
-        let mean = self.sum / n;
-        // Unbiased sample variance, divided by n: the variance of the pixel mean.
-        let var = if n > 1.0 {
-            ((self.sum2 - self.sum * mean) / (n - 1.0)).max(DVec3::ZERO) / n
-        } else {
-            DVec3::ZERO
-        };
-        let c: Vec3 = mean.as_vec3();
-        let v: Vec3 = var.as_vec3();
-        ([c.x, c.y, c.z, (self.alpha / n) as f32], [v.x, v.y, v.z])
-    }
-}
+/// Running sums of one pixel's samples: exact, so any split of them merges to the same bits
+/// (see [`crate::accum`]).
+type PixelAccum = PixelSums;
 
 impl Tile {
     fn pixel_count(&self) -> usize {
@@ -227,7 +206,7 @@ fn render_tile(
 }
 
 #[allow(clippy::too_many_arguments)]
-fn accumulate_pixel(
+pub(crate) fn accumulate_pixel(
     scene: &Scene,
     integrator: &dyn Integrator,
     settings: &RenderSettings,
@@ -243,15 +222,11 @@ fn accumulate_pixel(
         let ray = scene.camera.sample_ray(x, y, &mut sampler);
         let sample = integrator.radiance(scene, ray, &mut sampler, ctx);
         ctx.stats.camera_samples += 1;
-        if sample.radiance.is_finite() {
-            let v = sample.radiance.as_dvec3();
-            acc.sum += v;
-            acc.sum2 += v * v;
-        } else {
-            // Never written to the image; counted so a regression shows.
-            debug_assert!(false, "non-finite radiance at pixel ({x}, {y}) sample {s}");
+        if !acc.add(sample.radiance, sample.alpha) {
+            // Never written to the image (non-finite, or beyond accum::MAX_SAMPLE); counted
+            // so a regression shows.
+            debug_assert!(sample.radiance.is_finite(), "non-finite radiance at pixel ({x}, {y}) sample {s}");
             ctx.stats.nonfinite_samples += 1;
         }
-        acc.alpha += f64::from(sample.alpha);
     }
 }
