@@ -4,8 +4,11 @@
 
 mod budget;
 mod compare;
+mod farm;
 mod info;
 mod memory;
+mod merge_cmd;
+mod partial;
 mod render_cmd;
 
 use std::path::PathBuf;
@@ -29,6 +32,10 @@ enum Command {
     /// variance image, the per-pixel z-test. Exit 0 when compared (3 with --require-pass
     /// and a failed comparison), 2 on a size mismatch, 1 on unreadable or refused input.
     Compare(compare::CompareArgs),
+    /// Merge partial files of one frame (from `brume render --samples/--region`) into its
+    /// EXR, bit-identical to a single render; refuses partials of different scenes, seeds or
+    /// builds, and overlapping or missing samples or pixels.
+    Merge(merge_cmd::MergeArgs),
     /// Print what a VDB file holds, per grid.
     Info {
         /// The .vdb file.
@@ -58,10 +65,16 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(args) => render_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Compare(args) => compare::run(&args),
+        Command::Merge(args) => merge_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Info { file, json } => info::run(&file, json).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
+        Err(e) if e.downcast_ref::<farm::Interrupted>().is_some() => {
+            // A first SIGINT/SIGTERM: the checkpoint is saved.
+            eprintln!("brume: {e}");
+            ExitCode::from(farm::INTERRUPTED_STATUS)
+        }
         Err(e) => {
             // One line: the context chain, leaving out causes a message already quotes.
             let mut msg = e.to_string();

@@ -14,10 +14,11 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Arguments of `brume render`.
-#[derive(Debug, Args)]
+#[derive(Clone, Debug, Args)]
 pub struct RenderArgs {
-    /// The scene file (.toml or .json).
-    pub scene: PathBuf,
+    /// The scene file (.toml or .json); with --resume, the checkpoint's by default.
+    #[arg(required_unless_present = "resume")]
+    pub scene: Option<PathBuf>,
     /// Output EXR, named .exr (overrides the scene's film.output; default: the scene's name
     /// with .exr). Never an input of the run, a folder or a device; a symbolic link is
     /// written through to its target.
@@ -64,6 +65,16 @@ pub struct RenderArgs {
     /// (peak RssAnon while loading and while rendering, sampled every 5 ms; Linux only).
     #[arg(long)]
     pub stats_json: bool,
+    /// Farm and checkpoint flags (issues 15 and 16).
+    #[command(flatten)]
+    pub farm: crate::farm::FarmArgs,
+}
+
+impl RenderArgs {
+    /// The scene file (empty before `farm::resume_args` filled it in for --resume).
+    fn scene_path(&self) -> &Path {
+        self.scene.as_deref().unwrap_or(Path::new(""))
+    }
 }
 
 /// Bytes a pixel costs at the peak of a render and its writes: brume-render's
@@ -140,11 +151,22 @@ struct Outputs {
 /// must not choose where to write.
 fn check_outputs(args: &RenderArgs, desc: &SceneDesc, inputs: &[PathBuf]) -> Result<Outputs> {
     let inputs = Inputs::new(inputs);
-    let scene = args.scene.display();
+    let scene = args.scene_path().display();
+    // Farm flags: --samples and --region write a partial file, named with -o.
+    if args.farm.writes_partial() {
+        let Some(path) = &args.output else {
+            bail!("--samples and --region write a partial file: name it with -o FILE.bpart");
+        };
+        if args.preview.is_some() {
+            bail!("--preview needs the whole image: pass it to `brume merge`");
+        }
+        let exr = OutputFile::check(path, OutputFormat::Partial, &inputs).context("-o")?;
+        return Ok(Outputs { exr, preview: None });
+    }
     let exr = match (&args.output, &desc.film.output) {
         (Some(path), _) => OutputFile::check(path, OutputFormat::Exr, &inputs).context("-o")?,
         (None, Some(path)) => {
-            let folder = args.scene.parent().unwrap_or(Path::new(""));
+            let folder = args.scene_path().parent().unwrap_or(Path::new(""));
             let confine = (!args.allow_output_outside).then_some(folder);
             OutputFile::check_within(path, OutputFormat::Exr, &inputs, confine).map_err(|error| {
                 let outside = matches!(error, brume_exr::ExrError::Outside { .. });
@@ -155,7 +177,7 @@ fn check_outputs(args: &RenderArgs, desc: &SceneDesc, inputs: &[PathBuf]) -> Res
                 })
             })?
         }
-        (None, None) => OutputFile::check(&args.scene.with_extension("exr"), OutputFormat::Exr, &inputs)
+        (None, None) => OutputFile::check(&args.scene_path().with_extension("exr"), OutputFormat::Exr, &inputs)
             .context("the default output (the scene's name with .exr)")?,
     };
     let preview = match &args.preview {
@@ -169,11 +191,15 @@ fn check_outputs(args: &RenderArgs, desc: &SceneDesc, inputs: &[PathBuf]) -> Res
 /// every output, loads the assets, checks the outputs against them, and only then renders.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let t_start = Instant::now();
+    // Farm flags: --resume takes the checkpoint's scene, settings and outputs.
+    let resumed = crate::farm::resume_args(args)?;
+    let args = &resumed;
+    args.farm.check()?;
     let flags = check_flags(args)?;
     // Memory is measured only when the statistics are asked for (the sampler polls /proc).
     let start_kb = args.stats_json.then(|| memory::status_kb("RssAnon")).flatten();
     let load_memory = args.stats_json.then(PeakSampler::start);
-    let desc = brume_scene::load_scene(&args.scene)?;
+    let desc = brume_scene::load_scene(args.scene_path())?;
     let (width, height) = (desc.film.width, desc.film.height);
     let per_pixel = film_bytes_per_pixel(args.variance);
     let film_bytes = u64::from(width)
@@ -185,7 +211,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             &format!("the {width} x {height} film ({per_pixel} bytes a pixel for the image, its variance and the EXR encoding)"),
             film_bytes,
         )
-        .map_err(|e| anyhow!("{}: {e}", args.scene.display()))?;
+        .map_err(|e| anyhow!("{}: {e}", args.scene_path().display()))?;
     // The outputs are checked against the files the description names before the assets
     // are loaded, then against every file read (glTF buffers and images too).
     let named: Vec<PathBuf> = std::iter::once(desc.source.clone())
@@ -220,12 +246,38 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         }),
     };
     let output = outputs.exr.path().to_path_buf();
+    // Farm flags: the checkpoint is an output too.
+    let checkpoint = crate::farm::check_checkpoint(&args.farm, &built.inputs)?;
 
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(n) = flags.threads {
         pool = pool.num_threads(n);
     }
     let pool = pool.build().context("starting the worker threads")?;
+
+    // Farm flags: split, checkpointed and time-limited renders go pass by pass.
+    if args.farm.active() {
+        let job = crate::farm::Job {
+            scene_arg: args.scene_path(),
+            built: &built,
+            settings,
+            integrator: integrator.as_ref(),
+            integrator_name: match kind {
+                IntegratorKind::VolPath => "volpath",
+                IntegratorKind::RayMarch => "raymarch",
+            },
+            max_depth,
+            step,
+            output: &outputs.exr,
+            preview: outputs.preview.as_ref(),
+            exposure: args.exposure,
+            variance: args.variance,
+            budget: &flags.budget,
+            pool: &pool,
+            started: t_start,
+        };
+        return crate::farm::run(&args.farm, &job, checkpoint.as_ref());
+    }
 
     let total = u64::from(settings.width) * u64::from(settings.height) * u64::from(settings.spp);
     let bar = ProgressBar::new(total);
@@ -242,7 +294,21 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let render_peak_kb = render_memory.and_then(PeakSampler::stop);
     bar.finish_and_clear();
 
-    write_outputs(&out, &outputs, args.exposure, args.variance)?;
+    let provenance = brume_exr::Provenance {
+        spp: settings.spp,
+        seed: settings.seed,
+        scene: args.scene_path().display().to_string(),
+        version: env!("CARGO_PKG_VERSION").to_owned(),
+        render_seconds,
+    };
+    write_image(
+        &out,
+        &outputs.exr,
+        outputs.preview.as_ref(),
+        args.exposure,
+        args.variance,
+        &provenance,
+    )?;
     let s = &out.stats;
     eprintln!(
         "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}",
@@ -262,7 +328,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     );
     if s.nonfinite_samples > 0 {
         eprintln!(
-            "brume: warning: {} of {total} samples were dropped (counted as zero): their radiance was NaN or infinite, an overflow of 32-bit floats (emission, light or density values too large); the image is darker there",
+            "brume: warning: {} of {total} samples were dropped (counted as zero): their radiance was NaN, infinite or beyond 4.6e18 (the exact sums' range), an overflow of 32-bit floats (emission, light or density values too large); the image is darker there",
             s.nonfinite_samples
         );
     }
@@ -291,9 +357,16 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 /// Encodes and stages every output, then commits them: a failure while writing any of them
 /// leaves every target as it was (only a failed rename after the EXR's, which the checks make
 /// very unlikely, would leave the EXR replaced and the preview not).
-fn write_outputs(out: &RenderOutput, outputs: &Outputs, exposure: f32, variance: bool) -> Result<()> {
+pub(crate) fn write_image(
+    out: &RenderOutput,
+    exr_file: &OutputFile,
+    preview: Option<&OutputFile>,
+    exposure: f32,
+    variance: bool,
+    provenance: &brume_exr::Provenance,
+) -> Result<()> {
     let (w, h) = (out.width as usize, out.height as usize);
-    let exr_path = outputs.exr.path();
+    let exr_path = exr_file.path();
     let writing = |path: &Path| format!("writing {}", path.display());
     let exr = {
         let var: Vec<Vec<f32>> = if variance {
@@ -310,10 +383,10 @@ fn write_outputs(out: &RenderOutput, outputs: &Outputs, exposure: f32, variance:
         } else {
             Vec::new()
         };
-        let bytes = brume_exr::encode_exr(exr_path, w, h, &out.rgba, &extra).with_context(|| writing(exr_path))?;
-        outputs.exr.stage(&bytes).with_context(|| writing(exr_path))?
+        let bytes = brume_exr::encode_exr_with(exr_path, w, h, &out.rgba, &extra, Some(provenance)).with_context(|| writing(exr_path))?;
+        exr_file.stage(&bytes).with_context(|| writing(exr_path))?
     };
-    let preview = match &outputs.preview {
+    let preview = match preview {
         Some(png) => {
             let rgb: Vec<[f32; 3]> = out.rgba.iter().map(|p| [p[0], p[1], p[2]]).collect();
             let bytes = brume_exr::encode_png_preview(png.path(), w, h, &rgb, exposure).with_context(|| writing(png.path()))?;

@@ -23,12 +23,14 @@ mod error;
 mod image;
 mod output;
 mod preview;
+mod provenance;
 mod read;
 mod write;
 
 pub use error::ExrError;
 pub use image::{Channel, Image};
-pub use output::{Inputs, OutputFile, OutputFormat, Staged};
+pub use output::{Inputs, OutputFile, OutputFormat, Staged, remove_stale_temporaries};
 pub use preview::{MAGENTA, encode_png_preview, write_png_preview};
+pub use provenance::{Provenance, read_exr_provenance};
 pub use read::{DEFAULT_MAX_BYTES, ExrHeader, decode_exr, read_exr, read_exr_header, read_exr_limited};
-pub use write::{encode_exr, write_exr};
+pub use write::{encode_exr, encode_exr_with, write_exr};

@@ -35,6 +35,8 @@ pub enum OutputFormat {
     Exr,
     /// A PNG image: `.png`.
     Png,
+    /// A Brume partial render or checkpoint (exact per-pixel sums): `.bpart`.
+    Partial,
 }
 
 impl OutputFormat {
@@ -43,6 +45,7 @@ impl OutputFormat {
         match self {
             Self::Exr => "exr",
             Self::Png => "png",
+            Self::Partial => "bpart",
         }
     }
 
@@ -50,6 +53,7 @@ impl OutputFormat {
         match self {
             Self::Exr => "an OpenEXR image",
             Self::Png => "a PNG image",
+            Self::Partial => "a Brume partial file",
         }
     }
 }
@@ -330,6 +334,51 @@ impl OutputFile {
     pub fn write(&self, bytes: &[u8]) -> Result<(), ExrError> {
         self.stage(bytes)?.commit()
     }
+}
+
+/// Removes the temporary siblings of `path` that other processes left behind (a write
+/// killed with SIGKILL leaves one: `.NAME.PID-N.tmp`, see [`OutputFile::stage`]); those of
+/// this process are kept. Returns how many were removed.
+///
+/// # Errors
+/// [`ExrError::Io`] if the folder cannot be listed or a file removed.
+pub fn remove_stale_temporaries(path: &Path) -> Result<usize, ExrError> {
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+        return Ok(0);
+    };
+    let folder = match path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() => parent,
+        _ => Path::new("."),
+    };
+    let io = |action, source| ExrError::Io {
+        path: folder.to_path_buf(),
+        action,
+        source,
+    };
+    let prefix = format!(".{name}.");
+    let ours = format!("{}-", std::process::id());
+    let mut removed = 0;
+    let entries = match fs::read_dir(folder) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(io("cannot list the folder", e)),
+    };
+    for entry in entries {
+        let entry = entry.map_err(|e| io("cannot list the folder", e))?;
+        let file_name = entry.file_name();
+        let Some(file) = file_name.to_str() else { continue };
+        let Some(middle) = file.strip_prefix(&prefix).and_then(|rest| rest.strip_suffix(".tmp")) else {
+            continue;
+        };
+        let is_temp = middle.split_once('-').is_some_and(|(pid, n)| {
+            !pid.is_empty() && !n.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()) && n.bytes().all(|b| b.is_ascii_digit())
+        });
+        if is_temp && !middle.starts_with(&ours) && entry.file_type().is_ok_and(|t| t.is_file()) {
+            fs::remove_file(entry.path()).map_err(|e| io("cannot remove a stale temporary file", e))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
 }
 
 /// Bytes written beside their target, not yet renamed over it; removed when dropped

@@ -10,6 +10,7 @@ use exr::prelude::{
 
 use crate::ExrError;
 use crate::output::{Inputs, OutputFile, OutputFormat};
+use crate::provenance::Provenance;
 
 /// Writes a linear RGBA image with extra channels to `path` through the output policy
 /// ([`OutputFile`], no inputs): the file is encoded in memory by [`encode_exr`], written to a
@@ -37,6 +38,21 @@ pub fn write_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], ex
 /// # Errors
 /// [`ExrError::InvalidInput`] for bad sizes or names, [`ExrError::Exr`] if encoding fails.
 pub fn encode_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], extra: &[(&str, &[f32])]) -> Result<Vec<u8>, ExrError> {
+    encode_exr_with(path, width, height, rgba, extra, None)
+}
+
+/// As [`encode_exr`], recording `provenance` in the header ([`Provenance`]).
+///
+/// # Errors
+/// As [`encode_exr`].
+pub fn encode_exr_with(
+    path: &Path,
+    width: usize,
+    height: usize,
+    rgba: &[[f32; 4]],
+    extra: &[(&str, &[f32])],
+    provenance: Option<&Provenance>,
+) -> Result<Vec<u8>, ExrError> {
     let invalid = |reason: String| ExrError::InvalidInput {
         path: path.to_path_buf(),
         reason,
@@ -66,12 +82,11 @@ pub fn encode_exr(path: &Path, width: usize, height: usize, rgba: &[[f32; 4]], e
         channels.push(AnyChannel::new(text, FlatSamples::F32(data.to_vec())));
     }
 
-    let layer = Layer::new(
-        (width, height),
-        LayerAttributes::default(),
-        Encoding::SMALL_LOSSLESS,
-        AnyChannels::sort(channels),
-    );
+    let mut attributes = LayerAttributes::default();
+    if let Some(provenance) = provenance {
+        provenance.write_to(&mut attributes);
+    }
+    let layer = Layer::new((width, height), attributes, Encoding::SMALL_LOSSLESS, AnyChannels::sort(channels));
     let mut bytes = Cursor::new(Vec::new());
     ExrImage::from_layer(layer)
         .write()
