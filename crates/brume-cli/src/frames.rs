@@ -13,7 +13,7 @@ use clap::Args;
 use crate::render_cmd::{Flags, RenderArgs, render_frame};
 
 /// The animation flags of `brume render`.
-#[derive(Debug, Args)]
+#[derive(Clone, Debug, Args)]
 pub struct FrameArgs {
     /// Render frame N (replaces each `#` run of the scene's paths and of -o by N,
     /// zero-padded; wins over animation.frame).
@@ -70,8 +70,9 @@ pub(crate) fn default_output(args: &RenderArgs, desc: &SceneDesc) -> Option<Path
         return None;
     }
     let frame = desc.animation.and_then(|a| a.frame)?;
-    let stem = args.scene.file_stem()?.to_string_lossy();
-    Some(args.scene.with_file_name(format!("{stem}_{frame:04}.exr")))
+    let scene = args.scene.as_deref()?;
+    let stem = scene.file_stem()?.to_string_lossy();
+    Some(scene.with_file_name(format!("{stem}_{frame:04}.exr")))
 }
 
 /// `frame N: ` before a frame's statistics line (nothing without a frame).
