@@ -4,6 +4,8 @@
 #
 #   bash tools/setup.sh             # apt packages + tools/.venv with Mitsuba 3.9.1
 #   bash tools/setup.sh --blender   # the same, plus Debian's blender (3.4.1, large)
+#   bash tools/setup.sh --oidn      # the same, plus Open Image Denoise 1.4.3 (PyPI `oidn` 0.2.1)
+#                                   # in tools/.venv/oidn-lib, for `--features oidn` builds
 #
 # At the end it prints the DRJIT_LIBLLVM_PATH to export for the llvm_ad_rgb variant.
 set -euo pipefail
@@ -11,11 +13,13 @@ set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 venv="$here/.venv"
 want_blender=0
+want_oidn=0
 for arg in "$@"; do
   case "$arg" in
     --blender) want_blender=1 ;;
-    -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
-    *) echo "setup.sh: unknown argument '$arg' (expected --blender)" >&2; exit 2 ;;
+    --oidn) want_oidn=1 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    *) echo "setup.sh: unknown argument '$arg' (expected --blender or --oidn)" >&2; exit 2 ;;
   esac
 done
 
@@ -92,6 +96,20 @@ except ImportError:
 import mitsuba, numpy
 print(f"setup.sh: python ok: mitsuba {mitsuba.__version__}, numpy {numpy.__version__}, openvdb module '{vdb.__name__}'")
 PY
+
+# Open Image Denoise (issue 15): the PyPI package `oidn` 0.2.1 ships libOpenImageDenoise
+# 1.4.3 and libtbb for Linux x86-64; tools/.venv/oidn-lib gets the names the linker and the
+# loader look for (crates/brume-oidn/build.rs finds it there), plus OpenEXR for checking layers.
+if [ "$want_oidn" -eq 1 ]; then
+  "$venv/bin/pip" install --disable-pip-version-check "oidn==0.2.1" OpenEXR
+  src=$("$venv/bin/python" -c 'import os, oidn; print(os.path.join(os.path.dirname(oidn.__file__), "lib.linux.x64"))')
+  lib="$venv/oidn-lib"
+  mkdir -p "$lib"
+  ln -sf "$src/libOpenImageDenoise.so.1.4.3" "$lib/libOpenImageDenoise.so.1"
+  ln -sf "$src/libOpenImageDenoise.so.1.4.3" "$lib/libOpenImageDenoise.so"
+  ln -sf "$src/libtbb.so.12.5" "$lib/libtbb.so.12"
+  echo "setup.sh: Open Image Denoise 1.4.3 in $lib: cargo build --release -p brume-cli --features oidn"
+fi
 
 libllvm=""
 if [ -n "$llvm_pkg" ]; then

@@ -4,6 +4,8 @@
 
 mod budget;
 mod compare;
+mod controls;
+mod denoise;
 mod info;
 mod memory;
 mod render_cmd;
@@ -29,6 +31,9 @@ enum Command {
     /// variance image, the per-pixel z-test. Exit 0 when compared (3 with --require-pass
     /// and a failed comparison), 2 on a size mismatch, 1 on unreadable or refused input.
     Compare(compare::CompareArgs),
+    /// Denoise a render with Intel Open Image Denoise (albedo and normal layers as
+    /// auxiliary images where present); needs a build with `--features oidn`.
+    Denoise(denoise::DenoiseArgs),
     /// Print what a VDB file holds, per grid.
     Info {
         /// The .vdb file.
@@ -58,6 +63,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(args) => render_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Compare(args) => compare::run(&args),
+        Command::Denoise(args) => denoise::run_denoise(&args).map(|()| ExitCode::SUCCESS),
         Command::Info { file, json } => info::run(&file, json).map(|()| ExitCode::SUCCESS),
     };
     match result {

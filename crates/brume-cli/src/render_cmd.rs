@@ -4,11 +4,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::budget::Budget;
+use crate::controls::{ControlArgs, Controls};
 use crate::memory::{self, PeakSampler};
 
 use anyhow::{Context, Result, anyhow, bail};
 use brume_exr::{Inputs, OutputFile, OutputFormat};
-use brume_render::{Integrator, RayMarch, RenderOutput, VolPath, render};
+use brume_render::{Integrator, Progressive, RayMarch, RenderControls, RenderOutput, VolPath, render_with};
 use brume_scene::{IntegratorDesc, IntegratorKind, SceneDesc};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -64,6 +65,9 @@ pub struct RenderArgs {
     /// (peak RssAnon while loading and while rendering, sampled every 5 ms; Linux only).
     #[arg(long)]
     pub stats_json: bool,
+    /// Render controls: AOVs, adaptive sampling, progressive output, denoising.
+    #[command(flatten)]
+    pub controls: ControlArgs,
 }
 
 /// Bytes a pixel costs at the peak of a render and its writes: brume-render's
@@ -71,11 +75,13 @@ pub struct RenderArgs {
 /// its copy of every channel (4 bytes a sample) and the encoded file in a growing buffer
 /// (up to twice the raw size); `--variance` adds three channels and the planes split out
 /// for them. The PNG preview is encoded after the EXR's buffers are freed and needs less.
-fn film_bytes_per_pixel(variance: bool) -> u64 {
+fn film_bytes_per_pixel(variance: bool, controls: &Controls) -> u64 {
     const FILM: u64 = 16 + 12 + 1;
-    let channels: u64 = if variance { 7 } else { 4 };
-    let split = if variance { 12 } else { 0 };
-    FILM + split + 3 * 4 * channels
+    // AOV planes and spp (4 bytes a channel in the film, split out again for the EXR).
+    let aov_channels = controls.channels_per_pixel(variance);
+    let channels: u64 = 4 + aov_channels;
+    let split = 4 * aov_channels;
+    FILM + split + 4 * aov_channels + 3 * 4 * channels
 }
 
 /// Threads per core above which `--threads` is capped (more only adds scheduling cost).
@@ -175,7 +181,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let load_memory = args.stats_json.then(PeakSampler::start);
     let desc = brume_scene::load_scene(&args.scene)?;
     let (width, height) = (desc.film.width, desc.film.height);
-    let per_pixel = film_bytes_per_pixel(args.variance);
+    let controls = args.controls.check(&desc.film.aovs, args.spp.unwrap_or(desc.film.spp))?;
+    crate::denoise::check_available(&controls)?;
+    let per_pixel = film_bytes_per_pixel(args.variance, &controls);
     let film_bytes = u64::from(width)
         .checked_mul(u64::from(height))
         .and_then(|n| n.checked_mul(per_pixel));
@@ -237,12 +245,44 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let load_peak_kb = load_memory.and_then(PeakSampler::stop);
     let render_memory = args.stats_json.then(PeakSampler::start);
     let t_render = Instant::now();
-    let out: RenderOutput = pool.install(|| render(&built.scene, integrator.as_ref(), &settings, &|n| bar.inc(n)));
+    let snapshot = |partial: &RenderOutput, spp: u32| {
+        let extra = controls.extra_channels(partial, args.variance);
+        if let Err(e) = write_outputs(partial, &outputs, args.exposure, &extra) {
+            bar.suspend(|| eprintln!("brume: warning: progressive output at {spp} spp: {e:#}"));
+        }
+    };
+    let render_controls = RenderControls {
+        aovs: controls.aovs,
+        adaptive: controls.adaptive,
+        progressive: controls.progressive_every.map(|every| Progressive {
+            every,
+            snapshot: &snapshot,
+        }),
+    };
+    let mut out: RenderOutput =
+        pool.install(|| render_with(&built.scene, integrator.as_ref(), &settings, &render_controls, &|n| bar.inc(n)));
     let render_seconds = t_render.elapsed().as_secs_f64();
     let render_peak_kb = render_memory.and_then(PeakSampler::stop);
     bar.finish_and_clear();
 
-    write_outputs(&out, &outputs, args.exposure, args.variance)?;
+    let mut extra = controls.extra_channels(&out, args.variance);
+    let denoise_seconds = if controls.denoise {
+        Some(crate::denoise::denoise_render(&mut out, &mut extra)?)
+    } else {
+        None
+    };
+    write_outputs(&out, &outputs, args.exposure, &extra)?;
+    // Render controls: the spp reached by adaptive sampling, the denoiser's time.
+    let spp_line = out.spp_map.as_deref().map(crate::controls::spp_distribution);
+    if let Some((min, mean, max, total)) = spp_line {
+        eprintln!(
+            "brume: adaptive sampling: spp min {min}, mean {mean:.2}, max {max}; {total} image samples + {} pilot samples",
+            u64::from(width) * u64::from(height) * u64::from(controls.adaptive.map_or(0, |a| a.min_spp))
+        );
+    }
+    if let Some(seconds) = denoise_seconds {
+        eprintln!("brume: denoised with Open Image Denoise in {seconds:.3} s");
+    }
     let s = &out.stats;
     eprintln!(
         "brume: {} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}",
@@ -283,6 +323,17 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             "rss_anon_start_kb": start_kb, "rss_anon_peak_load_kb": load_peak_kb, "rss_anon_peak_render_kb": render_peak_kb,
             "vm_hwm_kb": memory::status_kb("VmHWM"),
         });
+        let mut json = json;
+        if let (Some((min, mean, max, total)), Some(map)) = (spp_line, json.as_object_mut()) {
+            map.insert(
+                "adaptive_spp".into(),
+                serde_json::json!({ "min": min, "mean": mean, "max": max, "image_samples": total,
+                "pilot_samples": u64::from(width) * u64::from(height) * u64::from(controls.adaptive.map_or(0, |a| a.min_spp)) }),
+            );
+        }
+        if let (Some(seconds), Some(map)) = (denoise_seconds, json.as_object_mut()) {
+            map.insert("denoise_seconds".into(), serde_json::json!(seconds));
+        }
         println!("{json}");
     }
     Ok(())
@@ -291,25 +342,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 /// Encodes and stages every output, then commits them: a failure while writing any of them
 /// leaves every target as it was (only a failed rename after the EXR's, which the checks make
 /// very unlikely, would leave the EXR replaced and the preview not).
-fn write_outputs(out: &RenderOutput, outputs: &Outputs, exposure: f32, variance: bool) -> Result<()> {
+fn write_outputs(out: &RenderOutput, outputs: &Outputs, exposure: f32, extra: &[(String, Vec<f32>)]) -> Result<()> {
     let (w, h) = (out.width as usize, out.height as usize);
     let exr_path = outputs.exr.path();
     let writing = |path: &Path| format!("writing {}", path.display());
     let exr = {
-        let var: Vec<Vec<f32>> = if variance {
-            (0..3).map(|c| out.variance.iter().map(|v| v[c]).collect()).collect()
-        } else {
-            Vec::new()
-        };
-        let extra: Vec<(&str, &[f32])> = if variance {
-            vec![
-                ("variance.R", var[0].as_slice()),
-                ("variance.G", var[1].as_slice()),
-                ("variance.B", var[2].as_slice()),
-            ]
-        } else {
-            Vec::new()
-        };
+        let extra: Vec<(&str, &[f32])> = extra.iter().map(|(n, p)| (n.as_str(), p.as_slice())).collect();
         let bytes = brume_exr::encode_exr(exr_path, w, h, &out.rgba, &extra).with_context(|| writing(exr_path))?;
         outputs.exr.stage(&bytes).with_context(|| writing(exr_path))?
     };

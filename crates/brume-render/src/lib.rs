@@ -6,6 +6,8 @@
 //! conservative majorant, so the unbiased estimators stay unbiased.
 #![forbid(unsafe_code)]
 
+pub mod adaptive;
+pub mod aov;
 pub mod camera;
 pub mod envmap;
 pub mod filter;
@@ -35,6 +37,10 @@ pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::{Light, SphereLight};
 pub use medium::{Emission, GridMedium, MediumParams};
 pub use render::{RenderOutput, RenderSettings, render};
+// Render controls (issue 15): AOVs, adaptive sampling, progressive output.
+pub use adaptive::{Adaptive, SppMap};
+pub use aov::{Aov, AovImage, AovSet};
+pub use render::{Progressive, RenderControls, render_with};
 pub use sampler::Sampler;
 pub use scene::Scene;
 pub use stats::RenderStats;

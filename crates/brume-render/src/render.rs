@@ -3,11 +3,13 @@
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
+use crate::adaptive::{Adaptive, SppMap};
+use crate::aov::{AovAccum, AovImage, AovSet, aov_sampler, first_hit};
 use crate::integrators::{Integrator, ThreadContext};
 use crate::sampler::Sampler;
 use crate::scene::Scene;
@@ -45,6 +47,37 @@ pub struct RenderOutput {
     pub variance: Vec<[f32; 3]>,
     /// Counters.
     pub stats: RenderStats,
+    /// The per-sample AOV layers asked for (`RenderControls::aovs`; empty without).
+    pub aovs: AovImage,
+    /// Samples of each pixel, row-major, when they differ between pixels (adaptive
+    /// sampling; the `spp.Y` layer).
+    pub spp_map: Option<Vec<u32>>,
+}
+
+/// Render controls beyond the film (issue 15): AOVs, adaptive sampling, progressive
+/// snapshots. The default is none of them: `render` exactly.
+#[derive(Clone, Copy, Default)]
+pub struct RenderControls<'a> {
+    /// AOVs to estimate per sample (`film.aovs`).
+    pub aovs: AovSet,
+    /// Adaptive sampling (`settings.spp` is the cap), see [`crate::adaptive`].
+    pub adaptive: Option<Adaptive>,
+    /// Progressive output: a snapshot of the samples so far about every period.
+    pub progressive: Option<Progressive<'a>>,
+}
+
+/// Progressive rendering: the image is rendered in passes of whole samples per pixel
+/// (sizes chosen from timing so a pass lasts about `every`), and `snapshot` gets the image
+/// of the samples so far, with their count per pixel capped at the second argument, after
+/// each pass ending at least `every` after the previous snapshot. The final image is
+/// bit-identical to the one of a render without: every pixel still adds its samples in the
+/// order 0, 1, ... into the same sums.
+#[derive(Clone, Copy)]
+pub struct Progressive<'a> {
+    /// Time between snapshots.
+    pub every: Duration,
+    /// Called from the calling thread between passes (never after the last).
+    pub snapshot: &'a (dyn Fn(&RenderOutput, u32) + Sync),
 }
 
 struct Tile {
@@ -58,7 +91,26 @@ struct Tile {
 /// samples finished, once per tile, from any thread. The image depends only on the scene,
 /// the settings and the integrator, never on the number of threads.
 pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSettings, progress: &(dyn Fn(u64) + Sync)) -> RenderOutput {
+    render_with(scene, integrator, settings, &RenderControls::default(), progress)
+}
+
+/// [`render`] with AOVs, adaptive sampling and progressive snapshots (`controls`). The
+/// image is the same function of the scene, settings, integrator and controls on any
+/// number of threads; with default controls it is [`render`]'s.
+pub fn render_with(
+    scene: &Scene,
+    integrator: &dyn Integrator,
+    settings: &RenderSettings,
+    controls: &RenderControls<'_>,
+    progress: &(dyn Fn(u64) + Sync),
+) -> RenderOutput {
     let (w, h) = (settings.width, settings.height);
+    let spp_map = match &controls.adaptive {
+        Some(adaptive) => crate::adaptive::plan(scene, integrator, settings, adaptive),
+        None => SppMap::uniform(w, h, settings.spp),
+    };
+    let aov_set = controls.aovs;
+    let n_pixels = w as usize * h as usize;
     let tiles: Vec<Tile> = (0..h.div_ceil(TILE))
         .flat_map(|ty| {
             (0..w.div_ceil(TILE)).map(move |tx| Tile {
@@ -82,7 +134,7 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
                 let mut acc = PixelAccum::default();
                 for (k, (x, y)) in tile.pixels().enumerate() {
                     if k % 4 == 0 {
-                        accumulate_pixel(scene, integrator, settings, x, y, 0..1, &mut acc, &mut ctx);
+                        accumulate_pixel(scene, integrator, settings, x, y, 0..1, &mut acc, None, &mut ctx);
                     }
                 }
                 started.elapsed().as_secs_f64()
@@ -97,33 +149,44 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
     // straight into the image, so the film holds the image and one tile of sums per thread.
     let image = Mutex::new(Film {
         width: w,
-        rgba: vec![[0.0f32; 4]; w as usize * h as usize],
-        variance: vec![[0.0f32; 3]; w as usize * h as usize],
+        rgba: vec![[0.0f32; 4]; n_pixels],
+        variance: vec![[0.0f32; 3]; n_pixels],
         stats: RenderStats::default(),
+        aov_set,
+        aovs: AovImage::new(aov_set, if aov_set.needs_samples() { n_pixels } else { 0 }),
     });
     let next = AtomicUsize::new(0);
-    rayon::scope(|scope| {
-        for _ in 0..rayon::current_num_threads() {
-            scope.spawn(|_| {
-                let mut ctx = ThreadContext::new(scene);
-                let mut acc: Vec<PixelAccum> = Vec::with_capacity((TILE * TILE) as usize);
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&tile_idx) = order.get(k) else { break };
-                    let Some(tile) = tiles.get(tile_idx) else { break };
-                    acc.clear();
-                    acc.resize(tile.pixel_count(), PixelAccum::default());
-                    ctx.stats = RenderStats::default();
-                    render_tile(scene, integrator, settings, tile, &mut acc, &mut ctx);
-                    progress(acc.len() as u64 * u64::from(settings.spp));
-                    let stats = ctx.stats;
-                    if let Ok(mut film) = image.lock() {
-                        film.put(tile, &acc, settings.spp, stats);
+    if let Some(prog) = &controls.progressive {
+        render_progressive(scene, integrator, settings, &tiles, &spp_map, aov_set, prog, &image, progress);
+    } else {
+        rayon::scope(|scope| {
+            for _ in 0..rayon::current_num_threads() {
+                scope.spawn(|_| {
+                    let mut ctx = ThreadContext::new(scene);
+                    let mut acc: Vec<PixelAccum> = Vec::with_capacity((TILE * TILE) as usize);
+                    let mut aov_acc: Vec<AovAccum> = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&tile_idx) = order.get(k) else { break };
+                        let Some(tile) = tiles.get(tile_idx) else { break };
+                        acc.clear();
+                        acc.resize(tile.pixel_count(), PixelAccum::default());
+                        if aov_set.needs_samples() {
+                            aov_acc.clear();
+                            aov_acc.resize(tile.pixel_count(), AovAccum::default());
+                        }
+                        ctx.stats = RenderStats::default();
+                        let samples = render_tile(scene, integrator, settings, tile, &spp_map, 0, &mut acc, &mut aov_acc, &mut ctx);
+                        progress(samples);
+                        let stats = ctx.stats;
+                        if let Ok(mut film) = image.lock() {
+                            film.put(tile, &acc, &aov_acc, |x, y| spp_map.at(x, y), stats);
+                        }
                     }
-                }
-            });
-        }
-    });
+                });
+            }
+        });
+    }
     let film = match image.into_inner() {
         Ok(film) => film,
         Err(poisoned) => poisoned.into_inner(),
@@ -144,7 +207,85 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
         rgba: film.rgba,
         variance: film.variance,
         stats,
+        aovs: film.aovs,
+        spp_map: controls.adaptive.is_some().then(|| spp_map.per_pixel()),
     }
+}
+
+/// Per-tile running sums kept across the passes of a progressive render.
+struct TileSums {
+    acc: Vec<PixelAccum>,
+    aov: Vec<AovAccum>,
+    stats: RenderStats,
+}
+
+/// The passes of a progressive render (see [`Progressive`]); leaves the final image in `image`.
+#[allow(clippy::too_many_arguments)]
+fn render_progressive(
+    scene: &Scene,
+    integrator: &dyn Integrator,
+    settings: &RenderSettings,
+    tiles: &[Tile],
+    spp_map: &SppMap,
+    aov_set: AovSet,
+    prog: &Progressive<'_>,
+    image: &Mutex<Film>,
+    progress: &(dyn Fn(u64) + Sync),
+) {
+    let mut sums: Vec<TileSums> = tiles
+        .iter()
+        .map(|t| TileSums {
+            acc: vec![PixelAccum::default(); t.pixel_count()],
+            aov: if aov_set.needs_samples() {
+                vec![AovAccum::default(); t.pixel_count()]
+            } else {
+                Vec::new()
+            },
+            stats: RenderStats::default(),
+        })
+        .collect();
+    let cap = settings.spp;
+    let (mut done, mut pass) = (0u32, 1u32);
+    let mut last = Instant::now();
+    let write = |sums: &[TileSums], limit: u32| {
+        let Ok(mut film) = image.lock() else { return };
+        film.stats = RenderStats::default();
+        for (tile, s) in tiles.iter().zip(sums) {
+            film.put(tile, &s.acc, &s.aov, |x, y| spp_map.at(x, y).min(limit), s.stats);
+        }
+    };
+    while done < cap {
+        let end = done.saturating_add(pass).min(cap);
+        let started = Instant::now();
+        sums.par_iter_mut().zip(tiles).for_each_init(
+            || ThreadContext::new(scene),
+            |ctx, (s, tile)| {
+                ctx.stats = RenderStats::default();
+                let samples = render_tile(scene, integrator, settings, tile, spp_map, done..end, &mut s.acc, &mut s.aov, ctx);
+                s.stats += ctx.stats;
+                progress(samples);
+            },
+        );
+        let seconds = started.elapsed().as_secs_f64() / f64::from(end - done);
+        done = end;
+        // The next pass lasts about one period (at least one sample).
+        let per_period = (prog.every.as_secs_f64() / seconds.max(1e-9)).floor();
+        pass = if per_period.is_finite() {
+            (per_period as u32).clamp(1, cap)
+        } else {
+            1
+        };
+        if done < cap && last.elapsed() >= prog.every {
+            write(&sums, done);
+            if let Ok(film) = image.lock() {
+                let partial = film.output(settings, spp_map, done);
+                drop(film);
+                (prog.snapshot)(&partial, done);
+            }
+            last = Instant::now();
+        }
+    }
+    write(&sums, u32::MAX);
 }
 
 /// The image being filled tile by tile.
@@ -153,25 +294,49 @@ struct Film {
     rgba: Vec<[f32; 4]>,
     variance: Vec<[f32; 3]>,
     stats: RenderStats,
+    aov_set: AovSet,
+    aovs: AovImage,
 }
 
 impl Film {
-    /// Writes a finished tile (its pixels in row-major order) and adds its statistics.
-    fn put(&mut self, tile: &Tile, acc: &[PixelAccum], spp: u32, stats: RenderStats) {
-        for ((x, y), a) in tile.pixels().zip(acc) {
+    /// Writes a finished tile (its pixels in row-major order, `spp(x, y)` samples each) and
+    /// adds its statistics; `aov` is empty or holds the tile's AOV sums.
+    fn put(&mut self, tile: &Tile, acc: &[PixelAccum], aov: &[AovAccum], spp: impl Fn(u32, u32) -> u32, stats: RenderStats) {
+        for (k, ((x, y), a)) in tile.pixels().zip(acc).enumerate() {
             let i = y as usize * self.width as usize + x as usize;
+            let n = spp(x, y);
             if let (Some(c), Some(v)) = (self.rgba.get_mut(i), self.variance.get_mut(i)) {
-                (*c, *v) = a.finish(spp);
+                (*c, *v) = a.finish(n);
+            }
+            if let Some(s) = aov.get(k) {
+                self.aovs.put(self.aov_set, i, s, n);
             }
         }
         self.stats += stats;
+    }
+
+    /// A copy as an output whose pixels hold at most `limit` samples.
+    fn output(&self, settings: &RenderSettings, spp_map: &SppMap, limit: u32) -> RenderOutput {
+        let map = spp_map.per_pixel();
+        RenderOutput {
+            width: settings.width,
+            height: settings.height,
+            rgba: self.rgba.clone(),
+            variance: self.variance.clone(),
+            stats: self.stats,
+            aovs: self.aovs.clone(),
+            spp_map: Some(map.into_iter().map(|n| n.min(limit)).collect()),
+        }
     }
 }
 
 impl RenderOutput {
     /// Bytes held by the image (radiance, alpha and variance).
     pub fn film_bytes(&self) -> usize {
-        self.rgba.capacity() * std::mem::size_of::<[f32; 4]>() + self.variance.capacity() * std::mem::size_of::<[f32; 3]>()
+        self.rgba.capacity() * std::mem::size_of::<[f32; 4]>()
+            + self.variance.capacity() * std::mem::size_of::<[f32; 3]>()
+            + self.aovs.bytes()
+            + self.spp_map.as_ref().map_or(0, |m| m.capacity() * 4)
     }
 }
 
@@ -211,18 +376,51 @@ impl Tile {
     }
 }
 
-/// Adds all `settings.spp` samples of every pixel of `tile` to `acc` (row-major within
-/// the tile).
+/// Adds samples `range` (those below the pixel's count in `spp_map`) of every pixel of
+/// `tile` to `acc` and, where `aov` is not empty, its AOVs to `aov` (both row-major within
+/// the tile). Returns the number of samples taken.
+#[allow(clippy::too_many_arguments)]
 fn render_tile(
     scene: &Scene,
     integrator: &dyn Integrator,
     settings: &RenderSettings,
     tile: &Tile,
+    spp_map: &SppMap,
+    range: impl Into<SampleRange>,
     acc: &mut [PixelAccum],
+    aov: &mut [AovAccum],
     ctx: &mut ThreadContext<'_>,
-) {
+) -> u64 {
+    let range = range.into();
+    let mut taken = 0u64;
+    let mut aov = aov.iter_mut();
     for ((x, y), a) in tile.pixels().zip(acc.iter_mut()) {
-        accumulate_pixel(scene, integrator, settings, x, y, 0..settings.spp, a, ctx);
+        let n = spp_map.at(x, y);
+        let samples = range.start.min(n)..range.end.min(n);
+        taken += u64::from(samples.end - samples.start);
+        accumulate_pixel(scene, integrator, settings, x, y, samples, a, aov.next(), ctx);
+    }
+    taken
+}
+
+/// Samples `start .. end` of a pixel (`0` alone: all of them).
+struct SampleRange {
+    start: u32,
+    end: u32,
+}
+
+impl From<u32> for SampleRange {
+    fn from(start: u32) -> Self {
+        SampleRange { start, end: u32::MAX }
+    }
+}
+
+impl From<std::ops::Range<u32>> for SampleRange {
+    fn from(r: std::ops::Range<u32>) -> Self {
+        SampleRange {
+            start: r.start,
+            end: r.end,
+        }
     }
 }
 
@@ -235,6 +433,7 @@ fn accumulate_pixel(
     y: u32,
     samples: std::ops::Range<u32>,
     acc: &mut PixelAccum,
+    mut aov: Option<&mut AovAccum>,
     ctx: &mut ThreadContext<'_>,
 ) {
     let pixel = u64::from(y) * u64::from(settings.width) + u64::from(x);
@@ -253,5 +452,9 @@ fn accumulate_pixel(
             ctx.stats.nonfinite_samples += 1;
         }
         acc.alpha += f64::from(sample.alpha);
+        if let Some(aov) = aov.as_deref_mut() {
+            let mut aov_stream = aov_sampler(settings.seed, pixel, u64::from(s));
+            aov.add(&first_hit(scene, &ray, &mut aov_stream, ctx));
+        }
     }
 }

@@ -44,6 +44,8 @@ pub struct FilmDesc {
     pub output: Option<PathBuf>,
     /// The pixel filter; default [`FilterDesc::Box`].
     pub filter: FilterDesc,
+    /// Extra EXR layers (`film.aovs`, v2), each at most once, in the file's order.
+    pub aovs: Vec<brume_render::Aov>,
 }
 
 /// The camera (`[camera]`). The view direction `look_at - position` is non-zero and not

@@ -150,6 +150,8 @@ pub(crate) struct RawFilm {
     pub output: Option<String>,
     #[serde(default, deserialize_with = "table")]
     pub filter: Option<RawFilter>,
+    // v2 (issue 15): extra EXR layers.
+    pub aovs: Option<Vec<String>>,
 }
 
 /// `filter = { .. }` of `[film]` (v2). The keys of every kind are accepted here;

@@ -276,6 +276,7 @@ impl Checker<'_> {
             None => FilterDesc::Box,
             Some(filter) => self.filter(filter)?,
         };
+        let aovs = self.aovs(film.aovs.unwrap_or_default())?;
         Ok(FilmDesc {
             width,
             height,
@@ -283,7 +284,24 @@ impl Checker<'_> {
             seed: film.seed.unwrap_or(0),
             output,
             filter,
+            aovs,
         })
+    }
+
+    /// `film.aovs` (v2, issue 15): known names, each once.
+    fn aovs(&self, names: Vec<String>) -> Result<Vec<brume_render::Aov>> {
+        let expected =
+            "AOV names among \"depth\", \"normal\", \"albedo\", \"transmittance\", \"emission\", \"variance\", each at most once";
+        let mut aovs = Vec::with_capacity(names.len());
+        for (i, name) in names.iter().enumerate() {
+            let key = format!("film.aovs[{i}]");
+            let aov = brume_render::Aov::from_name(name).ok_or_else(|| self.invalid(&key, format!("{name:?}"), expected))?;
+            if aovs.contains(&aov) {
+                return Err(self.invalid(&key, format!("{name:?} a second time"), expected));
+            }
+            aovs.push(aov);
+        }
+        Ok(aovs)
     }
 
     /// `film.filter` (v2): a kind and the one parameter that kind has.
