@@ -132,10 +132,13 @@ albedo = [0.2, 0.4, 0.6]
     )
 }
 
-/// The ray through the centre of pixel (x, y) of `box_scene` (32 x 24 pixels of 0.05 m).
+/// Pixel size of `box_scene`: a film 1.6 m high over 24 rows.
+const PIXEL: f64 = 1.6 / 24.0;
+
+/// The ray through the centre of pixel (x, y) of `box_scene` (32 x 24 pixels).
 fn box_ray(x: u32, y: u32) -> brume_render::Ray {
-    let px = (f64::from(x) + 0.5 - 16.0) * 0.05;
-    let py = 0.5 + (12.0 - (f64::from(y) + 0.5)) * 0.05;
+    let px = (f64::from(x) + 0.5 - 16.0) * PIXEL;
+    let py = 0.5 + (12.0 - (f64::from(y) + 0.5)) * PIXEL;
     brume_render::Ray {
         o: DVec3::new(px, py, 3.0),
         d: DVec3::NEG_Z,
@@ -149,7 +152,8 @@ fn interior_pixels() -> Vec<(u32, u32)> {
     for y in 0..24 {
         for x in 0..32 {
             let r = box_ray(x, y);
-            if r.o.x.abs() + 0.025 < 0.49 && r.o.y - 0.025 > 0.01 && r.o.y + 0.025 < 0.99 {
+            let half = 0.5 * PIXEL;
+            if r.o.x.abs() + half < 0.49 && r.o.y - half > 0.01 && r.o.y + half < 0.99 {
                 v.push((x, y));
             }
         }
@@ -193,7 +197,7 @@ fn box_transmittance_depth_and_albedo_match_closed_forms() {
     let depth = plane(&out, "depth.Z");
     let albedo = [plane(&out, "albedo.R"), plane(&out, "albedo.G"), plane(&out, "albedo.B")];
     let pixels = interior_pixels();
-    assert!(pixels.len() > 200, "{} interior pixels", pixels.len());
+    assert!(pixels.len() > 150, "{} interior pixels", pixels.len());
     let (mut sum_dev, mut sum_var) = (0.0f64, 0.0f64);
     let mut closed_form = 0.0f64;
     for &(x, y) in &pixels {

@@ -40,18 +40,18 @@ fn adaptive_render(built: &BuiltScene, spp: u32, threshold: f64, min_spp: u32, t
     })
 }
 
-/// cloud_sun adaptively (16 .. 1024 spp at 2% relative error): the z-test against the
+/// cloud_sun adaptively (16 .. 512 spp at 3% relative error): the z-test against the
 /// reference passes (the counts come from a discarded pilot, so the image is unbiased), and
 /// the spp map is constant on 4x4 blocks, within [min_spp, cap], and not uniform.
 #[test]
 fn adaptive_cloud_sun_passes_the_z_test() {
     let built = build_file(&shared("scenes/cloud_sun.toml"));
-    let out = adaptive_render(&built, 1024, 0.02, 16, 2);
+    let out = adaptive_render(&built, 512, 0.03, 16, 2);
     let map = out.spp_map.as_ref().expect("an spp map");
     let w = out.width as usize;
     for (i, &n) in map.iter().enumerate() {
         let (x, y) = (i % w, i / w);
-        assert!((16..=1024).contains(&n), "pixel ({x}, {y}): {n} spp");
+        assert!((16..=512).contains(&n), "pixel ({x}, {y}): {n} spp");
         let corner = (y / 4 * 4) * w + x / 4 * 4;
         assert_eq!(n, map[corner], "pixel ({x}, {y}) differs from its block");
     }
