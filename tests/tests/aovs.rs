@@ -200,15 +200,16 @@ fn box_transmittance_depth_and_albedo_match_closed_forms() {
     assert!(pixels.len() > 150, "{} interior pixels", pixels.len());
     let (mut sum_dev, mut sum_var) = (0.0f64, 0.0f64);
     let mut closed_form = 0.0f64;
+    let mut tr_dev = 0.0f64;
     for &(x, y) in &pixels {
         let i = y as usize * w + x as usize;
         let ray = box_ray(x, y);
         let expected_t = (-K * density_integral(&built.scene.media[0], &ray, 0.0, f64::INFINITY)).exp();
-        assert!(
-            (f64::from(tr[i]) - expected_t).abs() < 1e-4 * expected_t.max(1e-3) + 1e-6,
-            "pixel ({x}, {y}): transmittance {} expected {expected_t}",
-            tr[i]
-        );
+        // Exact in the flat interior; ratio tracking is stochastic only in the half-voxel
+        // ramps at the faces (a few per cent of a sample's estimate, rarely).
+        let rel = f64::from(tr[i]) / expected_t - 1.0;
+        tr_dev += rel;
+        assert!(rel.abs() < 0.05, "pixel ({x}, {y}): transmittance {} expected {expected_t}", tr[i]);
         // Depth: the pixel's mean over its samples that collided (about spp (1 - T) of them).
         let (p, mean, var) = collision_moments(&built, &ray);
         assert!(
@@ -236,6 +237,8 @@ fn box_transmittance_depth_and_albedo_match_closed_forms() {
             );
         }
     }
+    let tr_dev = tr_dev / pixels.len() as f64;
+    assert!(tr_dev.abs() < 3e-3, "transmittance: mean relative deviation {tr_dev}");
     let z = sum_dev / sum_var.sqrt();
     eprintln!(
         "box depth: mean deviation {:.2e} over {} pixels, z = {z:.2}; closed form {closed_form:.5}",
@@ -353,27 +356,26 @@ emission_color = [1.0, 0.5, 0.25]
     let out = render_aovs(&built, AovSet::of(&[Aov::Emission]));
     let w = out.width as usize;
     let em = plane(&out, "emission.R");
-    let (mut dev, mut n) = (0.0f64, 0usize);
+    let (mut dev, mut var, mut beauty_dev, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
     for &(x, y) in &interior_pixels() {
         let i = y as usize * w + x as usize;
         // Le(x) = density(x): ∫ e^{-K τ} Le = (1 - e^{-K D}) / K with D = ∫ density.
         let d = density_integral(&built.scene.media[0], &box_ray(x, y), 0.0, f64::INFINITY);
         let expected = (1.0 - (-K * d).exp()) / K;
-        dev += f64::from(em[i]) / expected - 1.0;
-        n += 1;
+        // A sample's estimate is Le/σ at a first collision (probability 1 - T), else 0:
+        // relative standard deviation sqrt(T / (1 - T)) per sample.
+        let t = (-K * d).exp();
+        let sd = (t / (1.0 - t) / f64::from(spp)).sqrt();
+        let rel = f64::from(em[i]) / expected - 1.0;
+        assert!(rel.abs() < 6.0 * sd, "pixel ({x}, {y}): emission {} vs {expected}", em[i]);
+        dev += rel;
+        var += sd * sd;
         // The beauty of a pure absorbing emitter is the same quantity.
-        assert!(
-            (f64::from(out.rgba[i][0]) / expected - 1.0).abs() < 0.05,
-            "beauty {} vs {expected}",
-            out.rgba[i][0]
-        );
-        assert!(
-            (f64::from(em[i]) / expected - 1.0).abs() < 0.05,
-            "pixel ({x}, {y}): emission {} vs {expected}",
-            em[i]
-        );
+        beauty_dev += f64::from(out.rgba[i][0]) / expected - 1.0;
+        n += 1;
     }
-    let mean_dev = dev / n as f64;
-    eprintln!("emission: mean relative deviation {mean_dev:.2e} over {n} pixels");
-    assert!(mean_dev.abs() < 5e-3, "emission mean relative deviation {mean_dev}");
+    let (z, zb) = (dev / var.sqrt(), beauty_dev / var.sqrt());
+    eprintln!("emission: z = {z:.2} over {n} pixels (beauty: z = {zb:.2})");
+    assert!(z.abs() < 4.0, "emission: z = {z}");
+    assert!(zb.abs() < 4.0, "beauty of the emitter: z = {zb}");
 }
