@@ -391,6 +391,8 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
             rgba,
             variance,
             stats,
+            aovs: Default::default(),
+            spp_map: None,
         };
         let provenance = Provenance {
             spp: spp_reached,

@@ -6,6 +6,8 @@ mod budget;
 mod compare;
 mod frames;
 mod farm;
+mod controls;
+mod denoise;
 mod info;
 mod memory;
 mod merge_cmd;
@@ -37,6 +39,9 @@ enum Command {
     /// EXR, bit-identical to a single render; refuses partials of different scenes, seeds or
     /// builds, and overlapping or missing samples or pixels.
     Merge(merge_cmd::MergeArgs),
+    /// Denoise a render with Intel Open Image Denoise (albedo and normal layers as
+    /// auxiliary images where present); needs a build with `--features oidn`.
+    Denoise(denoise::DenoiseArgs),
     /// Print what a VDB file holds, per grid.
     Info {
         /// The .vdb file.
@@ -67,6 +72,7 @@ fn main() -> ExitCode {
         Command::Render(args) => render_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Compare(args) => compare::run(&args),
         Command::Merge(args) => merge_cmd::run(&args).map(|()| ExitCode::SUCCESS),
+        Command::Denoise(args) => denoise::run_denoise(&args).map(|()| ExitCode::SUCCESS),
         Command::Info { file, json } => info::run(&file, json).map(|()| ExitCode::SUCCESS),
     };
     match result {

@@ -138,6 +138,8 @@ pub fn run(args: &MergeArgs) -> Result<()> {
         rgba,
         variance,
         stats: RenderStats::default(),
+        aovs: Default::default(),
+        spp_map: None,
     };
     let provenance = Provenance {
         spp: first.spp,

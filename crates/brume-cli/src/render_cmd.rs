@@ -4,11 +4,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::budget::Budget;
+use crate::controls::{ControlArgs, Controls};
 use crate::memory::{self, PeakSampler};
 
 use anyhow::{Context, Result, anyhow, bail};
 use brume_exr::{Inputs, OutputFile, OutputFormat};
-use brume_render::{Integrator, RayMarch, RenderOutput, VolPath, render};
+use brume_render::{Integrator, Progressive, RayMarch, RenderControls, RenderOutput, VolPath, render_with};
 use brume_scene::{IntegratorDesc, IntegratorKind, SceneDesc};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -72,6 +73,9 @@ pub struct RenderArgs {
     /// Farm and checkpoint flags (issues 15 and 16).
     #[command(flatten)]
     pub farm: crate::farm::FarmArgs,
+    /// Render controls: AOVs, adaptive sampling, progressive output, denoising.
+    #[command(flatten)]
+    pub controls: ControlArgs,
 }
 
 impl RenderArgs {
@@ -86,11 +90,13 @@ impl RenderArgs {
 /// its copy of every channel (4 bytes a sample) and the encoded file in a growing buffer
 /// (up to twice the raw size); `--variance` adds three channels and the planes split out
 /// for them. The PNG preview is encoded after the EXR's buffers are freed and needs less.
-fn film_bytes_per_pixel(variance: bool) -> u64 {
+fn film_bytes_per_pixel(variance: bool, controls: &Controls) -> u64 {
     const FILM: u64 = 16 + 12 + 1;
-    let channels: u64 = if variance { 7 } else { 4 };
-    let split = if variance { 12 } else { 0 };
-    FILM + split + 3 * 4 * channels
+    // AOV planes and spp (4 bytes a channel in the film, split out again for the EXR).
+    let aov_channels = controls.channels_per_pixel(variance);
+    let channels: u64 = 4 + aov_channels;
+    let split = 4 * aov_channels;
+    FILM + split + 4 * aov_channels + 3 * 4 * channels
 }
 
 /// Threads per core above which `--threads` is capped (more only adds scheduling cost).
@@ -243,7 +249,9 @@ pub(crate) fn render_frame(
     let desc = brume_scene::load_scene_frame(args.scene_path(), frame)?;
     let cli_output = crate::frames::frame_output(args.output.as_deref(), desc.animation.and_then(|a| a.frame))?;
     let (width, height) = (desc.film.width, desc.film.height);
-    let per_pixel = film_bytes_per_pixel(args.variance);
+    let controls = args.controls.check(&desc.film.aovs, args.spp.unwrap_or(desc.film.spp))?;
+    crate::denoise::check_available(&controls)?;
+    let per_pixel = film_bytes_per_pixel(args.variance, &controls);
     let film_bytes = u64::from(width)
         .checked_mul(u64::from(height))
         .and_then(|n| n.checked_mul(per_pixel));
@@ -340,11 +348,39 @@ pub(crate) fn render_frame(
     let load_peak_kb = load_memory.and_then(PeakSampler::stop);
     let render_memory = args.stats_json.then(PeakSampler::start);
     let t_render = Instant::now();
-    let out: RenderOutput = pool.install(|| render(&built.scene, integrator.as_ref(), &settings, &|n| bar.inc(n)));
+    let snapshot = |partial: &RenderOutput, spp: u32| {
+        let extra = controls.extra_channels(partial, args.variance);
+        let provenance = brume_exr::Provenance {
+            spp,
+            seed: settings.seed,
+            scene: args.scene_path().display().to_string(),
+            version: env!("CARGO_PKG_VERSION").to_owned(),
+            render_seconds: t_render.elapsed().as_secs_f64(),
+        };
+        if let Err(e) = write_image_with(partial, &outputs.exr, outputs.preview.as_ref(), args.exposure, &extra, &provenance) {
+            bar.suspend(|| eprintln!("brume: warning: progressive output at {spp} spp: {e:#}"));
+        }
+    };
+    let render_controls = RenderControls {
+        aovs: controls.aovs,
+        adaptive: controls.adaptive,
+        progressive: controls.progressive_every.map(|every| Progressive {
+            every,
+            snapshot: &snapshot,
+        }),
+    };
+    let mut out: RenderOutput =
+        pool.install(|| render_with(&built.scene, integrator.as_ref(), &settings, &render_controls, &|n| bar.inc(n)));
     let render_seconds = t_render.elapsed().as_secs_f64();
     let render_peak_kb = render_memory.and_then(PeakSampler::stop);
     bar.finish_and_clear();
 
+    let mut extra = controls.extra_channels(&out, args.variance);
+    let denoise_seconds = if controls.denoise {
+        Some(crate::denoise::denoise_render(&mut out, &mut extra)?)
+    } else {
+        None
+    };
     let provenance = brume_exr::Provenance {
         spp: settings.spp,
         seed: settings.seed,
@@ -352,15 +388,26 @@ pub(crate) fn render_frame(
         version: env!("CARGO_PKG_VERSION").to_owned(),
         render_seconds,
     };
-    write_image(
+    write_image_with(
         &out,
         &outputs.exr,
         outputs.preview.as_ref(),
         args.exposure,
-        args.variance,
+        &extra,
         &provenance,
     )?;
     *reuse = Some(built.take_reuse());
+    // Render controls: the spp reached by adaptive sampling, the denoiser's time.
+    let spp_line = out.spp_map.as_deref().map(crate::controls::spp_distribution);
+    if let Some((min, mean, max, total)) = spp_line {
+        eprintln!(
+            "brume: adaptive sampling: spp min {min}, mean {mean:.2}, max {max}; {total} image samples + {} pilot samples",
+            u64::from(width) * u64::from(height) * u64::from(controls.adaptive.map_or(0, |a| a.min_spp))
+        );
+    }
+    if let Some(seconds) = denoise_seconds {
+        eprintln!("brume: denoised with Open Image Denoise in {seconds:.3} s");
+    }
     let s = &out.stats;
     eprintln!(
         "brume: {}{} ({}x{}, {} spp): load {:.2} s, render {:.2} s, {:.2} Msamples/s; real collisions {}, null {} ({:.2} per real), shadow rays {}, non-finite samples {}, non-finite voxels {}{}{}",
@@ -413,6 +460,17 @@ pub(crate) fn render_frame(
             "time_samples": s.time_samples, "advected_lookups": s.advected_lookups,
             "surfaces_reused": built.surfaces_reused,
         });
+        let mut json = json;
+        if let (Some((min, mean, max, total)), Some(map)) = (spp_line, json.as_object_mut()) {
+            map.insert(
+                "adaptive_spp".into(),
+                serde_json::json!({ "min": min, "mean": mean, "max": max, "image_samples": total,
+                "pilot_samples": u64::from(width) * u64::from(height) * u64::from(controls.adaptive.map_or(0, |a| a.min_spp)) }),
+            );
+        }
+        if let (Some(seconds), Some(map)) = (denoise_seconds, json.as_object_mut()) {
+            map.insert("denoise_seconds".into(), serde_json::json!(seconds));
+        }
         println!("{json}");
     }
     Ok(FrameSummary {
@@ -433,24 +491,32 @@ pub(crate) fn write_image(
     variance: bool,
     provenance: &brume_exr::Provenance,
 ) -> Result<()> {
+    let extra: Vec<(String, Vec<f32>)> = if variance {
+        ["R", "G", "B"]
+            .iter()
+            .enumerate()
+            .map(|(c, name)| (format!("variance.{name}"), out.variance.iter().map(|v| v[c]).collect()))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    write_image_with(out, exr_file, preview, exposure, &extra, provenance)
+}
+
+/// [`write_image`] with the extra EXR channels `extra` (variance, AOV layers), in order.
+pub(crate) fn write_image_with(
+    out: &RenderOutput,
+    exr_file: &OutputFile,
+    preview: Option<&OutputFile>,
+    exposure: f32,
+    extra: &[(String, Vec<f32>)],
+    provenance: &brume_exr::Provenance,
+) -> Result<()> {
     let (w, h) = (out.width as usize, out.height as usize);
     let exr_path = exr_file.path();
     let writing = |path: &Path| format!("writing {}", path.display());
     let exr = {
-        let var: Vec<Vec<f32>> = if variance {
-            (0..3).map(|c| out.variance.iter().map(|v| v[c]).collect()).collect()
-        } else {
-            Vec::new()
-        };
-        let extra: Vec<(&str, &[f32])> = if variance {
-            vec![
-                ("variance.R", var[0].as_slice()),
-                ("variance.G", var[1].as_slice()),
-                ("variance.B", var[2].as_slice()),
-            ]
-        } else {
-            Vec::new()
-        };
+        let extra: Vec<(&str, &[f32])> = extra.iter().map(|(n, p)| (n.as_str(), p.as_slice())).collect();
         let bytes = brume_exr::encode_exr_with(exr_path, w, h, &out.rgba, &extra, Some(provenance)).with_context(|| writing(exr_path))?;
         exr_file.stage(&bytes).with_context(|| writing(exr_path))?
     };

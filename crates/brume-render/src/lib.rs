@@ -7,6 +7,8 @@
 #![forbid(unsafe_code)]
 
 pub mod accum;
+pub mod adaptive;
+pub mod aov;
 pub mod camera;
 pub mod envmap;
 pub mod filter;
@@ -39,6 +41,10 @@ pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::{Light, SphereLight};
 pub use medium::{Emission, GridMedium, MediumParams, PrincipledParams, Velocity};
 pub use render::{RenderOutput, RenderSettings, render};
+// Render controls (issue 15): AOVs, adaptive sampling, progressive output.
+pub use adaptive::{Adaptive, SppMap};
+pub use aov::{Aov, AovImage, AovSet};
+pub use render::{Progressive, RenderControls, render_with};
 pub use sampler::Sampler;
 pub use scene::{MotionBlur, Scene};
 pub use stats::RenderStats;

@@ -125,7 +125,7 @@ impl SumFilm {
                         if stop() {
                             break;
                         }
-                        accumulate_pixel(scene, integrator, settings, region.x0 + dx as u32, y, next..until, p, ctx);
+                        accumulate_pixel(scene, integrator, settings, region.x0 + dx as u32, y, next..until, p, None, ctx);
                         done += u64::from(until - next);
                     }
                     progress(done);
