@@ -34,7 +34,7 @@ pub use filter::{FilterKind, PixelFilter};
 pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::{Light, SphereLight};
 pub use medium::{Emission, GridMedium, MediumParams};
-pub use render::{RenderOutput, RenderSettings, render};
+pub use render::{RenderOutput, RenderSettings, render, render_until};
 pub use sampler::Sampler;
 pub use scene::Scene;
 pub use stats::RenderStats;

@@ -58,6 +58,20 @@ struct Tile {
 /// samples finished, once per tile, from any thread. The image depends only on the scene,
 /// the settings and the integrator, never on the number of threads.
 pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSettings, progress: &(dyn Fn(u64) + Sync)) -> RenderOutput {
+    render_until(scene, integrator, settings, progress, &|| false)
+}
+
+/// As [`render`], but no tile is started once `stop` returns true (it is asked before each
+/// tile, from any thread): the output then holds only the tiles already finished, zero
+/// elsewhere, and the caller, who knows it asked to stop, discards or flags it. With a
+/// `stop` that never returns true the image is [`render`]'s, bit for bit.
+pub fn render_until(
+    scene: &Scene,
+    integrator: &dyn Integrator,
+    settings: &RenderSettings,
+    progress: &(dyn Fn(u64) + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
+) -> RenderOutput {
     let (w, h) = (settings.width, settings.height);
     let tiles: Vec<Tile> = (0..h.div_ceil(TILE))
         .flat_map(|ty| {
@@ -108,6 +122,9 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
                 let mut ctx = ThreadContext::new(scene);
                 let mut acc: Vec<PixelAccum> = Vec::with_capacity((TILE * TILE) as usize);
                 loop {
+                    if stop() {
+                        break;
+                    }
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&tile_idx) = order.get(k) else { break };
                     let Some(tile) = tiles.get(tile_idx) else { break };

@@ -29,4 +29,4 @@ pub use desc::{
     ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
 };
 pub use error::SceneError;
-pub use load::{SceneFormat, load_scene, parse_scene_str};
+pub use load::{SceneFormat, load_scene, parse_scene_str, parse_scene_value};

@@ -66,6 +66,23 @@ pub fn parse_scene_str(text: &str, format: SceneFormat, path_for_errors: &Path) 
     validate_scene(raw, path_for_errors)
 }
 
+/// Validates a scene given as a TOML value tree (e.g. built from a Python dict by the
+/// `brume` module) exactly as the text of a scene file: the same raw schema, validation
+/// and messages; only the line and column of a parse error are unknown. `path_for_errors`
+/// is the file the value stands for, as in [`parse_scene_str`].
+///
+/// # Errors
+/// As [`parse_scene_str`].
+pub fn parse_scene_value(value: toml::Value, path_for_errors: &Path) -> Result<SceneDesc, SceneError> {
+    let raw = serde_path_to_error::deserialize(value)
+        .map(|scene: MapOnly<RawScene>| scene.0)
+        .map_err(|error| {
+            let key = error.path().to_string();
+            toml_error("", path_for_errors, key, error.inner())
+        })?;
+    validate_scene(raw, path_for_errors)
+}
+
 /// Parses TOML into the raw schema, keeping the key path and line of the first problem.
 fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
     let deserializer = toml::Deserializer::parse(text).map_err(|error| toml_error(text, path, String::new(), &error))?;
