@@ -228,7 +228,7 @@ def progress(done, total):
         print("rendering", flush=True)
     last[:] = [done, total]
 try:
-    scene.render(spp=1 << 16, threads=2, progress=progress)
+    scene.render(spp=1 << 12, threads=2, progress=progress)
 except KeyboardInterrupt:
     print(f"interrupted after {last[0]} of {last[1]} samples", flush=True)
     sys.exit(0)
@@ -247,14 +247,15 @@ def test_ctrl_c_during_a_render_raises_keyboard_interrupt(root):
     try:
         assert proc.stdout.readline().strip() == "rendering"
         proc.send_signal(signal.SIGINT)
-        # A render that ignored it would run for hours; this bounds the test, it times nothing.
+        # The render stops between 8x8 tiles (4096 spp: 262,144 samples a tile); one that
+        # ignored the signal would run for an hour: this bounds the test, it times nothing.
         out, err = proc.communicate(timeout=300)
     finally:
         proc.kill()
     assert proc.returncode == 0, err
     m = re.fullmatch(r"interrupted after (\d+) of (\d+) samples\n", out)
     assert m, out + err
-    assert int(m.group(2)) == 320 * 240 * (1 << 16) and int(m.group(1)) < int(m.group(2))
+    assert int(m.group(2)) == 320 * 240 * (1 << 12) and int(m.group(1)) < int(m.group(2))
 
 
 def test_an_exception_in_progress_stops_the_render(root):
@@ -266,7 +267,7 @@ def test_an_exception_in_progress_stops_the_render(root):
         raise RuntimeError("stop here")
 
     with pytest.raises(RuntimeError, match="stop here"):
-        scene.render(spp=1 << 16, progress=progress)
+        scene.render(spp=1 << 12, progress=progress)
     assert len(calls) == 1 and calls[0][0] < calls[0][1]
     # The scene is still usable.
     assert scene.render(spp=1, seed=0).shape == (240, 320, 4)
