@@ -40,7 +40,7 @@ pub use filter::{FilterKind, PixelFilter};
 pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::{Light, SphereLight};
 pub use medium::{Emission, GridMedium, MediumParams, PrincipledParams, Velocity};
-pub use render::{RenderOutput, RenderSettings, render};
+pub use render::{RenderOutput, RenderSettings, render, render_until};
 // Render controls (issue 15): AOVs, adaptive sampling, progressive output.
 pub use adaptive::{Adaptive, SppMap};
 pub use aov::{Aov, AovImage, AovSet};

@@ -94,6 +94,20 @@ pub fn render(scene: &Scene, integrator: &dyn Integrator, settings: &RenderSetti
     render_with(scene, integrator, settings, &RenderControls::default(), progress)
 }
 
+/// As [`render`], but no tile is started once `stop` returns true (it is asked before each
+/// tile, from any thread): the output then holds only the tiles already finished, zero
+/// elsewhere, and the caller, who knows it asked to stop, discards or flags it. With a
+/// `stop` that never returns true the image is [`render`]'s, bit for bit.
+pub fn render_until(
+    scene: &Scene,
+    integrator: &dyn Integrator,
+    settings: &RenderSettings,
+    progress: &(dyn Fn(u64) + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
+) -> RenderOutput {
+    render_controlled(scene, integrator, settings, &RenderControls::default(), progress, stop)
+}
+
 /// [`render`] with AOVs, adaptive sampling and progressive snapshots (`controls`). The
 /// image is the same function of the scene, settings, integrator and controls on any
 /// number of threads; with default controls it is [`render`]'s.
@@ -103,6 +117,18 @@ pub fn render_with(
     settings: &RenderSettings,
     controls: &RenderControls<'_>,
     progress: &(dyn Fn(u64) + Sync),
+) -> RenderOutput {
+    render_controlled(scene, integrator, settings, controls, progress, &|| false)
+}
+
+/// [`render_with`] that starts no tile of the main pass once `stop` returns true.
+fn render_controlled(
+    scene: &Scene,
+    integrator: &dyn Integrator,
+    settings: &RenderSettings,
+    controls: &RenderControls<'_>,
+    progress: &(dyn Fn(u64) + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> RenderOutput {
     let (w, h) = (settings.width, settings.height);
     let spp_map = match &controls.adaptive {
@@ -166,6 +192,9 @@ pub fn render_with(
                     let mut acc: Vec<PixelAccum> = Vec::with_capacity((TILE * TILE) as usize);
                     let mut aov_acc: Vec<AovAccum> = Vec::new();
                     loop {
+                        if stop() {
+                            break;
+                        }
                         let k = next.fetch_add(1, Ordering::Relaxed);
                         let Some(&tile_idx) = order.get(k) else { break };
                         let Some(tile) = tiles.get(tile_idx) else { break };

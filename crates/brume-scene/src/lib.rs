@@ -31,4 +31,4 @@ pub use desc::{
     PhaseDesc, ProjectionDesc, SceneDesc, ThinLensDesc, TransformDesc, VolumeDesc,
 };
 pub use error::SceneError;
-pub use load::{SceneFormat, load_scene, load_scene_frame, parse_scene_str, parse_scene_str_frame};
+pub use load::{SceneFormat, load_scene, load_scene_frame, parse_scene_str, parse_scene_str_frame, parse_scene_value};
