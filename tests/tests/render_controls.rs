@@ -77,12 +77,22 @@ fn adaptive_is_deterministic_and_exact_at_the_cap() {
     assert_eq!(a.rgba, b.rgba);
     assert_eq!(a.spp_map, b.spp_map);
     let tiny = adaptive_render(&built, 32, 1e-9, 8, 2);
-    assert!(tiny.spp_map.as_ref().expect("map").iter().all(|&n| n == 32));
+    // A threshold of 1e-9 sends every block with any noise to the cap; a block whose pilot
+    // saw none at all (the constant sky around the cloud) has nothing to estimate and stays
+    // at the minimum.
+    let map = tiny.spp_map.as_ref().expect("map");
+    assert!(map.iter().all(|&n| n == 32 || n == 8), "{map:?}");
+    let capped = map.iter().filter(|&&n| n == 32).count();
+    assert!(capped > map.len() / 4, "{capped} of {} pixels at the cap", map.len());
     let mut settings = built.settings;
     settings.spp = 32;
     let uniform = render(&built.scene, &VolPath::new(built.integrator.max_depth), &settings, &|_| {});
-    assert_eq!(tiny.rgba, uniform.rgba);
-    assert_eq!(tiny.variance, uniform.variance);
+    for (i, &n) in map.iter().enumerate() {
+        if n == 32 {
+            assert_eq!(tiny.rgba[i], uniform.rgba[i], "pixel {i}");
+            assert_eq!(tiny.variance[i], uniform.variance[i], "pixel {i}");
+        }
+    }
 }
 
 /// Progressive passes (a snapshot after every pass): the snapshots' sample counts grow, and

@@ -4,10 +4,10 @@
 
 mod budget;
 mod compare;
-mod frames;
-mod farm;
 mod controls;
 mod denoise;
+mod farm;
+mod frames;
 mod info;
 mod memory;
 mod merge_cmd;

@@ -388,14 +388,7 @@ pub(crate) fn render_frame(
         version: env!("CARGO_PKG_VERSION").to_owned(),
         render_seconds,
     };
-    write_image_with(
-        &out,
-        &outputs.exr,
-        outputs.preview.as_ref(),
-        args.exposure,
-        &extra,
-        &provenance,
-    )?;
+    write_image_with(&out, &outputs.exr, outputs.preview.as_ref(), args.exposure, &extra, &provenance)?;
     *reuse = Some(built.take_reuse());
     // Render controls: the spp reached by adaptive sampling, the denoiser's time.
     let spp_line = out.spp_map.as_deref().map(crate::controls::spp_distribution);

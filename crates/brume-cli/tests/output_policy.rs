@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 mod common;
-use common::{run, s, stderr};
+use common::{pixels, run, s, stderr};
 
 fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/assets")
@@ -399,7 +399,7 @@ fn max_depth_minus_one_means_what_it_means_in_the_scene() {
     let render = |scene: &Path, out: &Path, flags: &[&str]| {
         let o = run(&[&["render", s(scene), "-o", s(out)], flags].concat());
         assert!(o.status.success(), "{}", stderr(&o));
-        std::fs::read(out).expect("read the render")
+        pixels(out).expect("read the render")
     };
     let flag_scene = scattering("2");
     let before = snapshot(&dir);
@@ -414,7 +414,7 @@ fn max_depth_minus_one_means_what_it_means_in_the_scene() {
         let out = run(&["render", s(&file_scene), "-o", s(&dir.join("flag.exr")), "--max-depth", bad]);
         assert_refused(&out, &["--max-depth", "-1 for unlimited", bad]);
     }
-    assert!(std::fs::read(dir.join("flag.exr")).expect("read") == by_flag);
+    assert!(pixels(&dir.join("flag.exr")).expect("read") == by_flag);
 }
 
 #[test]
@@ -429,7 +429,7 @@ fn a_huge_thread_count_is_capped_with_a_warning() {
     let out = run(&["render", s(&scene), "-o", s(&one), "--threads", "1"]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
-        std::fs::read(&many).ok() == std::fs::read(&one).ok(),
+        pixels(&many).is_some() && pixels(&many) == pixels(&one),
         "the image depends on the thread count"
     );
     let out = run(&["render", s(&scene), "-o", s(&one), "--threads", "0"]);

@@ -372,12 +372,7 @@ impl GridMedium {
     /// Blender's Principled Volume on `density` (placed by `object_to_world` as in
     /// [`GridMedium::new`]); the model is in the module docs and [`crate::principled`].
     /// Returns `None` for a grid with no active voxels.
-    pub fn principled(
-        density: Arc<FloatGrid>,
-        object_to_world: DMat4,
-        p: &PrincipledParams,
-        velocity: Option<Velocity>,
-    ) -> Option<Self> {
+    pub fn principled(density: Arc<FloatGrid>, object_to_world: DMat4, p: &PrincipledParams, velocity: Option<Velocity>) -> Option<Self> {
         let absorb = absorption_factor(p.absorption_color);
         let color = p.color.max(Vec3::ZERO);
         let phase = Phase::Hg(HenyeyGreenstein {

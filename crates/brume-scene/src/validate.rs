@@ -13,8 +13,8 @@ use crate::desc::{
 };
 use crate::error::SceneError;
 use crate::raw::{
-    RawAnimation, RawCamera, RawEnvironment, RawFilm, RawFilter, RawIntegrator, RawLight, RawMesh, RawPhase, RawScale, RawScene,
-    RawShader, RawTransform, RawVolume, Triple,
+    RawAnimation, RawCamera, RawEnvironment, RawFilm, RawFilter, RawIntegrator, RawLight, RawMesh, RawPhase, RawScale, RawScene, RawShader,
+    RawTransform, RawVolume, Triple,
 };
 
 /// The largest film side, in pixels.

@@ -30,3 +30,18 @@ pub fn s(p: &Path) -> &str {
 pub fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
+
+/// The image data of an EXR (every channel's name and sample bits), without its header:
+/// two renders of the same image compare equal although their provenance attributes (render
+/// time, scene path) differ. `None` if the file is missing or unreadable.
+#[allow(dead_code)]
+pub fn pixels(path: &Path) -> Option<Vec<(String, Vec<u32>)>> {
+    let image = brume_exr::read_exr(path).ok()?;
+    Some(
+        image
+            .channels
+            .iter()
+            .map(|c| (c.name.clone(), c.data.iter().map(|v| v.to_bits()).collect()))
+            .collect(),
+    )
+}
