@@ -89,6 +89,13 @@ pub fn read_exr(path: &Path) -> Result<Image, ExrError> {
 /// subsampled channels, parts of different sizes or duplicate channel names. Each names
 /// the file.
 pub fn read_exr_limited(path: &Path, max_bytes: u64) -> Result<Image, ExrError> {
+    let bytes = read_regular_file_limited(path, max_bytes)?;
+    decode_exr(path, bytes, max_bytes)
+}
+
+/// The bytes of the regular file at `path`, refused (before reading) when it is larger than
+/// `max_bytes`; never more bytes than its size.
+pub(crate) fn read_regular_file_limited(path: &Path, max_bytes: u64) -> Result<Vec<u8>, ExrError> {
     let (file, file_bytes) = open_regular_file(path)?;
     if file_bytes > max_bytes {
         return Err(ExrError::TooLarge {
@@ -104,7 +111,7 @@ pub fn read_exr_limited(path: &Path, max_bytes: u64) -> Result<Image, ExrError> 
         action: "cannot read the file",
         source,
     })?;
-    decode_exr(path, bytes, max_bytes)
+    Ok(bytes)
 }
 
 /// Reads only the header of the EXR file at `path` (no pixel is decoded): its size, the
@@ -221,7 +228,7 @@ pub fn decode_exr(source: &Path, bytes: Vec<u8>, max_bytes: u64) -> Result<Image
 /// Opens `path` if it is a regular file (following symlinks) and returns it with its size.
 /// The type is checked before opening, since opening a FIFO blocks until a writer comes,
 /// and again on the open handle, in case the path was replaced in between.
-pub(crate) fn open_regular_file(path: &Path) -> Result<(File, u64), ExrError> {
+fn open_regular_file(path: &Path) -> Result<(File, u64), ExrError> {
     let io_error = |action, source| ExrError::Io {
         path: path.to_path_buf(),
         action,

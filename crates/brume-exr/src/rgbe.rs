@@ -15,12 +15,11 @@
 //! `EXPOSURE` header is ignored, as pbrt-v4, Mitsuba 3 and Cycles ignore it; a pixel
 //! `(r, g, b, e)` is `(r, g, b) · 2^(e − 136)` and black when `e = 0`.
 
-use std::io::Read as _;
 use std::path::Path;
 
 use crate::error::ExrError;
 use crate::image::{Channel, Image};
-use crate::read::open_regular_file;
+use crate::read::read_regular_file_limited;
 
 /// Reads the Radiance RGBE file at `path` as an image with channels `R`, `G`, `B`. Refuses,
 /// before decoding pixels, a file whose decode needs more than `max_bytes` (12 bytes per
@@ -32,21 +31,7 @@ use crate::read::open_regular_file;
 /// valid file this reader does not take (XYZE, a non-standard orientation) and
 /// [`ExrError::Rgbe`] for a malformed or truncated one. Each names the file.
 pub fn read_rgbe_limited(path: &Path, max_bytes: u64) -> Result<Image, ExrError> {
-    let (file, file_bytes) = open_regular_file(path)?;
-    if file_bytes > max_bytes {
-        return Err(ExrError::TooLarge {
-            path: path.to_path_buf(),
-            what: format!("the file itself ({file_bytes} bytes)"),
-            needed: file_bytes,
-            limit: max_bytes,
-        });
-    }
-    let mut bytes = Vec::new();
-    file.take(file_bytes).read_to_end(&mut bytes).map_err(|source| ExrError::Io {
-        path: path.to_path_buf(),
-        action: "cannot read the file",
-        source,
-    })?;
+    let bytes = read_regular_file_limited(path, max_bytes)?;
     decode_rgbe(path, &bytes, max_bytes)
 }
 
