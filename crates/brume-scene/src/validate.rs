@@ -1255,9 +1255,11 @@ impl Checker<'_> {
                     .ok_or_else(|| self.invalid("animation.frame", frame.to_string(), "a whole frame number >= 0"))?,
             ),
         };
-        let fps_expected = "a positive, finite number of frames per second";
+        // Bounded on both sides: a tiny fps turns the shutter into aeons of motion (majorants
+        // dilated over the whole index range: an unbounded render), a huge one is no frame rate.
+        let fps_expected = "frames per second between 0.01 and 1000000";
         let fps = animation.fps.unwrap_or(24.0);
-        if !(fps > 0.0 && fps.is_finite()) {
+        if !(0.01..=1.0e6).contains(&fps) {
             return Err(self.invalid("animation.fps", show(fps), fps_expected));
         }
         let shutter = animation.shutter.unwrap_or([0.0, 0.0]);
