@@ -35,14 +35,21 @@ pub fn shared(rel: &str) -> PathBuf {
     shared_dir().join(rel)
 }
 
-/// A scratch folder under `target/` for files a test writes.
+/// A scratch folder under `target/` for files a test writes, inside a folder named after the
+/// calling test module's file: the modules of the one test binary run concurrently, and two
+/// of them writing `scenes/box.toml` must not race.
+#[track_caller]
 pub fn scratch_dir(name: &str) -> PathBuf {
-    let dir = workspace_root().join("target").join("test-scratch").join(name);
+    let module = Path::new(std::panic::Location::caller().file())
+        .file_stem()
+        .map_or_else(|| "tests".to_owned(), |s| s.to_string_lossy().into_owned());
+    let dir = workspace_root().join("target").join("test-scratch").join(module).join(name);
     std::fs::create_dir_all(&dir).expect("create scratch dir");
     dir
 }
 
 /// Writes `toml` as `name.toml` in a scratch folder and builds it.
+#[track_caller]
 pub fn build_toml(name: &str, toml: &str) -> BuiltScene {
     let path = scratch_dir("scenes").join(format!("{name}.toml"));
     std::fs::write(&path, toml).expect("write scene");
