@@ -105,8 +105,9 @@ material = {{ base_color = [0.3, 0.5, 0.7] }}
 const K: f64 = 2.0;
 
 fn box_scene(spp: u32) -> BuiltScene {
+    // One file per spp: tests running at once must not rewrite each other's scene.
     build_toml(
-        "aov_box",
+        &format!("aov_box_{spp}"),
         &format!(
             r#"
 [film]
@@ -167,7 +168,8 @@ fn collision_moments(built: &BuiltScene, ray: &brume_render::Ray) -> (f64, f64, 
     let medium = &built.scene.media[0];
     let grid = medium.density();
     let lr = medium.intersect(ray, f64::INFINITY).expect("ray meets the box");
-    let steps = 200_000;
+    // 128 steps a voxel: the midpoint rule's O(dt²) error is far below the tolerances.
+    let steps = 8192;
     let dt = (lr.t_max - lr.t_min) / f64::from(steps);
     let (mut tau, mut p, mut m1, mut m2) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for i in 0..steps {
@@ -184,11 +186,21 @@ fn collision_moments(built: &BuiltScene, ray: &brume_render::Ray) -> (f64, f64, 
     (p, mean, m2 / p - mean * mean)
 }
 
-/// transmittance.R/G/B = exp(-σ ∫ density) per pixel (residual ratio tracking is exact where
-/// the density is flat); the first-collision depth's mean over the interior pixels equals
-/// its closed form; albedo = (1 - T) · albedo.
+/// transmittance.R/G/B has mean exp(-σ ∫ density) per pixel; the first-collision depth's
+/// mean over the interior pixels equals its closed form; albedo = (1 - T) · albedo.
+///
+/// The transmittance is a Monte Carlo estimate, not exact, even where the density is flat:
+/// residual ratio tracking is exact only in majorant cells whose minorant equals the
+/// density, and every camera ray crosses the front and back cells (8 voxels) that hold the
+/// faces z = ±0.5, whose minorant is 0 (the ramp and the empty voxels beyond the face are in
+/// the cell); rays within a cell of the side faces cross only such cells. There the control
+/// is 0, the residual is the majorant (= σ where the density is flat) and a tentative
+/// collision in the flat part zeroes the estimate: close to a binary (delta-tracking)
+/// estimator. It lies in [0, 1] (the roulette doubles only estimates below 0.2), so its
+/// variance is at most T (1 − T): per pixel |T̂ − T| is judged against that bound, and the
+/// mean deviation over the interior pixels (all with the same T) by a t-test on their own
+/// scatter.
 #[test]
-#[ignore = "fails: pixel (9, 5) transmittance 0.163 vs exp(-2) = 0.135; not yet understood (issue 15 follow-up)"]
 fn box_transmittance_depth_and_albedo_match_closed_forms() {
     let spp = 64;
     let built = box_scene(spp);
@@ -201,16 +213,27 @@ fn box_transmittance_depth_and_albedo_match_closed_forms() {
     assert!(pixels.len() > 150, "{} interior pixels", pixels.len());
     let (mut sum_dev, mut sum_var) = (0.0f64, 0.0f64);
     let mut closed_form = 0.0f64;
-    let mut tr_dev = 0.0f64;
+    let mut tr_dev = Vec::with_capacity(pixels.len());
     for &(x, y) in &pixels {
         let i = y as usize * w + x as usize;
         let ray = box_ray(x, y);
         let expected_t = (-K * density_integral(&built.scene.media[0], &ray, 0.0, f64::INFINITY)).exp();
-        // Exact in the flat interior; ratio tracking is stochastic only in the half-voxel
-        // ramps at the faces (a few per cent of a sample's estimate, rarely).
-        let rel = f64::from(tr[i]) / expected_t - 1.0;
-        tr_dev += rel;
-        assert!(rel.abs() < 0.05, "pixel ({x}, {y}): transmittance {} expected {expected_t}", tr[i]);
+        // An estimator in [0, 1] with mean T has variance at most T (1 - T).
+        let dev = f64::from(tr[i]) - expected_t;
+        let bound = (expected_t * (1.0 - expected_t) / f64::from(spp)).sqrt();
+        assert!(
+            dev.abs() < 5.0 * bound,
+            "pixel ({x}, {y}): transmittance {} expected {expected_t} (sd at most {bound:.4})",
+            tr[i]
+        );
+        assert!(
+            (expected_t - (-K).exp()).abs() < 1e-9,
+            "pixel ({x}, {y}): flat interior expected, T = {expected_t}"
+        );
+        for c in ["transmittance.R", "transmittance.B"] {
+            assert_eq!(plane(&out, c)[i], tr[i], "pixel ({x}, {y}): a grey medium's {c}");
+        }
+        tr_dev.push(dev);
         // Depth: the pixel's mean over its samples that collided (about spp (1 - T) of them).
         let (p, mean, var) = collision_moments(&built, &ray);
         assert!(
@@ -238,8 +261,20 @@ fn box_transmittance_depth_and_albedo_match_closed_forms() {
             );
         }
     }
-    let tr_dev = tr_dev / pixels.len() as f64;
-    assert!(tr_dev.abs() < 3e-3, "transmittance: mean relative deviation {tr_dev}");
+    // Every interior pixel has the same T: the mean deviation against its own scatter.
+    let n = tr_dev.len() as f64;
+    let mean_dev = tr_dev.iter().sum::<f64>() / n;
+    let var = tr_dev.iter().map(|d| (d - mean_dev).powi(2)).sum::<f64>() / (n - 1.0);
+    let t_stat = mean_dev / (var / n).sqrt();
+    let binary = (-K).exp() * (1.0 - (-K).exp()) / f64::from(spp);
+    eprintln!(
+        "box transmittance: mean deviation {mean_dev:.2e}, t = {t_stat:.2}; per-pixel variance {var:.2e} ({:.2} of a binary estimator's)",
+        var / binary
+    );
+    assert!(t_stat.abs() < 4.0, "transmittance: mean deviation {mean_dev}, t = {t_stat}");
+    // The control variate works where the minorant is the density: the scatter is well below
+    // delta tracking's (a binary estimate would give T (1 - T) / spp).
+    assert!(var < 0.6 * binary, "transmittance variance {var} vs a binary estimator's {binary}");
     let z = sum_dev / sum_var.sqrt();
     eprintln!(
         "box depth: mean deviation {:.2e} over {} pixels, z = {z:.2}; closed form {closed_form:.5}",

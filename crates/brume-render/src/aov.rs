@@ -10,8 +10,10 @@
 //!   the channel mean of the extinction), else the surface; `depth` averages over the samples
 //!   that have one, `albedo` over all samples (0 where nothing was met);
 //! - `normal`: the shading normal of the closest surface (0 where none), averaged;
-//! - `transmittance`: residual ratio tracking to the surface or to infinity (exact in a
-//!   homogeneous medium), per channel;
+//! - `transmittance`: residual ratio tracking to the surface or to infinity, per channel:
+//!   unbiased, with a value in [0, 1]; exact only across majorant cells whose minorant is the
+//!   density (a cell holding a medium's face has minorant 0, and there the estimate is close
+//!   to delta tracking's binary one);
 //! - `emission`: volume emission along the camera ray, `∫ T(t) Le(t) dt`, by ratio tracking
 //!   with collision estimates `T · Le / σ_maj`, plus `T ·` the radiance of an emissive surface
 //!   or sphere light the ray ends on (the environment is not emission).
