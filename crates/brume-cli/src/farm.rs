@@ -117,6 +117,8 @@ pub struct Job<'a> {
     pub budget: &'a Budget,
     pub pool: &'a rayon::ThreadPool,
     pub started: Instant,
+    /// `--stats-json`: print the spp reached and the time of each pass as JSON on stdout.
+    pub stats_json: bool,
 }
 
 /// Exit status after a first SIGINT/SIGTERM saved the checkpoint.
@@ -431,6 +433,20 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
         passes.join(", "),
         stats.nonfinite_samples,
     );
+    // Render controls (issue 15): --stats-json of a pass-wise render.
+    if job.stats_json {
+        let json = serde_json::json!({
+            "output": job.output.path().display().to_string(),
+            "width": width, "height": height, "spp": s.spp, "seed": s.seed,
+            "samples": [first, reached], "spp_reached": spp_reached,
+            "region": [region.x0, region.y0, region.x1, region.y1],
+            "integrator": job.integrator_name, "max_depth": job.max_depth, "step": job.step,
+            "render_seconds": render_seconds, "pass_seconds": pass_seconds,
+            "real_collisions": stats.real_collisions, "null_collisions": stats.null_collisions,
+            "shadow_rays": stats.shadow_rays, "nonfinite_samples": stats.nonfinite_samples,
+        });
+        println!("{json}");
+    }
     Ok(())
 }
 

@@ -329,6 +329,7 @@ pub(crate) fn render_frame(
             budget: &flags.budget,
             pool: &pool,
             started: t_start,
+            stats_json: args.stats_json,
         };
         crate::farm::run(&args.farm, &job, checkpoint.as_ref())?;
         return Ok(FrameSummary {
@@ -348,7 +349,12 @@ pub(crate) fn render_frame(
     let load_peak_kb = load_memory.and_then(PeakSampler::stop);
     let render_memory = args.stats_json.then(PeakSampler::start);
     let t_render = Instant::now();
+    // Render controls: the time of each progressive snapshot, for --stats-json.
+    let pass_ends = std::sync::Mutex::new(Vec::<f64>::new());
     let snapshot = |partial: &RenderOutput, spp: u32| {
+        if let Ok(mut ends) = pass_ends.lock() {
+            ends.push(t_render.elapsed().as_secs_f64());
+        }
         let extra = controls.extra_channels(partial, args.variance);
         let provenance = brume_exr::Provenance {
             spp,
@@ -463,6 +469,19 @@ pub(crate) fn render_frame(
         }
         if let (Some(seconds), Some(map)) = (denoise_seconds, json.as_object_mut()) {
             map.insert("denoise_seconds".into(), serde_json::json!(seconds));
+        }
+        // Render controls: the spp reached (adaptive: the cap, the distribution is in
+        // adaptive_spp) and, with --progressive-every, the seconds between snapshots (the
+        // last one to the end). Pass-wise renders (--time-limit, --checkpoint) print
+        // pass_seconds from crate::farm.
+        if let Some(map) = json.as_object_mut() {
+            map.insert("spp_reached".into(), serde_json::json!(settings.spp));
+            if controls.progressive_every.is_some() {
+                let mut ends = pass_ends.lock().map(|e| e.clone()).unwrap_or_default();
+                ends.push(render_seconds);
+                let spans: Vec<f64> = ends.iter().scan(0.0, |last, &t| Some(t - std::mem::replace(last, t))).collect();
+                map.insert("snapshot_seconds".into(), serde_json::json!(spans));
+            }
         }
         println!("{json}");
     }
