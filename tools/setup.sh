@@ -109,6 +109,7 @@ if [ "$want_oidn" -eq 1 ]; then
   ln -sf "$src/libOpenImageDenoise.so.1.4.3" "$lib/libOpenImageDenoise.so"
   ln -sf "$src/libtbb.so.12.5" "$lib/libtbb.so.12"
   echo "setup.sh: Open Image Denoise 1.4.3 in $lib: cargo build --release -p brume-cli --features oidn"
+  echo "  (crates/brume-oidn/build.rs finds it there; export BRUME_OIDN_DIR=$lib for a build elsewhere)"
 fi
 
 libllvm=""

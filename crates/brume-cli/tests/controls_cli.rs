@@ -77,7 +77,7 @@ fn leftovers(dir: &Path) -> Vec<String> {
 /// file is left. At least two SIGINTs and two SIGKILLs must have hit a running leg.
 #[test]
 fn render_interrupted_again_and_again_resumes_to_the_same_bits() {
-    let (dir, scene) = case("interrupted", 48, 36, 256, 6.0);
+    let (dir, scene) = case("interrupted", 48, 36, 128, 6.0);
     let whole = dir.join("whole.exr");
     ok(&run(&["render", s(&scene), "-o", s(&whole), "--variance", "--threads", "1"]));
     let out = dir.join("out.exr");

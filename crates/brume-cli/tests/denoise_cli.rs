@@ -12,10 +12,9 @@ use common::{run, s, stderr};
 
 fn enabled() -> bool {
     if std::env::var_os("BRUME_OIDN_TESTS").is_some_and(|v| v == "1") {
-        assert!(
-            cfg!(feature = "oidn"),
-            "BRUME_OIDN_TESTS=1 needs `cargo test -p brume-cli --features oidn` (tools/setup.sh --oidn)"
-        );
+        if !cfg!(feature = "oidn") {
+            panic!("BRUME_OIDN_TESTS=1 needs `cargo test -p brume-cli --features oidn` (tools/setup.sh --oidn)");
+        }
         true
     } else {
         eprintln!("denoise tier skipped (BRUME_OIDN_TESTS=1 and --features oidn run it)");
