@@ -103,7 +103,9 @@ def two_sided_p(z: np.ndarray, dof: np.ndarray | None) -> np.ndarray:
     normal = np.vectorize(math.erfc)(az / math.sqrt(2.0))
     if dof is None:
         return normal
-    finite = np.isfinite(dof)
+    # Beyond 1e6 degrees of freedom t is the normal to 1e-6, and the continued fraction of
+    # betainc loses all precision (it returned negative p at dof ~1e14).
+    finite = np.isfinite(dof) & (dof < 1e6)
     nu = np.where(finite, dof, 1.0)
     t = betainc(nu / 2.0, 0.5, nu / (nu + az * az))
     return np.where(finite, t, normal)

@@ -161,6 +161,18 @@ def export_film(scene, report: list) -> dict:
         report.append(f"film: a box filter of width {c.filter_width} exported as width 1 (the scene format's box)")
     if c.use_adaptive_sampling or c.use_denoising:
         report.append("film: adaptive sampling / denoising settings are not exported")
+    if c.sample_clamp_direct > 0 or c.sample_clamp_indirect > 0:
+        report.append(f"render: Cycles' sample clamping (direct {c.sample_clamp_direct:g}, indirect "
+                      f"{c.sample_clamp_indirect:g}) is not exported (Brume does not clamp)")
+    if c.light_sampling_threshold > 0:
+        report.append(f"render: Cycles' light sampling threshold {c.light_sampling_threshold:g} is not exported "
+                      "(Brume samples every light)")
+    limits = {k: getattr(c, f"{k}_bounces") for k in ("diffuse", "glossy", "transmission", "volume")}
+    lower = {k: v for k, v in limits.items() if v < c.max_bounces}
+    if lower:
+        report.append("render: Cycles' per-type bounce limits (" + ", ".join(f"{k} {v}" for k, v in lower.items())
+                      + f") below max_bounces {c.max_bounces} are not exported (Brume: one max_depth = "
+                      "max_bounces + 2)")
     return film
 
 
@@ -169,6 +181,10 @@ def export_film(scene, report: list) -> dict:
 
 def export_light(ob, report: list):
     L = ob.data
+    if not getattr(L.cycles, "cast_shadow", True):
+        report.append(f"light {ob.name}: 'cast shadow' off is not exported (Brume lights always cast shadows)")
+    if L.use_nodes and L.node_tree is not None and any(n.type not in ("EMISSION", "OUTPUT_LIGHT") for n in L.node_tree.nodes):
+        report.append(f"light {ob.name}: its shader nodes are not exported (colour x strength used)")
     m = ob.matrix_world
     pos = m.translation
     fwd = -(m.to_3x3() @ Vector((0, 0, 1)))
@@ -245,6 +261,8 @@ def export_world(scene, blend_dir: Path, report: list):
     if not world.use_nodes:
         return {"radiance": rgb(world.color)}
     out_node = next((n for n in world.node_tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
+    if out_node is not None and out_node.inputs["Volume"].is_linked:
+        report.append("world: a world volume (fog) is not exported (use a Volume object)")
     bg = linked_node(out_node.inputs["Surface"]) if out_node else None
     if bg is None or bg.type != "BACKGROUND":
         report.append("world: not a Background node on the output: not exported (black)")
@@ -392,7 +410,9 @@ def export_v1_model(ob, node, report: list):
 
 def export_volume(scene, ob, report: list):
     data = ob.data
-    path = bpy.path.abspath(data.filepath, library=data.library)
+    path = os.path.normpath(bpy.path.abspath(data.filepath, library=data.library))
+    for mod in ob.modifiers:
+        report.append(f"volume {ob.name}: modifier {mod.name} ({mod.type}) is not exported (the file's grids are used)")
     if data.is_sequence:
         report.append(f"volume {ob.name}: a VDB sequence: the file of frame {scene.frame_current} is exported")
         path = bpy.path.abspath(data.grids.frame_filepath) if data.grids.frame_filepath else path
@@ -447,6 +467,11 @@ def surface_colours(mat, report: list, name: str):
     for n in mat.node_tree.nodes:
         if n.type == "BSDF_PRINCIPLED" and base is None:
             base = rgb(n.inputs["Base Color"].default_value)
+            parts = [k for k in ("Metallic", "Specular", "Transmission", "Clearcoat", "Sheen", "Subsurface")
+                     if k in n.inputs and (n.inputs[k].is_linked or n.inputs[k].default_value > 0)]
+            if parts:
+                report.append(f"mesh {name}: Principled BSDF of material {mat.name} exported as Lambertian base "
+                              f"colour ({', '.join(parts)} not exported)")
             e = n.inputs["Emission"].default_value
             s = n.inputs["Emission Strength"].default_value if "Emission Strength" in n.inputs else 1.0
             emission = [emission[i] + e[i] * s for i in range(3)]
@@ -460,13 +485,24 @@ def surface_colours(mat, report: list, name: str):
                         for i in range(3)]
         elif n.type == "MIX_SHADER" and n.inputs["Fac"].is_linked and n.inputs["Fac"].links[0].from_socket.name == "Backfacing":
             double = False
-        elif n.type in ("BSDF_GLOSSY", "BSDF_GLASS", "BSDF_TRANSPARENT", "SUBSURFACE_SCATTERING"):
+        elif n.type in ("BSDF_GLOSSY", "BSDF_GLASS", "BSDF_TRANSPARENT", "SUBSURFACE_SCATTERING", "BSDF_REFRACTION",
+                        "BSDF_TRANSLUCENT", "BSDF_VELVET", "BSDF_TOON", "BSDF_HAIR", "BSDF_ANISOTROPIC",
+                        "BSDF_HAIR_PRINCIPLED", "HOLDOUT"):
             report.append(f"mesh {name}: {n.type} in material {mat.name} is not exported (Lambertian only)")
+        if n.type in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE", "EMISSION"):
+            for socket in ("Base Color", "Color", "Emission", "Strength", "Emission Strength"):
+                if socket in n.inputs and n.inputs[socket].is_linked:
+                    report.append(f"mesh {name}: input '{socket}' of {n.type} in material {mat.name} is linked "
+                                  f"(a texture or node graph): not exported, its unlinked value is used")
     if base is None and max(emission) > 0:
         base = [0.0, 0.0, 0.0]   # an emission-only surface (tools/blender's sphere lights): reflects nothing
     elif base is None:
         base = [0.8, 0.8, 0.8]
         report.append(f"mesh {name}: material {mat.name} has no Principled/Diffuse BSDF: base colour 0.8")
+    out = next((n for n in mat.node_tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if out is not None and out.inputs["Volume"].is_linked:
+        report.append(f"mesh {name}: the volume shader of material {mat.name} is not exported (only its surface; "
+                      "use a Volume object)")
     return base, emission, double
 
 
@@ -512,6 +548,7 @@ def export_mesh(depsgraph, ob, folder: Path, report: list):
                 nn = nm @ (me.loops[li].normal if tri.use_smooth else tri.normal)
                 normals.append(vec(nn.normalized()))
         if not positions:
+            report.append(f"mesh {ob.name}: no faces: not exported")
             return None
         mat = ob.active_material
         base, emission, double = surface_colours(mat, report, ob.name)
@@ -548,9 +585,11 @@ def is_volume_only(ob) -> bool:
 # ----------------------------------------------------------------------------- the scene
 
 
-def export_scene(scene, filepath, selected_only: bool = False) -> list:
+def export_scene(scene, filepath, selected_only: bool = False, exported: list | None = None) -> list:
     """Writes `scene` as a Brume scene file at `filepath` (meshes as glTF files in a folder
-    beside it) and returns the report: what could not be expressed."""
+    beside it) and returns the report: what could not be expressed. `exported`, if given,
+    receives the names of the objects written (lights, volumes, meshes)."""
+    exported = [] if exported is None else exported
     filepath = Path(filepath).resolve()
     report: list = []
     meshes_dir = filepath.parent / (filepath.stem + "_meshes")
@@ -566,14 +605,28 @@ def export_scene(scene, filepath, selected_only: bool = False) -> list:
             continue
         if ob.hide_render:
             continue
+        # (a light hidden from the camera is what Brume's lights are: point, spot and sun are never seen)
+        hidden = [k for k in ("visible_camera", "visible_shadow", "visible_diffuse", "visible_glossy",
+                              "visible_transmission", "visible_volume_scatter") if not getattr(ob, k, True)
+                  and not (k == "visible_camera" and ob.type == "LIGHT")]
+        if hidden and ob.type in ("MESH", "VOLUME", "LIGHT"):
+            report.append(f"object {ob.name}: ray visibility off ({', '.join(hidden)}) is not exported (visible to all rays)")
+        if ob.type == "EMPTY" and ob.instance_type == "COLLECTION" and ob.instance_collection is not None:
+            report.append(f"object {ob.name}: an instance of collection {ob.instance_collection.name} is not exported "
+                          "(make the instance real)")
+            continue
+        if ob.type == "MESH" and len(ob.particle_systems):
+            report.append(f"mesh {ob.name}: particle systems (hair, instanced objects) are not exported")
         if ob.type == "LIGHT":
             light = export_light(ob, report)
             if light is not None:
                 lights.append(light)
+                exported.append(ob.name)
         elif ob.type == "VOLUME":
             v = export_volume(scene, ob, report)
             if v is not None:
                 volumes.append(v)
+                exported.append(ob.name)
         elif ob.type == "MESH":
             if export_fluid_domain(scene, ob, report) is not None:
                 continue
@@ -587,7 +640,9 @@ def export_scene(scene, filepath, selected_only: bool = False) -> list:
             mesh = export_mesh(depsgraph, ob, meshes_dir, report)
             if mesh is not None:
                 meshes.append(mesh)
-        elif ob.type not in ("CAMERA", "EMPTY"):
+                exported.append(ob.name)
+        elif ob.type not in ("CAMERA", "EMPTY", "ARMATURE", "LATTICE", "LIGHT_PROBE", "SPEAKER"):
+            # (cameras other than the scene's, empties and the types Cycles does not render are left out)
             report.append(f"object {ob.name}: type {ob.type} is not exported")
     if lights:
         doc["lights"] = lights
@@ -595,6 +650,9 @@ def export_scene(scene, filepath, selected_only: bool = False) -> list:
         doc["volumes"] = volumes
     if meshes:
         doc["meshes"] = meshes
+    if scene.render.use_motion_blur:
+        report.append("render: motion blur of object, camera and mesh motion is not exported (only volume "
+                      "velocity grids blur)")
     if scene.render.use_motion_blur and any("velocity_grid" in v for v in volumes):
         s = float(scene.render.motion_blur_shutter)
         pos = scene.cycles.motion_blur_position
@@ -648,6 +706,35 @@ class EXPORT_SCENE_OT_brume(bpy.types.Operator, ExportHelper):
         return {"FINISHED"}
 
 
+def render_with_brume(context, exe: str, folder: Path):
+    """Exports the scene into `folder`, renders it with `exe render` and loads the EXR as the
+    image "Brume render" (replacing an earlier one), shown in an Image Editor if the screen has
+    one. Returns (image, report, the CLI's last stderr line); raises RuntimeError with the
+    CLI's message when the render fails, ValueError / OSError when the export does."""
+    scene_path, out = folder / "scene.toml", folder / "render.exr"
+    report = export_scene(context.scene, scene_path)
+    try:
+        proc = subprocess.run([exe, "render", str(scene_path), "-o", str(out)], capture_output=True, text=True)
+    except OSError as e:
+        raise RuntimeError(f"cannot run {exe}: {e}") from e
+    if proc.returncode != 0 or not out.is_file():
+        raise RuntimeError(f"brume render failed ({proc.returncode}): {(proc.stderr or proc.stdout).strip()[-500:]}")
+    old = bpy.data.images.get("Brume render")
+    if old is not None:
+        bpy.data.images.remove(old)
+    img = bpy.data.images.load(str(out), check_existing=False)
+    img.name = "Brume render"
+    img["brume_scene"] = str(scene_path)
+    img["brume_report"] = list(report)
+    img.pixels[0]   # decode now: a missing or unreadable file fails here, not in the editor
+    for area in (context.screen.areas if context.screen else []):
+        if area.type == "IMAGE_EDITOR":
+            area.spaces.active.image = img
+            break
+    lines = proc.stderr.strip().splitlines()
+    return img, report, (lines[-1] if lines else "done")
+
+
 class RENDER_OT_brume(bpy.types.Operator):
     """Export the scene to a temporary folder, render it with the brume command line and show the EXR"""
     bl_idname = "render.brume"
@@ -659,25 +746,17 @@ class RENDER_OT_brume(bpy.types.Operator):
             self.report({"ERROR"}, "no brume executable (add-on preferences, $BRUME or PATH)")
             return {"CANCELLED"}
         folder = Path(tempfile.mkdtemp(prefix="brume_"))
-        scene_path, out = folder / "scene.toml", folder / "render.exr"
         try:
-            report = export_scene(context.scene, scene_path)
+            img, report, last = render_with_brume(context, exe, folder)
         except (ValueError, OSError) as e:
             self.report({"ERROR"}, f"Brume export: {e}")
             return {"CANCELLED"}
+        except RuntimeError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
         for r in report:
             self.report({"WARNING"}, r)
-        proc = subprocess.run([exe, "render", str(scene_path), "-o", str(out)], capture_output=True, text=True)
-        if proc.returncode != 0:
-            self.report({"ERROR"}, f"brume render failed: {(proc.stderr or proc.stdout).strip()[-500:]}")
-            return {"CANCELLED"}
-        img = bpy.data.images.load(str(out), check_existing=False)
-        img.name = "Brume render"
-        for area in (context.screen.areas if context.screen else []):
-            if area.type == "IMAGE_EDITOR":
-                area.spaces.active.image = img
-                break
-        self.report({"INFO"}, f"Brume: {out} ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else 'done'})")
+        self.report({"INFO"}, f"Brume: {img.filepath} ({last})")
         return {"FINISHED"}
 
 

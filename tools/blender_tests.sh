@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The Blender tier (issue 19): the add-on against Blender 3.4 headless and Brume. Needs
+# `blender` (Debian 12's 3.4.1) on PATH, the release brume binary (built here first) and
+# tools/.venv (tools/setup.sh: EXR reading for the Cycles comparison). About 10 minutes on two
+# busy cores, most of it Cycles (reused from target/blender-smoke/cycles on a second run).
+#   tools/blender_tests.sh            # all four steps; exit status 1 at the first failure
+# 1. addon/check_install.sh: the add-on installs, enables, exports through its menu operator;
+# 2. addon/check_operators.sh: "Render with Brume" loads the CLI's EXR (size, pixels bit for
+#    bit; preferences path, PATH, a missing binary), the export report names what it cannot
+#    express and nothing is dropped silently;
+# 3. addon/roundtrip.py: the golden scenes -> Blender -> scene, key by key (--render: both
+#    files rendered by brume and z-tested);
+# 4. addon/smoke_vs_cycles.sh: the Blender-authored smoke scene, exported by the add-on and
+#    rendered by Brume, against Cycles (image mean per channel + per-pixel z-test).
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
+cargo build --release --locked -p brume-cli
+echo "== check_install"; tools/blender/addon/check_install.sh
+echo "== check_operators"; tools/blender/addon/check_operators.sh
+echo "== roundtrip"
+blender -b --factory-startup --python-exit-code 1 -P tools/blender/addon/roundtrip.py -- \
+  scenes/golden/{affine_euler,ortho_box,thinlens_gauss,fog_spot_sphere,two_lobe_cloud,chromatic_smoke,fire_floor,moving_box}.toml \
+  2>&1 | grep -v '^Fra:'
+echo "== smoke_vs_cycles"; tools/blender/addon/smoke_vs_cycles.sh
+echo "blender tier: PASS"
