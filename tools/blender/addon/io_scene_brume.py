@@ -164,9 +164,7 @@ def export_film(scene, report: list) -> dict:
     if c.sample_clamp_direct > 0 or c.sample_clamp_indirect > 0:
         report.append(f"render: Cycles' sample clamping (direct {c.sample_clamp_direct:g}, indirect "
                       f"{c.sample_clamp_indirect:g}) is not exported (Brume does not clamp)")
-    if c.light_sampling_threshold > 0:
-        report.append(f"render: Cycles' light sampling threshold {c.light_sampling_threshold:g} is not exported "
-                      "(Brume samples every light)")
+    # (Cycles' light sampling threshold terminates light samples at random, unbiased: nothing to report)
     limits = {k: getattr(c, f"{k}_bounces") for k in ("diffuse", "glossy", "transmission", "volume")}
     lower = {k: v for k, v in limits.items() if v < c.max_bounces}
     if lower:
