@@ -4,7 +4,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
-use brume_compare::{ChannelMetrics, Comparison, compare_images};
+use brume_compare::report::{self, TestVariance, VARIANCE_CHANNELS};
+use brume_compare::{Comparison, compare_images};
 use brume_exr::ExrHeader;
 use clap::Args;
 
@@ -84,8 +85,6 @@ macro_rules! out {
     }};
 }
 
-const VARIANCE_CHANNELS: [&str; 3] = ["variance.R", "variance.G", "variance.B"];
-
 struct Loaded {
     size: (usize, usize),
     rgb: Vec<[f32; 3]>,
@@ -117,70 +116,20 @@ fn load_variance(path: &Path, budget: &Budget) -> Result<(Vec<[f32; 3]>, [&'stat
     })
 }
 
-/// A variance must be finite and at least 0 wherever its image (`paired`) is finite; where
-/// the image is not, the pixel is left out of the comparison (and counted) anyway.
+/// A variance must be finite and at least 0 wherever its image (`paired`) is finite
+/// ([`report::check_variance`]).
 fn check_variance(path: &Path, names: [&str; 3], var: &[[f32; 3]], paired: &[[f32; 3]], width: usize) -> Result<()> {
-    let bad = |v: f32| !(v.is_finite() && v >= 0.0);
-    let mut first = None;
-    let mut count = 0usize;
-    for (i, (v, p)) in var.iter().zip(paired).enumerate() {
-        if p.iter().any(|x| !x.is_finite()) {
-            continue;
-        }
-        for (c, value) in v.iter().enumerate() {
-            if bad(*value) {
-                count += 1;
-                first.get_or_insert((i, c, *value));
-            }
-        }
-    }
-    match first {
-        None => Ok(()),
-        Some((i, c, value)) => bail!(
-            "{}: variance {value} in channel {} at pixel ({}, {}): variances must be finite and >= 0 ({count} such values)",
-            path.display(),
-            names[c],
-            i % width.max(1),
-            i / width.max(1)
-        ),
-    }
+    report::check_variance(&path.display().to_string(), names, var, paired, width).map_err(anyhow::Error::msg)
 }
 
-/// Where the test's own variance comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum TestVariance {
-    /// The test file's variance.R/G/B channels.
-    Channels,
-    /// `--test-var FILE`.
-    File,
-    /// `--test-noise-free`.
-    NoiseFree,
-    /// Nothing: taken as zero, which the report says.
-    None,
-}
-
-impl TestVariance {
-    fn key(self) -> &'static str {
-        match self {
-            Self::Channels => "channels",
-            Self::File => "file",
-            Self::NoiseFree => "noise-free",
-            Self::None => "none",
-        }
+/// How the text report describes where the test's own variance comes from.
+fn describe(test_variance: TestVariance, args: &CompareArgs) -> String {
+    match test_variance {
+        TestVariance::Channels => format!("the variance.R/G/B channels of {}", args.test.display()),
+        TestVariance::File => format!("{} (--test-var)", args.test_var.as_deref().unwrap_or(Path::new("")).display()),
+        TestVariance::NoiseFree => "none (--test-noise-free: the test is taken as converged)".to_owned(),
+        TestVariance::None => "none (assumed noise-free; with --require-pass give --test-var or --test-noise-free)".to_owned(),
     }
-
-    fn describe(self, args: &CompareArgs) -> String {
-        match self {
-            Self::Channels => format!("the variance.R/G/B channels of {}", args.test.display()),
-            Self::File => format!("{} (--test-var)", args.test_var.as_deref().unwrap_or(Path::new("")).display()),
-            Self::NoiseFree => "none (--test-noise-free: the test is taken as converged)".to_owned(),
-            Self::None => "none (assumed noise-free; with --require-pass give --test-var or --test-noise-free)".to_owned(),
-        }
-    }
-}
-
-fn metrics_json(m: &ChannelMetrics) -> serde_json::Value {
-    serde_json::json!({"rmse": m.rmse, "rel_mse": m.rel_mse, "mae": m.mae, "mean_ratio": m.mean_ratio, "mean_test": m.mean_test, "mean_ref": m.mean_ref})
 }
 
 /// Runs `brume compare`: exit 0 when compared, 3 when the comparison fails with
@@ -237,18 +186,15 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
         test_var_header.as_ref().map(size_of),
     ];
     if others.iter().flatten().any(|s| *s != test_size) {
-        let described = |label: &str, size: Option<(usize, usize)>| size.map_or(String::new(), |(w, h)| format!(", {label} is {w}x{h}"));
-        eprintln!(
-            "brume: error: image sizes differ: {} is {}x{}, {} is {}x{}{}{}",
-            args.test.display(),
-            test_size.0,
-            test_size.1,
-            args.reference.display(),
-            ref_header.width,
-            ref_header.height,
-            described("variance", others[1]),
-            described("test variance", others[2]),
+        let message = report::size_mismatch(
+            &args.test.display().to_string(),
+            test_size,
+            &args.reference.display().to_string(),
+            size_of(&ref_header),
+            others[1],
+            others[2],
         );
+        eprintln!("brume: error: {message}");
         return Ok(ExitCode::from(2));
     }
 
@@ -346,50 +292,14 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
     })
 }
 
-fn rgb_counts(counts: &[usize; 3]) -> serde_json::Value {
-    serde_json::json!({"R": counts[0], "G": counts[1], "B": counts[2]})
-}
-
 fn to_json(args: &CompareArgs, cmp: &Comparison, test_variance: TestVariance) -> serde_json::Value {
-    let names = ["R", "G", "B"];
-    let channels: serde_json::Map<String, serde_json::Value> = names
-        .iter()
-        .zip(&cmp.channels)
-        .map(|(n, m)| (n.to_string(), metrics_json(m)))
-        .collect();
-    let z = cmp.z_test.as_ref().map(|zt| {
-        serde_json::json!({
-            "alpha": args.alpha, "n": zt.n, "z_crit": zt.z_crit, "failures": zt.failures, "beyond_3_sigma": zt.beyond_3,
-            "mean_z2": zt.mean_z2, "mean_z": zt.mean_z, "pass": zt.pass(), "worst": worst_pixels(cmp, 5),
-        })
-    });
-    let pass = cmp.z_test.is_some().then(|| cmp.pass());
-    serde_json::json!({
-        "test": args.test.display().to_string(), "reference": args.reference.display().to_string(),
-        "width": cmp.size.0, "height": cmp.size.1,
-        "overall": metrics_json(&cmp.overall), "channels": channels,
-        "compared_pixels": cmp.compared_pixels,
-        "nonfinite_test": cmp.nonfinite_test, "nonfinite_reference": cmp.nonfinite_ref,
-        "nonfinite_test_values": rgb_counts(&cmp.nonfinite_test_values),
-        "nonfinite_reference_values": rgb_counts(&cmp.nonfinite_ref_values),
-        "bad_variances": cmp.bad_variances,
-        "test_variance": test_variance.key(),
-        "z_test": z,
-        "pass": pass, "failures": if pass.is_some() { cmp.failures() } else { Vec::new() },
-    })
-}
-
-fn worst_pixels(cmp: &Comparison, n: usize) -> Vec<serde_json::Value> {
-    let mut idx: Vec<usize> = (0..cmp.z.len()).filter(|&i| cmp.z[i].is_finite()).collect();
-    idx.sort_by(|&a, &b| cmp.z[b].abs().total_cmp(&cmp.z[a].abs()));
-    idx.into_iter()
-        .take(n)
-        .map(|i| {
-            let px = i / 3;
-            let channel = ["R", "G", "B"][i % 3];
-            serde_json::json!({"x": px % cmp.size.0, "y": px / cmp.size.0, "channel": channel, "z": cmp.z[i]})
-        })
-        .collect()
+    report::to_json(
+        &args.test.display().to_string(),
+        &args.reference.display().to_string(),
+        args.alpha,
+        cmp,
+        test_variance,
+    )
 }
 
 fn print_text(args: &CompareArgs, cmp: &Comparison, test_variance: TestVariance) {
@@ -433,7 +343,7 @@ fn print_text(args: &CompareArgs, cmp: &Comparison, test_variance: TestVariance)
         cmp.nonfinite_ref,
         per_channel(&cmp.nonfinite_ref_values)
     );
-    out!("test variance: {}", test_variance.describe(args));
+    out!("test variance: {}", describe(test_variance, args));
     match &cmp.z_test {
         None => out!("z-test: not run (no --var)"),
         Some(zt) => {
@@ -449,7 +359,7 @@ fn print_text(args: &CompareArgs, cmp: &Comparison, test_variance: TestVariance)
                 zt.mean_z,
                 brume_compare::stats::MEAN_Z_CRIT
             );
-            for w in worst_pixels(cmp, 5) {
+            for w in report::worst_pixels(cmp, 5) {
                 out!("  worst: {w}");
             }
             let failures = cmp.failures();
