@@ -2,14 +2,13 @@
 
 use std::path::PathBuf;
 
-use brume_compare::{ChannelMetrics, Comparison, compare_images};
+use brume_compare::compare_images;
+use brume_compare::report::{self, TestVariance, VARIANCE_CHANNELS};
 use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::{BrumeError, cli_message, json_to_py};
-
-const VARIANCE_CHANNELS: [&str; 3] = ["variance.R", "variance.G", "variance.B"];
 
 /// A (height, width, C) array-like of C >= N channels as pixels of its first N channels.
 pub(crate) fn pixels<const N: usize>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(usize, usize, Vec<[f32; N]>)> {
@@ -86,52 +85,9 @@ fn load_variance(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Loaded, Vec<[f
     Ok((img, var, names))
 }
 
-/// As `brume compare`'s `check_variance`.
+/// `brume compare`'s check of a variance image, as a Python exception.
 fn check_variance(name: &str, names: [&str; 3], var: &[[f32; 3]], paired: &[[f32; 3]], width: usize) -> PyResult<()> {
-    let bad = |v: f32| !(v.is_finite() && v >= 0.0);
-    let mut first = None;
-    let mut count = 0usize;
-    for (i, (v, p)) in var.iter().zip(paired).enumerate() {
-        if p.iter().any(|x| !x.is_finite()) {
-            continue;
-        }
-        for (c, value) in v.iter().enumerate() {
-            if bad(*value) {
-                count += 1;
-                first.get_or_insert((i, c, *value));
-            }
-        }
-    }
-    match first {
-        None => Ok(()),
-        Some((i, c, value)) => Err(BrumeError::new_err(format!(
-            "{name}: variance {value} in channel {} at pixel ({}, {}): variances must be finite and >= 0 ({count} such values)",
-            names[c],
-            i % width.max(1),
-            i / width.max(1)
-        ))),
-    }
-}
-
-fn metrics_json(m: &ChannelMetrics) -> serde_json::Value {
-    serde_json::json!({"rmse": m.rmse, "rel_mse": m.rel_mse, "mae": m.mae, "mean_ratio": m.mean_ratio, "mean_test": m.mean_test, "mean_ref": m.mean_ref})
-}
-
-fn rgb_counts(counts: &[usize; 3]) -> serde_json::Value {
-    serde_json::json!({"R": counts[0], "G": counts[1], "B": counts[2]})
-}
-
-fn worst_pixels(cmp: &Comparison, n: usize) -> Vec<serde_json::Value> {
-    let mut idx: Vec<usize> = (0..cmp.z.len()).filter(|&i| cmp.z.get(i).is_some_and(|z| z.is_finite())).collect();
-    idx.sort_by(|&a, &b| cmp.z[b].abs().total_cmp(&cmp.z[a].abs()));
-    idx.into_iter()
-        .take(n)
-        .map(|i| {
-            let px = i / 3;
-            let channel = ["R", "G", "B"][i % 3];
-            serde_json::json!({"x": px % cmp.size.0, "y": px / cmp.size.0, "channel": channel, "z": cmp.z[i]})
-        })
-        .collect()
+    report::check_variance(name, names, var, paired, width).map_err(BrumeError::new_err)
 }
 
 /// Compares `test` with `ref` (EXR paths, or (height, width, 3 or 4) arrays) and returns the
@@ -172,17 +128,13 @@ pub fn compare<'py>(
         test_var_img.as_ref().map(|(img, _, _)| img.size),
     ];
     if others.iter().flatten().any(|s| *s != size) {
-        let described = |label: &str, size: Option<(usize, usize)>| size.map_or(String::new(), |(w, h)| format!(", {label} is {w}x{h}"));
-        return Err(BrumeError::new_err(format!(
-            "image sizes differ: {} is {}x{}, {} is {}x{}{}{}",
-            test.name,
-            size.0,
-            size.1,
-            reference.name,
-            reference.size.0,
-            reference.size.1,
-            described("variance", others[1]),
-            described("test variance", others[2]),
+        return Err(BrumeError::new_err(report::size_mismatch(
+            &test.name,
+            size,
+            &reference.name,
+            reference.size,
+            others[1],
+            others[2],
         )));
     }
     let width = size.0;
@@ -194,15 +146,15 @@ pub fn compare<'py>(
         None => None,
     };
     let (test_variance, test_var) = if test_noise_free {
-        ("noise-free", None)
+        (TestVariance::NoiseFree, None)
     } else if let Some((img, v, names)) = test_var_img {
         check_variance(&img.name, names, &v, &test.rgb, width)?;
-        ("file", Some(v))
+        (TestVariance::File, Some(v))
     } else if let Some(v) = test.variance.take() {
         check_variance(&test.name, VARIANCE_CHANNELS, &v, &test.rgb, width)?;
-        ("channels", Some(v))
+        (TestVariance::Channels, Some(v))
     } else {
-        ("none", None)
+        (TestVariance::None, None)
     };
     let test_var = if robust_var {
         test_var.map(|v| brume_compare::robust_variance(&v, size.0, size.1))
@@ -210,32 +162,5 @@ pub fn compare<'py>(
         test_var
     };
     let cmp = py.detach(|| compare_images(size, &test.rgb, &reference.rgb, test_var.as_deref(), ref_var.as_deref(), alpha));
-    // As brume-cli's compare::to_json.
-    let names = ["R", "G", "B"];
-    let channels: serde_json::Map<String, serde_json::Value> = names
-        .iter()
-        .zip(&cmp.channels)
-        .map(|(n, m)| (n.to_string(), metrics_json(m)))
-        .collect();
-    let z = cmp.z_test.as_ref().map(|zt| {
-        serde_json::json!({
-            "alpha": alpha, "n": zt.n, "z_crit": zt.z_crit, "failures": zt.failures, "beyond_3_sigma": zt.beyond_3,
-            "mean_z2": zt.mean_z2, "mean_z": zt.mean_z, "pass": zt.pass(), "worst": worst_pixels(&cmp, 5),
-        })
-    });
-    let pass = cmp.z_test.is_some().then(|| cmp.pass());
-    let json = serde_json::json!({
-        "test": test.name, "reference": reference.name,
-        "width": cmp.size.0, "height": cmp.size.1,
-        "overall": metrics_json(&cmp.overall), "channels": channels,
-        "compared_pixels": cmp.compared_pixels,
-        "nonfinite_test": cmp.nonfinite_test, "nonfinite_reference": cmp.nonfinite_ref,
-        "nonfinite_test_values": rgb_counts(&cmp.nonfinite_test_values),
-        "nonfinite_reference_values": rgb_counts(&cmp.nonfinite_ref_values),
-        "bad_variances": cmp.bad_variances,
-        "test_variance": test_variance,
-        "z_test": z,
-        "pass": pass, "failures": if pass.is_some() { cmp.failures() } else { Vec::new() },
-    });
-    json_to_py(py, &json)
+    json_to_py(py, &report::to_json(&test.name, &reference.name, alpha, &cmp, test_variance))
 }

@@ -73,21 +73,23 @@ def exr_layers(path):
 
 
 def test_default_scene_is_bit_identical_to_the_cli(root, cli, tmp_path):
-    scene_path = root / "scenes" / "cloud.toml"
+    """The README's default scene (fire and smoke with the principled shader, emission NEE, an
+    HDRI, a floor, depth of field): the module's image and variance are the CLI's bit for bit."""
+    scene_path = root / "scenes" / "showcase.toml"
     out = tmp_path / "cli.exr"
-    cli("render", scene_path, "-o", out, "--spp", 2, "--seed", 7, "--threads", 2, "--variance")
+    cli("render", scene_path, "-o", out, "--spp", 1, "--seed", 7, "--threads", 2, "--variance")
     cli_rgba, cli_var = exr_layers(out)
     scene = brume.load(scene_path)
-    layers = scene.render_layers(spp=2, seed=7, threads=1)
-    assert layers["rgba"].shape == (240, 320, 4) and layers["rgba"].dtype == np.float32
-    assert layers["variance"].shape == (240, 320, 3)
+    layers = scene.render_layers(spp=1, seed=7, threads=1)
+    assert layers["rgba"].shape == (180, 320, 4) and layers["rgba"].dtype == np.float32
+    assert layers["variance"].shape == (180, 320, 3)
     assert np.array_equal(bits(layers["rgba"]), bits(cli_rgba))
     assert np.array_equal(bits(layers["variance"]), bits(cli_var))
-    # Not a blank image: the cloud is lit.
+    # Not a blank image: the fire glows, the sky is lit.
     assert layers["rgba"][..., :3].mean() > 0.01
-    assert layers["stats"]["camera_samples"] == 320 * 240 * 2
+    assert layers["stats"]["camera_samples"] == 320 * 180 * 1
     # render() is render_layers()'s image.
-    assert np.array_equal(bits(scene.render(spp=2, seed=7)), bits(layers["rgba"]))
+    assert np.array_equal(bits(scene.render(spp=1, seed=7)), bits(layers["rgba"]))
 
 
 def test_seed_and_spp_overrides_change_the_image(root):
@@ -409,7 +411,8 @@ def test_readme_example_runs(root, tmp_path):
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     (tmp_path / "scenes").symlink_to(root / "scenes")
     subprocess.run([sys.executable, "-c", code], cwd=tmp_path, check=True, timeout=600)
-    image = np.load(tmp_path / "cloud.npy")
-    assert image.shape == (240, 320, 4) and image.dtype == np.float32
-    rgba, _ = exr_layers(tmp_path / "cloud_py.exr")
+    image = np.load(tmp_path / "showcase.npy")
+    assert image.shape == (180, 320, 4) and image.dtype == np.float32
+    assert np.isfinite(image).all() and image[..., :3].mean() > 0.01 and image[..., :3].std() > 0.01
+    rgba, _ = exr_layers(tmp_path / "showcase_py.exr")
     assert np.array_equal(bits(rgba), bits(image))
