@@ -16,6 +16,7 @@ use brume_render::{Integrator, RenderOutput, RenderSettings, RenderStats};
 use clap::Args;
 
 use crate::budget::Budget;
+use crate::controls::Controls;
 use crate::partial::{self, Header, ResumeInfo};
 
 /// The farm and checkpoint flags of `brume render`.
@@ -117,6 +118,8 @@ pub struct Job<'a> {
     pub budget: &'a Budget,
     pub pool: &'a rayon::ThreadPool,
     pub started: Instant,
+    /// The render controls: their AOVs are summed with the samples (the others are refused).
+    pub controls: &'a Controls,
 }
 
 /// Exit status after a first SIGINT/SIGTERM saved the checkpoint.
@@ -164,6 +167,7 @@ pub fn resume_args(args: &crate::render_cmd::RenderArgs) -> Result<crate::render
         ("--samples", args.farm.samples.is_some()),
         ("--region", args.farm.region.is_some()),
         ("--checkpoint", args.farm.checkpoint.is_some()),
+        ("--aovs", args.controls.aovs.is_some()),
     ]
     .into_iter()
     .filter_map(|(flag, set)| set.then_some(flag))
@@ -205,6 +209,8 @@ pub fn resume_args(args: &crate::render_cmd::RenderArgs) -> Result<crate::render
     out.exposure = info.exposure;
     out.variance = info.variance;
     out.farm.checkpoint = Some(file.clone());
+    // The checkpoint's AOVs, whatever the scene's film.aovs says now.
+    out.controls.aovs = Some(header.aovs.clone());
     out.farm.checkpoint_every = info.checkpoint_every;
     let full = [0, 0, header.width, header.height];
     if header.region != full {
@@ -244,6 +250,18 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
         }
         None => Region::full(width, height),
     };
+    let controls = job.controls;
+    let refused = [
+        ("--noise-threshold (adaptive sampling)", controls.adaptive.is_some()),
+        ("--progressive-every", controls.progressive_every.is_some()),
+        ("--denoise", controls.denoise),
+    ];
+    if let Some((flag, _)) = refused.iter().find(|(_, on)| *on) {
+        bail!(
+            "{flag} does not combine with --samples, --region, --checkpoint, --resume or --time-limit (denoise a merged frame with `brume denoise`)"
+        );
+    }
+    let aov_set = controls.aovs;
     let [first, end] = args.samples.unwrap_or([0, s.spp]);
     if end > s.spp {
         bail!(
@@ -251,13 +269,13 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
             s.spp
         );
     }
-    let film_bytes = (region.pixel_count() as u64).checked_mul(SumFilm::BYTES_PER_PIXEL as u64 + 64);
+    let per_pixel = SumFilm::bytes_per_pixel(aov_set) as u64 + 64;
+    let film_bytes = (region.pixel_count() as u64).checked_mul(per_pixel);
     job.budget
         .check(
             &format!(
-                "the exact sums of {} pixels ({} bytes a pixel, with their encoding)",
+                "the exact sums of {} pixels ({per_pixel} bytes a pixel, with their encoding)",
                 region.pixel_count(),
-                SumFilm::BYTES_PER_PIXEL + 64
             ),
             film_bytes,
         )
@@ -283,6 +301,7 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
         region: [region.x0, region.y0, region.x1, region.y1],
         render_seconds: 0.0,
         resume: None,
+        aovs: Header::aov_names(aov_set),
     };
     // Leftovers of runs killed while writing.
     for file in [Some(job.output), job.preview, checkpoint].into_iter().flatten() {
@@ -295,7 +314,7 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
             header.render_seconds = saved.header.render_seconds;
             saved.film
         }
-        _ => SumFilm::new(region, first),
+        _ => SumFilm::with_aovs(region, first, aov_set),
     };
     if checkpoint.is_some() {
         header.resume = Some(ResumeInfo {
@@ -384,16 +403,6 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
         out_header.resume = None;
         save(job.output, &out_header, &film)?;
     } else {
-        let (rgba, variance) = film.finish();
-        let out = RenderOutput {
-            width,
-            height,
-            rgba,
-            variance,
-            stats,
-            aovs: Default::default(),
-            spp_map: None,
-        };
         let provenance = Provenance {
             spp: spp_reached,
             seed: s.seed,
@@ -401,7 +410,7 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
             version: env!("CARGO_PKG_VERSION").to_owned(),
             render_seconds,
         };
-        crate::render_cmd::write_image(&out, job.output, job.preview, job.exposure, job.variance, &provenance)?;
+        write_film(&film, job.output, job.preview, job.exposure, job.variance, &provenance)?;
     }
     if let Some(cp) = checkpoint {
         match std::fs::remove_file(cp.target()) {
@@ -432,6 +441,48 @@ pub fn run(args: &FarmArgs, job: &Job<'_>, checkpoint: Option<&OutputFile>) -> R
         stats.nonfinite_samples,
     );
     Ok(())
+}
+
+/// Writes the image of a whole frame's exact sums (RGBA, the AOV layers of the film's
+/// `film.aovs`, variance with `variance` or the `variance` AOV) and its preview, atomically:
+/// the layers, names and bits `brume render` writes for the same samples. Used by the
+/// checkpointed and time-limited renders and by `brume merge`.
+pub fn write_film(
+    film: &SumFilm,
+    exr: &OutputFile,
+    preview: Option<&OutputFile>,
+    exposure: f32,
+    variance: bool,
+    provenance: &Provenance,
+) -> Result<()> {
+    let r = film.region;
+    if (r.x0, r.y0) != (0, 0) {
+        bail!(
+            "internal error: an image of the region {},{}..{},{} of a frame",
+            r.x0,
+            r.y0,
+            r.x1,
+            r.y1
+        );
+    }
+    let (rgba, var) = film.finish();
+    let out = RenderOutput {
+        width: r.x1,
+        height: r.y1,
+        rgba,
+        variance: var,
+        stats: RenderStats::default(),
+        aovs: film.finish_aovs(),
+        spp_map: None,
+    };
+    let controls = Controls {
+        aovs: film.aov_set,
+        adaptive: None,
+        progressive_every: None,
+        denoise: false,
+    };
+    let extra = controls.extra_channels(&out, variance);
+    crate::render_cmd::write_image_with(&out, exr, preview, exposure, &extra, provenance)
 }
 
 /// Writes a partial file atomically.
@@ -474,6 +525,7 @@ fn check_same(file: &Path, saved: &Header, now: &Header) -> Result<()> {
         ),
         ("samples", format!("{:?}", saved.samples), format!("{:?}", now.samples)),
         ("region", format!("{:?}", saved.region), format!("{:?}", now.region)),
+        ("AOVs", format!("{:?}", saved.aovs), format!("{:?}", now.aovs)),
     ];
     for (what, a, b) in pairs {
         if a != b {

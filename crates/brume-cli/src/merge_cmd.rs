@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use brume_exr::{Inputs, OutputFile, OutputFormat, Provenance};
 use brume_render::sum_film::{Region, SumFilm};
-use brume_render::{RenderOutput, RenderStats};
 use clap::Args;
 
 use crate::budget::Budget;
@@ -98,6 +97,7 @@ pub fn run(args: &MergeArgs) -> Result<()> {
                     format!("{} depth {} step {}", h.integrator, h.max_depth, h.step),
                     format!("{} depth {} step {}", first.integrator, first.max_depth, first.step),
                 ),
+                ("AOV lists", aov_list(&h.aovs), aov_list(&first.aovs)),
             ];
             for (what, a, b) in pairs {
                 if a != b {
@@ -107,22 +107,18 @@ pub fn run(args: &MergeArgs) -> Result<()> {
         }
         if film.is_none() {
             let pixels = u64::from(h.width) * u64::from(h.height);
+            let aov_set = part.film.aov_set;
             budget
                 .check(
                     &format!("the merged sums of the {} x {} image", h.width, h.height),
-                    pixels.checked_mul(SumFilm::BYTES_PER_PIXEL as u64 + 64),
+                    pixels.checked_mul(SumFilm::bytes_per_pixel(aov_set) as u64 + 64),
                 )
                 .map_err(anyhow::Error::msg)?;
-            film = Some(SumFilm::new(Region::full(h.width, h.height), 0));
+            film = Some(SumFilm::with_aovs(Region::full(h.width, h.height), 0, aov_set));
         }
         let Some(film) = film.as_mut() else { bail!("no film") };
-        let r = part.film.region;
-        let width = film.region.width() as usize;
-        for (k, p) in part.film.pixels.iter().enumerate() {
-            let (x, y) = (r.x0 as usize + k % r.width() as usize, r.y0 as usize + k / r.width() as usize);
-            if let Some(total) = film.pixels.get_mut(y * width + x) {
-                total.merge(p);
-            }
+        if !film.merge(&part.film) {
+            bail!("{name}: its region or AOVs do not fit the frame of the first partial file");
         }
         headers.push((path.clone(), part.header));
     }
@@ -131,16 +127,6 @@ pub fn run(args: &MergeArgs) -> Result<()> {
     };
     check_coverage(&headers)?;
 
-    let (rgba, variance) = film.finish();
-    let out = RenderOutput {
-        width: first.width,
-        height: first.height,
-        rgba,
-        variance,
-        stats: RenderStats::default(),
-        aovs: Default::default(),
-        spp_map: None,
-    };
     let provenance = Provenance {
         spp: first.spp,
         seed: first.seed,
@@ -148,7 +134,7 @@ pub fn run(args: &MergeArgs) -> Result<()> {
         version: env!("CARGO_PKG_VERSION").to_owned(),
         render_seconds: headers.iter().map(|(_, h)| h.render_seconds).sum(),
     };
-    crate::render_cmd::write_image(&out, &exr, preview.as_ref(), args.exposure, args.variance, &provenance)?;
+    crate::farm::write_film(&film, &exr, preview.as_ref(), args.exposure, args.variance, &provenance)?;
     eprintln!(
         "brume: {} ({}x{}, {} spp) merged from {} partial files",
         exr.path().display(),
@@ -158,6 +144,11 @@ pub fn run(args: &MergeArgs) -> Result<()> {
         headers.len()
     );
     Ok(())
+}
+
+/// An AOV list for messages: `depth,normal`, or `none`.
+fn aov_list(aovs: &[String]) -> String {
+    if aovs.is_empty() { "none".to_owned() } else { aovs.join(",") }
 }
 
 /// Checks that every pixel has every sample `0..spp` exactly once, naming the partials that

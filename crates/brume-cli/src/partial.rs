@@ -1,7 +1,7 @@
 //! Partial files (`.bpart`): the exact per-pixel sums of a region of a frame over a sample
 //! range, with their provenance. `--samples A..B` and `--region` write them, `--checkpoint`
 //! saves one (possibly unfinished: each pixel has its own count), `brume merge` adds them
-//! and `--resume` continues one. Layout (version 1, little-endian):
+//! and `--resume` continues one. Layout (version 2, little-endian):
 //!
 //! ```text
 //! magic "BRUMEPRT" | u32 version | u32 header length H | H bytes of JSON header
@@ -10,7 +10,8 @@
 //! ```
 //!
 //! The payload holds, per pixel of the region in row-major order, the number of samples
-//! taken (u32) and the 27 words (u64) of its sums ([`PixelSums::words`]). Every size is
+//! taken (u32) and the 27 words (u64) of its sums ([`PixelSums::words`]), then the words of
+//! its AOV sums for the header's `aovs` ([`AovAccum::push_words`]; none without). Every size is
 //! checked against the header's region before anything is allocated, and the checksum
 //! before anything is decoded.
 
@@ -20,17 +21,21 @@ use std::sync::OnceLock;
 
 use anyhow::{Context, Result, bail};
 use brume_render::accum::PixelSums;
+use brume_render::aov::AovAccum;
 use brume_render::sum_film::{Region, SumFilm};
+use brume_render::{Aov, AovSet};
 use serde::{Deserialize, Serialize};
 
 /// The first bytes of every partial file.
 pub const MAGIC: &[u8; 8] = b"BRUMEPRT";
 /// The layout this build reads and writes.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// Largest JSON header read.
 const MAX_HEADER: usize = 1 << 20;
-/// Bytes of a pixel in the payload.
-const PIXEL_BYTES: usize = 4 + 8 * PixelSums::WORDS;
+/// Bytes of a pixel in the payload, AOVs of `set` included.
+fn pixel_bytes(set: AovSet) -> usize {
+    4 + 8 * (PixelSums::WORDS + AovAccum::word_count(set))
+}
 /// Fixed bytes around the header and payload.
 const FRAME_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4;
 
@@ -66,6 +71,9 @@ pub struct Header {
     pub region: [u32; 4],
     /// Seconds of rendering so far (all runs of a resumed checkpoint).
     pub render_seconds: f64,
+    /// The AOVs whose sums the file holds (`film.aovs`, in the contract's order).
+    #[serde(default)]
+    pub aovs: Vec<String>,
     /// For a checkpoint: how to finish the render.
     #[serde(default)]
     pub resume: Option<ResumeInfo>,
@@ -100,6 +108,23 @@ impl Header {
         format!("samples {}..{} of pixels {x0},{y0}..{x1},{y1}", self.samples[0], self.samples[1])
     }
 
+    /// The AOV set of [`Header::aovs`]; an unknown name is an error naming the file.
+    pub fn aov_set(&self, path: &Path) -> Result<AovSet> {
+        let mut set = AovSet::NONE;
+        for name in &self.aovs {
+            let Some(aov) = Aov::from_name(name) else {
+                bail!("{}: corrupted: unknown AOV {name:?} in the header", path.display());
+            };
+            set.insert(aov);
+        }
+        Ok(set)
+    }
+
+    /// The names of `set`, for [`Header::aovs`].
+    pub fn aov_names(set: AovSet) -> Vec<String> {
+        set.iter().map(|a| a.name().to_owned()).collect()
+    }
+
     fn check(&self, path: &Path) -> Result<()> {
         let [x0, y0, x1, y1] = self.region;
         let [a, b] = self.samples;
@@ -113,6 +138,9 @@ impl Header {
         }
         if !(a < b && b <= self.spp) {
             bail!("{name}: sample range {a}..{b} is empty or beyond the render's {} spp", self.spp);
+        }
+        if Self::aov_names(self.aov_set(path)?) != self.aovs {
+            bail!("{name}: corrupted: the AOV list {:?} repeats a name or is out of order", self.aovs);
         }
         Ok(())
     }
@@ -144,10 +172,22 @@ impl Partial {
 /// Encodes a partial file.
 pub fn encode(header: &Header, film: &SumFilm) -> Result<Vec<u8>> {
     let json = serde_json::to_vec(header).context("encoding the partial file's header")?;
-    let mut raw = Vec::with_capacity(film.pixels.len() * PIXEL_BYTES);
-    for p in &film.pixels {
+    let set = film.aov_set;
+    if Header::aov_names(set) != header.aovs {
+        bail!(
+            "internal error: the partial file's header names AOVs {:?}, its film has {:?}",
+            header.aovs,
+            Header::aov_names(set)
+        );
+    }
+    let mut raw = Vec::with_capacity(film.pixels.len() * pixel_bytes(set));
+    let mut aov_words = Vec::with_capacity(AovAccum::word_count(set));
+    let no_aovs = AovAccum::default();
+    for (k, p) in film.pixels.iter().enumerate() {
         raw.extend_from_slice(&p.count.to_le_bytes());
-        for w in p.words() {
+        aov_words.clear();
+        film.aovs.get(k).unwrap_or(&no_aovs).push_words(set, &mut aov_words);
+        for w in p.words().into_iter().chain(aov_words.iter().copied()) {
             raw.extend_from_slice(&w.to_le_bytes());
         }
     }
@@ -184,21 +224,29 @@ pub fn read(path: &Path, max_bytes: Option<u64>) -> Result<Partial> {
     }
     let region = header.region();
     let range = header.samples[1] - header.samples[0];
+    let set = header.aov_set(path)?;
     let mut film = SumFilm {
         region,
         first: header.samples[0],
         pixels: Vec::with_capacity(region.pixel_count()),
+        aov_set: set,
+        aovs: Vec::with_capacity(if set.needs_samples() { region.pixel_count() } else { 0 }),
     };
     let mut words = [0u64; PixelSums::WORDS];
-    for chunk in raw.chunks_exact(PIXEL_BYTES) {
+    let mut aov_words = vec![0u64; AovAccum::word_count(set)];
+    for chunk in raw.chunks_exact(pixel_bytes(set)) {
         let (count, rest) = chunk.split_at(4);
         let count = u32::from_le_bytes(count.try_into().unwrap_or_default());
-        for (w, b) in words.iter_mut().zip(rest.chunks_exact(8)) {
-            *w = u64::from_le_bytes(b.try_into().unwrap_or_default());
+        let mut le = rest.chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()));
+        for (w, v) in words.iter_mut().zip(&mut le) {
+            *w = v;
         }
+        for (w, v) in aov_words.iter_mut().zip(&mut le) {
+            *w = v;
+        }
+        let i = film.pixels.len() as u32;
+        let (x, y) = (region.x0 + i % region.width(), region.y0 + i / region.width());
         if count > range {
-            let i = film.pixels.len() as u32;
-            let (x, y) = (region.x0 + i % region.width(), region.y0 + i / region.width());
             bail!(
                 "{name}: corrupted: pixel ({x}, {y}) has {count} samples, more than its range {}..{}",
                 header.samples[0],
@@ -206,6 +254,12 @@ pub fn read(path: &Path, max_bytes: Option<u64>) -> Result<Partial> {
             );
         }
         film.pixels.push(PixelSums::from_words(&words, count));
+        if set.needs_samples() {
+            match AovAccum::from_words(set, &aov_words) {
+                Some(a) => film.aovs.push(a),
+                None => bail!("{name}: corrupted: the AOV sums of pixel ({x}, {y}) are not valid"),
+            }
+        }
     }
     Ok(Partial { header, film })
 }
@@ -272,9 +326,10 @@ fn parse<'a>(path: &Path, bytes: &'a [u8], max_bytes: Option<u64>) -> Result<(He
         serde_json::from_slice(&bytes[16..raw_at]).with_context(|| format!("{name}: the partial file's header is not valid"))?;
     header.check(path)?;
     let pixels = header.region().pixel_count() as u64;
-    let expected_raw = pixels.checked_mul(PIXEL_BYTES as u64);
+    let per_pixel = pixel_bytes(header.aov_set(path)?);
+    let expected_raw = pixels.checked_mul(per_pixel as u64);
     if expected_raw != Some(raw_len) {
-        bail!("{name}: corrupted: {raw_len} bytes of sums for {pixels} pixels ({PIXEL_BYTES} a pixel expected)");
+        bail!("{name}: corrupted: {raw_len} bytes of sums for {pixels} pixels ({per_pixel} a pixel expected)");
     }
     if let Some(max) = max_bytes {
         if raw_len > max {

@@ -329,6 +329,7 @@ pub(crate) fn render_frame(
             budget: &flags.budget,
             pool: &pool,
             started: t_start,
+            controls: &controls,
         };
         crate::farm::run(&args.farm, &job, checkpoint.as_ref())?;
         return Ok(FrameSummary {
@@ -475,28 +476,8 @@ pub(crate) fn render_frame(
 
 /// Encodes and stages every output, then commits them: a failure while writing any of them
 /// leaves every target as it was (only a failed rename after the EXR's, which the checks make
-/// very unlikely, would leave the EXR replaced and the preview not).
-pub(crate) fn write_image(
-    out: &RenderOutput,
-    exr_file: &OutputFile,
-    preview: Option<&OutputFile>,
-    exposure: f32,
-    variance: bool,
-    provenance: &brume_exr::Provenance,
-) -> Result<()> {
-    let extra: Vec<(String, Vec<f32>)> = if variance {
-        ["R", "G", "B"]
-            .iter()
-            .enumerate()
-            .map(|(c, name)| (format!("variance.{name}"), out.variance.iter().map(|v| v[c]).collect()))
-            .collect()
-    } else {
-        Vec::new()
-    };
-    write_image_with(out, exr_file, preview, exposure, &extra, provenance)
-}
-
-/// [`write_image`] with the extra EXR channels `extra` (variance, AOV layers), in order.
+/// very unlikely, would leave the EXR replaced and the preview not). `extra`: the EXR
+/// channels beyond RGBA (variance, AOV layers), in order.
 pub(crate) fn write_image_with(
     out: &RenderOutput,
     exr_file: &OutputFile,

@@ -414,3 +414,237 @@ fn time_limited_render_equals_the_fixed_spp_render_it_reached() {
         .expect("provenance attributes");
     assert_eq!(fixed_provenance.spp, provenance.spp);
 }
+
+/// Every AOV: a sphere light beside the box gives depth, emission and (on its far side
+/// from the box) transmittance 1, the box albedo and transmittance below 1.
+const ALL_AOVS: &str = "depth,normal,albedo,transmittance,emission,variance";
+
+fn with_sphere_light(scene: &Path) {
+    let text = std::fs::read_to_string(scene).expect("read the scene");
+    let light = "\n[[lights]]\nkind     = \"sphere\"\nposition = [-0.9, 0.5, 0.0]\nradius   = 0.35\nradiance = [2.0, 1.5, 1.0]\n";
+    std::fs::write(scene, format!("{text}{light}")).expect("write the scene");
+}
+
+/// The channel names of an EXR.
+fn channel_names(path: &Path) -> Vec<String> {
+    pixels(path).into_iter().map(|(n, _)| n).collect()
+}
+
+#[test]
+fn aov_layers_of_sample_and_region_splits_merge_bit_identically() {
+    let (dir, scene) = case("aovs", 12, 9, 11, 3.0);
+    with_sphere_light(&scene);
+    let whole = dir.join("whole.exr");
+    ok(&run(&["render", s(&scene), "-o", s(&whole), "--aovs", ALL_AOVS]));
+    let names = channel_names(&whole);
+    for layer in ["depth.Z", "normal.X", "albedo.G", "transmittance.B", "emission.R", "variance.R"] {
+        assert!(names.iter().any(|n| n == layer), "{layer} missing from {names:?}");
+    }
+    // The layers hold something: finite and infinite depths, emission where the light is.
+    let image = brume_exr::read_exr(&whole).expect("read");
+    let plane = |name: &str| &image.channels.iter().find(|c| c.name == name).expect("channel").data;
+    assert!(plane("depth.Z").iter().any(|z| z.is_finite()) && plane("depth.Z").iter().any(|z| z.is_infinite()));
+    assert!(plane("emission.R").iter().any(|&e| e > 0.0));
+    assert!(plane("albedo.R").iter().any(|&a| a > 0.0));
+
+    // Samples at uneven boundaries, then regions mixed with samples, merged in any order.
+    let splits: [&[&[&str]]; 2] = [
+        &[&["--samples", "0..1"], &["--samples", "1..6"], &["--samples", "6..11"]],
+        &[
+            &["--region", "0,0,5,9"],
+            &["--region", "5,0,12,4", "--samples", "0..3"],
+            &["--region", "5,0,12,4", "--samples", "3..11"],
+            &["--region", "5,4,12,9"],
+        ],
+    ];
+    for (n, jobs) in splits.iter().enumerate() {
+        let mut args = vec!["merge".to_owned()];
+        for (k, job) in jobs.iter().enumerate().rev() {
+            let p = dir.join(format!("s{n}_{k}.bpart"));
+            let mut render = vec!["render", s(&scene), "-o", s(&p), "--aovs", ALL_AOVS];
+            render.extend_from_slice(job);
+            ok(&run(&render));
+            args.push(s(&p).to_owned());
+        }
+        let merged = dir.join(format!("merged{n}.exr"));
+        args.extend(["-o".to_owned(), s(&merged).to_owned()]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        ok(&run(&args));
+        assert_same_image(&whole, &merged);
+    }
+
+    // A checkpointed render and a resumed one write the same layers.
+    let checkpointed = dir.join("checkpointed.exr");
+    let ck = dir.join("ck.bpart");
+    ok(&run(&[
+        "render",
+        s(&scene),
+        "-o",
+        s(&checkpointed),
+        "--aovs",
+        ALL_AOVS,
+        "--checkpoint",
+        s(&ck),
+    ]));
+    assert_same_image(&whole, &checkpointed);
+}
+
+#[test]
+fn merge_refuses_partials_with_different_aov_lists() {
+    let (dir, scene) = case("aov_refusals", 8, 6, 4, 3.0);
+    let a = dir.join("a.bpart");
+    let b = dir.join("b.bpart");
+    let c = dir.join("c.bpart");
+    render_partial(&scene, &a, &["--samples", "0..2", "--aovs", "depth,albedo"]);
+    render_partial(&scene, &b, &["--samples", "2..4"]);
+    render_partial(&scene, &c, &["--samples", "2..4", "--aovs", "depth"]);
+    let merged = dir.join("merged.exr");
+    refused(
+        &run(&["merge", s(&a), s(&b), "-o", s(&merged)]),
+        &["b.bpart and", "a.bpart", "different AOV lists (none and depth,albedo)"],
+    );
+    refused(
+        &run(&["merge", s(&c), s(&a), "-o", s(&merged)]),
+        &["a.bpart and", "c.bpart", "different AOV lists (depth,albedo and depth)"],
+    );
+    assert!(!merged.exists(), "a refused merge wrote its output");
+    // A header whose AOV list names an unknown AOV is refused, naming it.
+    let bytes = std::fs::read(&a).expect("read");
+    let lying = dir.join("lying.bpart");
+    std::fs::write(&lying, with_header(&bytes, |h| h["aovs"] = serde_json::json!(["depth", "glow"]))).expect("write");
+    refused(
+        &run(&["merge", s(&lying), "-o", s(&merged)]),
+        &["lying.bpart", "unknown AOV", "glow"],
+    );
+    // A header claiming fewer AOVs than its sums hold: the payload's size gives it away.
+    let fewer = dir.join("fewer.bpart");
+    std::fs::write(&fewer, with_header(&bytes, |h| h["aovs"] = serde_json::json!(["depth"]))).expect("write");
+    refused(&run(&["merge", s(&fewer), s(&c), "-o", s(&merged)]), &["fewer.bpart", "corrupted"]);
+    // Adaptive sampling does not split.
+    let out = run(&[
+        "render",
+        s(&scene),
+        "-o",
+        s(&dir.join("adaptive.bpart")),
+        "--samples",
+        "0..2",
+        "--noise-threshold",
+        "0.1",
+        "--min-spp",
+        "2",
+    ]);
+    refused(&out, &["--noise-threshold", "--samples"]);
+}
+
+/// Runs `tools/slurm/brume-slurm ARGS`, echoing it.
+fn brume_slurm(args: &[&str]) -> Output {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/slurm/brume-slurm");
+    let out = Command::new("python3").arg(&script).args(args).output().expect("run brume-slurm");
+    eprintln!(
+        "$ brume-slurm {}\n{}{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Polls `brume-slurm status JOB` (at most `polls` times, a second apart) until `done`
+/// holds for its output (text, exit status); returns the last output.
+fn wait_for(job: &str, polls: u32, done: impl Fn(&str, Option<i32>) -> bool) -> Output {
+    let mut last = brume_slurm(&["status", job]);
+    for _ in 0..polls {
+        if done(&String::from_utf8_lossy(&last.stdout), last.status.code()) {
+            return last;
+        }
+        std::thread::sleep(std::time::Duration::from_secs(1));
+        last = brume_slurm(&["status", job]);
+    }
+    panic!(
+        "job {job} did not get there in {polls} polls:\n{}",
+        String::from_utf8_lossy(&last.stdout)
+    );
+}
+
+/// The Slurm tier (`BRUME_SLURM_TESTS=1`, after `tools/slurm/setup-single-node.sh`): a
+/// 3-frame job of 4 sample-range tasks a frame, whose frame 3 fails at first (its volume file
+/// is missing), is retried by job id once the file is there; every merged frame is
+/// bit-identical to a local single-process render.
+#[test]
+fn slurm_tier_three_frames_of_four_tasks_merge_bit_identically() {
+    if std::env::var_os("BRUME_SLURM_TESTS").is_none() {
+        eprintln!("skipped: the Slurm tier runs with BRUME_SLURM_TESTS=1 (after tools/slurm/setup-single-node.sh)");
+        return;
+    }
+    let (dir, scene) = case("slurm", 16, 12, 10, 3.0);
+    // A frame pattern: frames 1 and 3 hold the box, frame 2 another volume; frame 3's file
+    // comes only after the first submission has failed.
+    let text = std::fs::read_to_string(&scene)
+        .expect("read")
+        .replace("\"box.vdb\"", "\"box_####.vdb\"");
+    std::fs::write(&scene, text).expect("write");
+    std::fs::copy(dir.join("box.vdb"), dir.join("box_0001.vdb")).expect("copy");
+    std::fs::copy(assets().join("moving_box.vdb"), dir.join("box_0002.vdb")).expect("copy");
+    let jobdir = dir.join("job");
+    let out = brume_slurm(&[
+        "submit",
+        s(&scene),
+        "--frames",
+        "1-3",
+        "--tasks-per-frame",
+        "4",
+        "--brume",
+        BRUME,
+        "--jobdir",
+        s(&jobdir),
+    ]);
+    assert!(out.status.success(), "submit failed");
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(jobdir.join("state.json")).expect("state.json")).expect("JSON");
+    let array = state["arrays"][0]["job"].as_str().expect("the array job id").to_owned();
+    let tasks = state["tasks"].as_array().expect("tasks");
+    assert_eq!(tasks.len(), 12);
+    let ranges: Vec<String> = tasks
+        .iter()
+        .take(4)
+        .map(|t| format!("{}..{}", t["samples"][0], t["samples"][1]))
+        .collect();
+    assert_eq!(ranges, ["0..2", "2..5", "5..7", "7..10"]);
+
+    // Frames 1 and 2 merge; frame 3's tasks fail and its merge waits.
+    let settled = |text: &str, _: Option<i32>| {
+        let tasks: Vec<&str> = text.lines().filter(|l| l.starts_with("task ")).collect();
+        tasks.len() == 12
+            && tasks.iter().all(|l| l.contains("COMPLETED") || l.contains("FAILED"))
+            && text.lines().filter(|l| l.starts_with("merge") && l.contains("COMPLETED")).count() == 2
+    };
+    let status = wait_for(&array, 600, settled);
+    let text = String::from_utf8_lossy(&status.stdout).into_owned();
+    assert_eq!(status.status.code(), Some(2), "{text}");
+    assert_eq!(text.matches("frame 0003 samples").count(), 4, "{text}");
+    for line in text.lines().filter(|l| l.starts_with("task")) {
+        let want = if line.contains("frame 0003") { "FAILED" } else { "COMPLETED" };
+        assert!(line.contains(want), "expected {want}: {line}");
+    }
+    let log = std::fs::read_to_string(jobdir.join("logs/task_8.log")).expect("task 8's log");
+    assert!(log.contains("box_0003.vdb"), "the failed task's log names the missing file: {log}");
+
+    // Fixed: the file is there; retry by the array's job id.
+    std::fs::copy(dir.join("box.vdb"), dir.join("box_0003.vdb")).expect("copy");
+    let out = brume_slurm(&["retry", &array]);
+    assert!(out.status.success(), "retry failed");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("resubmitted 4 tasks and 1 merges"));
+    let status = wait_for(&array, 600, |_, code| code == Some(0));
+    let text = String::from_utf8_lossy(&status.stdout).into_owned();
+    assert!(text.contains("tasks: 12 COMPLETED"), "{text}");
+
+    for frame in ["1", "2", "3"] {
+        let local = dir.join(format!("local_{frame}.exr"));
+        ok(&run(&["render", s(&scene), "--frame", frame, "-o", s(&local)]));
+        let merged = jobdir.join(format!("frames/scene_{:04}.exr", frame.parse::<u32>().expect("frame")));
+        assert_same_image(&local, &merged);
+    }
+    // Frames 1 and 3 (the same volume) agree, frame 2 (another one) does not.
+    assert_eq!(pixels(&dir.join("local_1.exr")), pixels(&dir.join("local_3.exr")));
+    assert_ne!(pixels(&dir.join("local_1.exr")), pixels(&dir.join("local_2.exr")));
+}

@@ -51,6 +51,19 @@ fn decompose(x: f32) -> (u64, i32, bool) {
     }
 }
 
+/// `x` as `(mantissa, exponent, negative)` with `|x| = mantissa * 2^exponent`; `x` finite.
+fn decompose_f64(x: f64) -> (u64, i32, bool) {
+    let bits = x.to_bits();
+    let negative = bits >> 63 != 0;
+    let biased = ((bits >> 52) & 0x7ff) as i32;
+    let fraction = bits & 0x000f_ffff_ffff_ffff;
+    if biased == 0 {
+        (fraction, -1074, negative)
+    } else {
+        (fraction | 0x0010_0000_0000_0000, biased - 1075, negative)
+    }
+}
+
 impl<const N: usize, const FRAC: i32> FixedSum<N, FRAC> {
     /// Number of 64-bit words of the number.
     pub const WORDS: usize = N;
@@ -59,6 +72,13 @@ impl<const N: usize, const FRAC: i32> FixedSum<N, FRAC> {
     #[inline]
     pub fn add_f32(&mut self, x: f32) {
         let (m, e, negative) = decompose(x);
+        self.add_scaled(m, e + FRAC, negative);
+    }
+
+    /// Adds `x` (finite, an `f64`), rounded to a multiple of 2^-FRAC (half away from zero).
+    #[inline]
+    pub fn add_f64(&mut self, x: f64) {
+        let (m, e, negative) = decompose_f64(x);
         self.add_scaled(m, e + FRAC, negative);
     }
 
@@ -349,6 +369,30 @@ mod tests {
         neg.add_f32(-1e18);
         assert_eq!(neg.to_f64(), f64::from(-1e18f32));
         assert_eq!(Sum::default().to_f64(), 0.0);
+    }
+
+    #[test]
+    fn f64_values_sum_exactly_in_any_split() {
+        // Values with more than 24 mantissa bits, exact in the 2^-96 grid: any split, the
+        // exact total.
+        let v: Vec<f64> = (0..200)
+            .map(|k| (f64::from(k) - 99.5) * (1.0 + 2f64.powi(-40)) * 2f64.powi(k % 30 - 10))
+            .collect();
+        let exact: f64 = v.iter().sum::<f64>();
+        let mut whole = Sum::default();
+        v.iter().for_each(|&x| whole.add_f64(x));
+        for split in [1, 50, 199] {
+            let (mut a, mut b) = (Sum::default(), Sum::default());
+            v[..split].iter().for_each(|&x| a.add_f64(x));
+            v[split..].iter().rev().for_each(|&x| b.add_f64(x));
+            b.merge(&a);
+            assert_eq!(b, whole, "split at {split}");
+        }
+        assert!((whole.to_f64() - exact).abs() <= exact.abs() * 1e-12, "{} {exact}", whole.to_f64());
+        let mut t = Sum::default();
+        t.add_f64(1.0 + 2f64.powi(-52));
+        t.add_f64(-2f64.powi(-90));
+        assert_eq!(t.to_f64(), 1.0 + 2f64.powi(-52) - 2f64.powi(-90));
     }
 
     #[test]

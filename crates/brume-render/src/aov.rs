@@ -21,6 +21,7 @@ use std::ops::ControlFlow;
 use glam::{DVec3, Vec3};
 
 use crate::Ray;
+use crate::accum::{MAX_SAMPLE, Sum};
 use crate::integrators::ThreadContext;
 use crate::integrators::volpath::transmittance_rgb;
 use crate::ray_media::RayMedia;
@@ -213,50 +214,148 @@ pub fn first_hit(scene: &Scene, ray: &Ray, sampler: &mut Sampler, ctx: &mut Thre
     out
 }
 
-/// Running sums of one pixel's AOV samples.
-#[derive(Clone, Copy, Debug, Default)]
+/// Running sums of one pixel's AOV samples, exact and order-independent like the beauty's
+/// ([`crate::accum`]): any split of a pixel's samples (sample-range and region partials,
+/// checkpoints) adds up to the same bits as one render.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct AovAccum {
-    depth: f64,
+    depth: Sum,
     depth_count: u32,
-    normal: DVec3,
-    albedo: DVec3,
-    transmittance: DVec3,
-    emission: DVec3,
+    normal: [Sum; 3],
+    albedo: [Sum; 3],
+    transmittance: [Sum; 3],
+    emission: [Sum; 3],
+}
+
+/// Whether every component is finite and representable by the exact sums.
+fn summable(v: [f64; 3]) -> bool {
+    v.iter().all(|c| c.is_finite() && c.abs() < f64::from(MAX_SAMPLE))
+}
+
+fn add3(sum: &mut [Sum; 3], v: [f64; 3]) {
+    if summable(v) {
+        for (s, c) in sum.iter_mut().zip(v) {
+            s.add_f64(c);
+        }
+    }
 }
 
 impl AovAccum {
-    /// Adds one sample (non-finite values are left out of their sum).
+    /// Adds one sample (non-finite values, and values beyond [`MAX_SAMPLE`], are left out of
+    /// their sum).
     pub fn add(&mut self, s: &AovSample) {
-        if let Some(d) = s.depth.filter(|d| d.is_finite()) {
-            self.depth += d;
-            self.depth_count += 1;
+        if let Some(d) = s.depth.filter(|d| summable([*d; 3])) {
+            self.depth.add_f64(d);
+            self.depth_count = self.depth_count.wrapping_add(1);
         }
-        let finite = |v: DVec3| if v.is_finite() { v } else { DVec3::ZERO };
-        self.normal += finite(s.normal);
-        self.albedo += finite(s.albedo.as_dvec3());
-        self.transmittance += finite(s.transmittance.as_dvec3());
-        self.emission += finite(s.emission.as_dvec3());
+        add3(&mut self.normal, s.normal.to_array());
+        add3(&mut self.albedo, s.albedo.as_dvec3().to_array());
+        add3(&mut self.transmittance, s.transmittance.as_dvec3().to_array());
+        add3(&mut self.emission, s.emission.as_dvec3().to_array());
+    }
+
+    /// Adds another pixel's sums (disjoint samples of the same pixel).
+    pub fn merge(&mut self, other: &Self) {
+        self.depth.merge(&other.depth);
+        self.depth_count = self.depth_count.wrapping_add(other.depth_count);
+        for (a, b) in [
+            (&mut self.normal, &other.normal),
+            (&mut self.albedo, &other.albedo),
+            (&mut self.transmittance, &other.transmittance),
+            (&mut self.emission, &other.emission),
+        ] {
+            for (x, y) in a.iter_mut().zip(b) {
+                x.merge(y);
+            }
+        }
     }
 
     /// The values of `aov` over `n` samples (nothing for `variance`, which the film holds).
     pub fn finish(&self, aov: Aov, n: u32) -> [f32; 3] {
         let n = f64::from(n.max(1));
-        let v = |x: DVec3| (x / n).as_vec3().to_array();
+        let v = |x: &[Sum; 3]| x.map(|c| (c.to_f64() / n) as f32);
         match aov {
             Aov::Depth => {
                 let z = if self.depth_count > 0 {
-                    (self.depth / f64::from(self.depth_count)) as f32
+                    (self.depth.to_f64() / f64::from(self.depth_count)) as f32
                 } else {
                     f32::INFINITY
                 };
                 [z, 0.0, 0.0]
             }
-            Aov::Normal => v(self.normal),
-            Aov::Albedo => v(self.albedo),
-            Aov::Transmittance => v(self.transmittance),
-            Aov::Emission => v(self.emission),
+            Aov::Normal => v(&self.normal),
+            Aov::Albedo => v(&self.albedo),
+            Aov::Transmittance => v(&self.transmittance),
+            Aov::Emission => v(&self.emission),
             Aov::Variance => [0.0; 3],
         }
+    }
+
+    /// 64-bit words [`AovAccum::push_words`] writes for the AOVs of `set`.
+    pub fn word_count(set: AovSet) -> usize {
+        set.iter()
+            .map(|a| match a {
+                Aov::Depth => 1 + Sum::WORDS,
+                Aov::Variance => 0,
+                _ => 3 * Sum::WORDS,
+            })
+            .sum()
+    }
+
+    /// Appends the sums of the AOVs of `set` (in the contract's order; `depth` as its count
+    /// then its sum), each least significant word first (for partial files).
+    pub fn push_words(&self, set: AovSet, out: &mut Vec<u64>) {
+        for aov in set.iter() {
+            let sums: &[Sum] = match aov {
+                Aov::Depth => {
+                    out.push(u64::from(self.depth_count));
+                    std::slice::from_ref(&self.depth)
+                }
+                Aov::Normal => &self.normal,
+                Aov::Albedo => &self.albedo,
+                Aov::Transmittance => &self.transmittance,
+                Aov::Emission => &self.emission,
+                Aov::Variance => &[],
+            };
+            for s in sums {
+                out.extend(s.words());
+            }
+        }
+    }
+
+    /// The sums [`AovAccum::push_words`] wrote for `set` (the others zero), or `None` when
+    /// `words` is not [`AovAccum::word_count`] long or a depth count is not a `u32`.
+    pub fn from_words(set: AovSet, words: &[u64]) -> Option<Self> {
+        if words.len() != Self::word_count(set) {
+            return None;
+        }
+        let mut acc = AovAccum::default();
+        let mut rest = words;
+        let take = |rest: &mut &[u64]| -> Option<Sum> {
+            let (head, tail) = rest.split_first_chunk::<3>()?;
+            *rest = tail;
+            Some(Sum::from_words(*head))
+        };
+        for aov in set.iter() {
+            let target = match aov {
+                Aov::Depth => {
+                    let (count, tail) = rest.split_first()?;
+                    acc.depth_count = u32::try_from(*count).ok()?;
+                    rest = tail;
+                    acc.depth = take(&mut rest)?;
+                    continue;
+                }
+                Aov::Normal => &mut acc.normal,
+                Aov::Albedo => &mut acc.albedo,
+                Aov::Transmittance => &mut acc.transmittance,
+                Aov::Emission => &mut acc.emission,
+                Aov::Variance => continue,
+            };
+            for s in target.iter_mut() {
+                *s = take(&mut rest)?;
+            }
+        }
+        Some(acc)
     }
 }
 
