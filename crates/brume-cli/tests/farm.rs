@@ -577,14 +577,14 @@ fn slurm_tier_three_frames_of_four_tasks_merge_bit_identically() {
         return;
     }
     let (dir, scene) = case("slurm", 16, 12, 10, 3.0);
-    // A frame pattern: frames 1 and 3 hold the box, frame 2 another volume; frame 3's file
+    // A frame pattern: frames 1 and 3 hold the box, frame 2 the cloud; frame 3's file
     // comes only after the first submission has failed.
     let text = std::fs::read_to_string(&scene)
         .expect("read")
         .replace("\"box.vdb\"", "\"box_####.vdb\"");
     std::fs::write(&scene, text).expect("write");
     std::fs::copy(dir.join("box.vdb"), dir.join("box_0001.vdb")).expect("copy");
-    std::fs::copy(assets().join("moving_box.vdb"), dir.join("box_0002.vdb")).expect("copy");
+    std::fs::copy(assets().join("cloud.vdb"), dir.join("box_0002.vdb")).expect("copy");
     let jobdir = dir.join("job");
     let out = brume_slurm(&[
         "submit",
