@@ -136,7 +136,7 @@ impl Scene {
     /// What a ray meets first: the closest surface, unless a sphere light lies in front of
     /// it (then the surface is `None`), the sphere light `(t, index, from outside)`, and the
     /// parameter that bounds the medium walk (infinite when the ray meets nothing).
-    #[inline]
+    #[inline(always)]
     pub fn closest_hit(&self, ray: &crate::Ray) -> (Option<crate::surfaces::SurfaceHit>, Option<(f64, usize, bool)>, f64) {
         let hit = self.surfaces.as_ref().and_then(|s| s.intersect(ray, f64::INFINITY));
         let t_surface = hit.map_or(f64::INFINITY, |h| h.t);
