@@ -8,6 +8,8 @@
 # 2. addon/check_operators.sh: "Render with Brume" loads the CLI's EXR (size, pixels bit for
 #    bit; preferences path, PATH, a missing binary), the export report names what it cannot
 #    express and nothing is dropped silently;
+# 2b. addon/fluid_check.py: a Mantaflow smoke domain baked headless (3 frames, resolution 16),
+#    exported: the cache file of the frame, voxels on Cycles' cell centres, the shader, a render;
 # 3. addon/roundtrip.py: the golden scenes -> Blender -> scene, key by key (--render: both
 #    files rendered by brume and z-tested);
 # 4. addon/smoke_vs_cycles.sh: the Blender-authored smoke scene, exported by the add-on and
@@ -19,6 +21,9 @@ export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
 cargo build --release --locked -p brume-cli
 echo "== check_install"; tools/blender/addon/check_install.sh
 echo "== check_operators"; tools/blender/addon/check_operators.sh
+echo "== fluid_check"
+blender -b --factory-startup --python-exit-code 1 -P tools/blender/addon/fluid_check.py -- \
+  --brume target/release/brume --work target/addon-fluid 2>&1 | grep -v '^Fra:'
 echo "== roundtrip"
 blender -b --factory-startup --python-exit-code 1 -P tools/blender/addon/roundtrip.py -- \
   scenes/golden/{affine_euler,ortho_box,thinlens_gauss,fog_spot_sphere,two_lobe_cloud,chromatic_smoke,fire_floor,moving_box}.toml \

@@ -8,7 +8,8 @@ operator's messages, and the `report` list of `export_scene`), never silently dr
 
 Conventions, the inverse of tools/blender/brume2blender.py (see tools/blender/README.md):
 Blender (x, y, z) -> scene (x, z, -y); Cycles samples voxel i at index coordinate i + 0.5, so a
-Volume object's transform gets +0.5 voxel; sun strength = irradiance, point/spot watts =
+Volume object's transform gets +0.5 voxel (a fluid domain's cache: +0.5 cell of the domain's
+texture space, see export_fluid_domain); sun strength = irradiance, point/spot watts =
 4 pi x intensity (W/sr), a point light of radius r > 0 = a sphere light of radiance
 watts / (4 pi^2 r^2) (Cycles renders it as a disc facing the shading point); max_depth =
 max_bounces + 2; a world Environment Texture turned by the Mapping node's Z rotation rz is
@@ -308,7 +309,9 @@ PRINCIPLED_SOCKETS = [("color", "Color", 3), ("density", "Density", 1), ("anisot
                       ("blackbody_tint", "Blackbody Tint", 3), ("temperature", "Temperature", 1)]
 
 
-def export_shader(ob, node, grids: list, report: list):
+def export_shader(ob, node, grids: list, report: list, attributes: dict | None = None):
+    """Principled Volume -> shader keys. `attributes` maps Cycles' attribute names to the file's
+    grid names where they differ (a fluid domain's cache); None: the names are the grids'."""
     if node is None:
         report.append(f"volume {ob.name}: no volume shader: exported with Blender's Principled Volume defaults")
         return {"kind": "principled"}
@@ -326,6 +329,12 @@ def export_shader(ob, node, grids: list, report: list):
     for key, socket in (("density_grid", "Density Attribute"), ("color_grid", "Color Attribute"),
                         ("temperature_grid", "Temperature Attribute")):
         name = node.inputs[socket].default_value
+        if attributes is not None and name:
+            if name not in attributes and name in ("temperature", "color") and (
+                    key != "temperature_grid" or node.inputs["Blackbody Intensity"].default_value > 0):
+                report.append(f"volume {ob.name}: Cycles' fluid attribute '{name}' ({socket}) is derived, not a grid "
+                              "of the cache: factor 1 (use 'flame' or 'heat')")
+            name = attributes.get(name, "")
         if name and name in grids:
             shader[key] = name
         elif name and key != "temperature_grid":
@@ -443,13 +452,91 @@ def export_volume(scene, ob, report: list):
     return out
 
 
+# Cycles' attribute names on a gas domain -> the grid names of Mantaflow's OpenVDB cache (its
+# "temperature" grid is the heat; Cycles' "temperature" is derived from the flame grid).
+FLUID_ATTRIBUTES = {"density": "density", "flame": "flame", "heat": "temperature"}
+
+
+def fluid_cache_file(scene, ob, mod, report: list):
+    """The OpenVDB cache file of the current frame (Blender's layout cache_directory/data/
+    fluid_data_NNNN.vdb), or None with the reason in the report."""
+    fds = mod.domain_settings
+    if fds.domain_type != "GAS":
+        report.append(f"fluid domain {ob.name}: a {fds.domain_type} (liquid) domain is not exported (only smoke)")
+        return None
+    if fds.cache_data_format != "OPENVDB":
+        report.append(f"fluid domain {ob.name}: cache format {fds.cache_data_format.lower()} is not exported "
+                      "(only OpenVDB caches: set Cache > Format Volumes to OpenVDB and bake again)")
+        return None
+    frame = scene.frame_current
+    if not fds.cache_frame_start <= frame <= fds.cache_frame_end:
+        report.append(f"fluid domain {ob.name}: frame {frame} is outside its cache "
+                      f"({fds.cache_frame_start}..{fds.cache_frame_end}): not exported")
+        return None
+    folder = Path(bpy.path.abspath(fds.cache_directory, library=ob.library))
+    path = Path(os.path.normpath(folder / "data" / f"fluid_data_{frame:04d}.vdb"))
+    if not path.is_file():
+        report.append(f"fluid domain {ob.name}: not exported: no OpenVDB cache file {path} (bake the domain)")
+        return None
+    return path
+
+
 def export_fluid_domain(scene, ob, report: list):
+    """A gas domain of the FLUID modifier as a volume of its OpenVDB cache file of the current
+    frame. Cycles stretches the domain's texture space over the base resolution's cells and
+    samples cell i at (i + 0.5) cells from its corner; the cache stores cell i at index i with
+    a uniform voxel of (largest scaled side) / resolution. So the transform maps the file's
+    index space onto the cells: TO_SCENE x world x translate(corner + cell/2) x scale(cell) x
+    inverse(index-to-file)."""
     mod = next((m for m in ob.modifiers if m.type == "FLUID" and m.fluid_type == "DOMAIN"), None)
     if mod is None:
         return None
-    report.append(f"fluid domain {ob.name}: not exported (bake it and load the cache's .vdb as a Volume object; "
-                  "the domain's own cache transform is not mapped yet)")
-    return None
+    path = fluid_cache_file(scene, ob, mod, report)
+    if path is None:
+        return None
+    fds = mod.domain_settings
+    if fds.use_noise:
+        report.append(f"fluid domain {ob.name}: the noise upres is not exported (the base resolution's cache is)")
+    if fds.use_adaptive_domain:
+        report.append(f"fluid domain {ob.name}: an adaptive domain is not exported (its moving bounds are not in "
+                      "the cache): the whole domain's bounds are used")
+    for m in ob.modifiers:
+        if m != mod:
+            report.append(f"fluid domain {ob.name}: modifier {m.name} ({m.type}) is not exported")
+    if scene.render.use_motion_blur:
+        report.append(f"fluid domain {ob.name}: velocity motion blur is not exported (staggered velocity)")
+    # The resolution and texture space are the evaluated domain's (the original's are unset).
+    ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    res = Vector(ev.modifiers[mod.name].domain_settings.domain_resolution)
+    if min(res) < 1:
+        report.append(f"fluid domain {ob.name}: Blender reports no domain resolution: not exported")
+        return None
+    loc, size = Vector(ev.data.texspace_location), Vector(ev.data.texspace_size)
+    corner = loc - size
+    cell = Vector([2.0 * size[k] / res[k] for k in range(3)])
+    probe = bpy.data.volumes.new(f"brume_probe_{ob.name}")
+    try:
+        probe.filepath = str(path)
+        probe.grids.load()
+        grids = [g.name for g in probe.grids]
+        if "density" not in grids:
+            report.append(f"fluid domain {ob.name}: {path}: no density grid ({probe.grids.error_message or grids}): "
+                          "not exported")
+            return None
+        i2f = Matrix(probe.grids["density"].matrix_object)
+    finally:
+        bpy.data.volumes.remove(probe)
+    m = (TO_SCENE @ ob.matrix_world @ Matrix.Translation(corner + 0.5 * cell)
+         @ Matrix.Diagonal((*cell, 1.0)) @ i2f.inverted())
+    out = {"file": str(path), "transform": {"matrix": [float(m[r][c]) for r in range(4) for c in range(4)]}}
+    mat = ob.active_material
+    node = principled_of(mat)
+    out["shader"] = export_shader(ob, node, grids, report, attributes=FLUID_ATTRIBUTES)
+    if mat is not None and mat.use_nodes:
+        o = next((n for n in mat.node_tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+        if o is not None and o.inputs["Surface"].is_linked:
+            report.append(f"fluid domain {ob.name}: the surface shader of material {mat.name} is not exported")
+    return out
 
 
 # ----------------------------------------------------------------------------- meshes
@@ -626,7 +713,11 @@ def export_scene(scene, filepath, selected_only: bool = False, exported: list | 
                 volumes.append(v)
                 exported.append(ob.name)
         elif ob.type == "MESH":
-            if export_fluid_domain(scene, ob, report) is not None:
+            if any(m.type == "FLUID" and m.fluid_type == "DOMAIN" for m in ob.modifiers):
+                v = export_fluid_domain(scene, ob, report)
+                if v is not None:
+                    volumes.append(v)
+                    exported.append(ob.name)
                 continue
             if any(m.type == "FLUID" for m in ob.modifiers):
                 report.append(f"fluid object {ob.name}: not exported")

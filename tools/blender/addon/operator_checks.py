@@ -9,7 +9,7 @@ which installs the add-on into a throw-away BLENDER_USER_SCRIPTS first):
    bit the EXR that the same brume binary renders from the scene file the operator exported.
    Then without the preference, brume found on PATH: the same image. A preference naming a
    missing file: the operator is cancelled with an error naming it (no exception).
-2. report: a scene holding what the export cannot express (an area light, a fluid domain, a
+2. report: a scene holding what the export cannot express (an area light, a uni-cached fluid domain, a
    text object, a Glossy BSDF, a texture on the floor's colour, lens shift, a world volume, a
    linked Principled Volume input, a modifier on the Volume object, sample clamping, a volume
    bounce limit, a collection instance, a mesh without faces, a particle system, ray
@@ -124,7 +124,9 @@ def check_report(work: Path):
     bpy.ops.mesh.primitive_cube_add(size=1.0, location=(3, 3, 1))
     dom = bpy.context.active_object
     dom.name = "domain"
-    dom.modifiers.new("fluid", "FLUID").fluid_type = "DOMAIN"
+    fluid = dom.modifiers.new("fluid", "FLUID")
+    fluid.fluid_type = "DOMAIN"
+    fluid.domain_settings.cache_data_format = "UNI"   # (an OpenVDB cache is exported: fluid_check.py)
     bpy.ops.object.text_add(location=(-2, 2, 0))
     bpy.context.active_object.name = "label"
     bpy.ops.mesh.primitive_uv_sphere_add(radius=0.2, location=(-1, 1, 0.2))
@@ -167,7 +169,7 @@ def check_report(work: Path):
     assert header == report, "the file's header is not the report"
     expected = {
         "area light": ("light panel:", "AREA lights are not exported"),
-        "fluid domain": ("fluid domain domain:", "not exported"),
+        "fluid domain": ("fluid domain domain:", "cache format uni is not exported"),
         "text object": ("object label:", "FONT is not exported"),
         "glossy": ("mesh shiny:", "BSDF_GLOSSY in material chrome is not exported"),
         "texture": ("mesh floor:", "input 'Color' of BSDF_DIFFUSE"),
