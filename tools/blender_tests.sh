@@ -10,8 +10,9 @@
 #    express and nothing is dropped silently;
 # 2b. addon/fluid_check.py: a Mantaflow smoke domain baked headless (3 frames, resolution 16),
 #    exported: the cache file of the frame, voxels on Cycles' cell centres, the shader, a render;
-# 3. addon/roundtrip.py: the golden scenes -> Blender -> scene, key by key (--render: both
-#    files rendered by brume and z-tested);
+# 3. addon/roundtrip.py: the golden scenes (and addon/scenes/exact_box.toml) -> Blender -> scene,
+#    key by key, and both files rendered by brume at 16 spp, same seed: bit-identical pixels where
+#    the file round-trips exactly (exact_box), else a z-test with both variances (the others);
 # 4. addon/smoke_vs_cycles.sh: the Blender-authored smoke scene, exported by the add-on and
 #    rendered by Brume, against Cycles (image mean per channel + per-pixel z-test).
 set -euo pipefail
@@ -26,7 +27,9 @@ blender -b --factory-startup --python-exit-code 1 -P tools/blender/addon/fluid_c
   --brume target/release/brume --work target/addon-fluid 2>&1 | grep -v '^Fra:'
 echo "== roundtrip"
 blender -b --factory-startup --python-exit-code 1 -P tools/blender/addon/roundtrip.py -- \
+  tools/blender/addon/scenes/exact_box.toml \
   scenes/golden/{affine_euler,ortho_box,thinlens_gauss,fog_spot_sphere,two_lobe_cloud,chromatic_smoke,fire_floor,moving_box}.toml \
+  --render --spp 16 \
   2>&1 | grep -v '^Fra:'
 echo "== smoke_vs_cycles"; tools/blender/addon/smoke_vs_cycles.sh
 echo "blender tier: PASS"

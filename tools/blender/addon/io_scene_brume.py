@@ -66,6 +66,32 @@ def rgb(c, s=1.0) -> list:
     return [float(c[i]) * s for i in range(3)]
 
 
+def f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def float_text(v: float) -> str:
+    """Blender holds float32: a value that is exactly a float32 is written as the shortest
+    decimal that reads back as that float32 (0.3, not 0.30000001192092896), i.e. as typed in
+    Blender, so typed values round-trip exactly; any other value (computed in Python's
+    doubles) in full."""
+    if abs(v) <= 3.4e38 and f32(v) == v:
+        for digits in range(1, 10):
+            t = f"{v:.{digits}g}"
+            if f32(float(t)) == v:
+                return repr(float(t))
+    return repr(float(v))
+
+
+def matrix_entries(m) -> list:
+    """A 4x4 mathutils matrix, row-major. Blender computes in float32: a rotation by a multiple
+    of 90 degrees leaves residues like cos(float32(pi/2)) = -4.4e-8; entries below float32's
+    resolution of the matrix (1e-7 x its largest entry) are written as 0."""
+    rows = [[float(m[r][c]) for c in range(4)] for r in range(4)]
+    floor = 1e-7 * max(abs(x) for row in rows[:3] for x in row)
+    return [0.0 if abs(x) < floor and r < 3 else x for r, row in enumerate(rows) for x in row]
+
+
 def toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -73,7 +99,7 @@ def toml_value(v) -> str:
         return str(v)
     if isinstance(v, float):
         if math.isfinite(v):
-            return repr(float(v))
+            return float_text(float(v))
         raise ValueError(f"non-finite number {v}")
     if isinstance(v, str):
         return json.dumps(v)
@@ -131,7 +157,8 @@ def export_camera(scene, report: list) -> dict:
     elif cam.type == "PERSP":
         half = sensor / (2.0 * cam.lens)
         fov_y = 2.0 * math.atan(half if fit == "VERTICAL" else half / aspect)
-        out["fov_y"] = math.degrees(fov_y)
+        # (at Blender's float32 precision: 40 degrees comes back as 40.0, not 39.99999849896589)
+        out["fov_y"] = f32(math.degrees(fov_y))
         if cam.dof.use_dof:
             out["aperture_radius"] = cam.lens * 1e-3 / (2.0 * cam.dof.aperture_fstop)
             if cam.dof.focus_object is not None:
@@ -435,7 +462,7 @@ def export_volume(scene, ob, report: list):
     if data.render.space != "WORLD" or data.render.precision != "FULL" or data.render.clipping > 0:
         report.append(f"volume {ob.name}: render space / precision / clipping ({data.render.space}, "
                       f"{data.render.precision}, {data.render.clipping}) have no Brume equivalent (Brume: exact)")
-    out = {"file": path, "transform": {"matrix": [float(m[r][c]) for r in range(4) for c in range(4)]}}
+    out = {"file": path, "transform": {"matrix": matrix_entries(m)}}
     mat = ob.active_material or (data.materials[0] if len(data.materials) else None)
     node = principled_of(mat)
     v1 = export_v1_model(ob, node, report)
@@ -528,7 +555,7 @@ def export_fluid_domain(scene, ob, report: list):
         bpy.data.volumes.remove(probe)
     m = (TO_SCENE @ ob.matrix_world @ Matrix.Translation(corner + 0.5 * cell)
          @ Matrix.Diagonal((*cell, 1.0)) @ i2f.inverted())
-    out = {"file": str(path), "transform": {"matrix": [float(m[r][c]) for r in range(4) for c in range(4)]}}
+    out = {"file": str(path), "transform": {"matrix": matrix_entries(m)}}
     mat = ob.active_material
     node = principled_of(mat)
     out["shader"] = export_shader(ob, node, grids, report, attributes=FLUID_ATTRIBUTES)
