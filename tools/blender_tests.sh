@@ -8,8 +8,11 @@
 # 2. addon/check_operators.sh: "Render with Brume" loads the CLI's EXR (size, pixels bit for
 #    bit; preferences path, PATH, a missing binary), the export report names what it cannot
 #    express and nothing is dropped silently;
-# 3. addon/roundtrip.py: the golden scenes -> Blender -> scene, key by key (--render: both
-#    files rendered by brume and z-tested);
+# 2b. addon/fluid_check.py: a Mantaflow smoke domain baked headless (3 frames, resolution 16),
+#    exported: the cache file of the frame, voxels on Cycles' cell centres, the shader, a render;
+# 3. addon/roundtrip.py: the golden scenes (and addon/scenes/exact_box.toml) -> Blender -> scene,
+#    key by key, and both files rendered by brume at 16 spp, same seed: bit-identical pixels where
+#    the file round-trips exactly (exact_box), else a z-test with both variances (the others);
 # 4. addon/smoke_vs_cycles.sh: the Blender-authored smoke scene, exported by the add-on and
 #    rendered by Brume, against Cycles (image mean per channel + per-pixel z-test).
 set -euo pipefail
@@ -19,9 +22,14 @@ export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
 cargo build --release --locked -p brume-cli
 echo "== check_install"; tools/blender/addon/check_install.sh
 echo "== check_operators"; tools/blender/addon/check_operators.sh
+echo "== fluid_check"
+blender -b --factory-startup --python-exit-code 1 -P tools/blender/addon/fluid_check.py -- \
+  --brume target/release/brume --work target/addon-fluid 2>&1 | grep -v '^Fra:'
 echo "== roundtrip"
 blender -b --factory-startup --python-exit-code 1 -P tools/blender/addon/roundtrip.py -- \
+  tools/blender/addon/scenes/exact_box.toml \
   scenes/golden/{affine_euler,ortho_box,thinlens_gauss,fog_spot_sphere,two_lobe_cloud,chromatic_smoke,fire_floor,moving_box}.toml \
+  --render --spp 16 \
   2>&1 | grep -v '^Fra:'
 echo "== smoke_vs_cycles"; tools/blender/addon/smoke_vs_cycles.sh
 echo "blender tier: PASS"

@@ -8,7 +8,8 @@ operator's messages, and the `report` list of `export_scene`), never silently dr
 
 Conventions, the inverse of tools/blender/brume2blender.py (see tools/blender/README.md):
 Blender (x, y, z) -> scene (x, z, -y); Cycles samples voxel i at index coordinate i + 0.5, so a
-Volume object's transform gets +0.5 voxel; sun strength = irradiance, point/spot watts =
+Volume object's transform gets +0.5 voxel (a fluid domain's cache: +0.5 cell of the domain's
+texture space, see export_fluid_domain); sun strength = irradiance, point/spot watts =
 4 pi x intensity (W/sr), a point light of radius r > 0 = a sphere light of radiance
 watts / (4 pi^2 r^2) (Cycles renders it as a disc facing the shading point); max_depth =
 max_bounces + 2; a world Environment Texture turned by the Mapping node's Z rotation rz is
@@ -65,6 +66,32 @@ def rgb(c, s=1.0) -> list:
     return [float(c[i]) * s for i in range(3)]
 
 
+def f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def float_text(v: float) -> str:
+    """Blender holds float32: a value that is exactly a float32 is written as the shortest
+    decimal that reads back as that float32 (0.3, not 0.30000001192092896), i.e. as typed in
+    Blender, so typed values round-trip exactly; any other value (computed in Python's
+    doubles) in full."""
+    if abs(v) <= 3.4e38 and f32(v) == v:
+        for digits in range(1, 10):
+            t = f"{v:.{digits}g}"
+            if f32(float(t)) == v:
+                return repr(float(t))
+    return repr(float(v))
+
+
+def matrix_entries(m) -> list:
+    """A 4x4 mathutils matrix, row-major. Blender computes in float32: a rotation by a multiple
+    of 90 degrees leaves residues like cos(float32(pi/2)) = -4.4e-8; entries below float32's
+    resolution of the matrix (1e-7 x its largest entry) are written as 0."""
+    rows = [[float(m[r][c]) for c in range(4)] for r in range(4)]
+    floor = 1e-7 * max(abs(x) for row in rows[:3] for x in row)
+    return [0.0 if abs(x) < floor and r < 3 else x for r, row in enumerate(rows) for x in row]
+
+
 def toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -72,7 +99,7 @@ def toml_value(v) -> str:
         return str(v)
     if isinstance(v, float):
         if math.isfinite(v):
-            return repr(float(v))
+            return float_text(float(v))
         raise ValueError(f"non-finite number {v}")
     if isinstance(v, str):
         return json.dumps(v)
@@ -130,7 +157,8 @@ def export_camera(scene, report: list) -> dict:
     elif cam.type == "PERSP":
         half = sensor / (2.0 * cam.lens)
         fov_y = 2.0 * math.atan(half if fit == "VERTICAL" else half / aspect)
-        out["fov_y"] = math.degrees(fov_y)
+        # (at Blender's float32 precision: 40 degrees comes back as 40.0, not 39.99999849896589)
+        out["fov_y"] = f32(math.degrees(fov_y))
         if cam.dof.use_dof:
             out["aperture_radius"] = cam.lens * 1e-3 / (2.0 * cam.dof.aperture_fstop)
             if cam.dof.focus_object is not None:
@@ -308,7 +336,9 @@ PRINCIPLED_SOCKETS = [("color", "Color", 3), ("density", "Density", 1), ("anisot
                       ("blackbody_tint", "Blackbody Tint", 3), ("temperature", "Temperature", 1)]
 
 
-def export_shader(ob, node, grids: list, report: list):
+def export_shader(ob, node, grids: list, report: list, attributes: dict | None = None):
+    """Principled Volume -> shader keys. `attributes` maps Cycles' attribute names to the file's
+    grid names where they differ (a fluid domain's cache); None: the names are the grids'."""
     if node is None:
         report.append(f"volume {ob.name}: no volume shader: exported with Blender's Principled Volume defaults")
         return {"kind": "principled"}
@@ -326,6 +356,12 @@ def export_shader(ob, node, grids: list, report: list):
     for key, socket in (("density_grid", "Density Attribute"), ("color_grid", "Color Attribute"),
                         ("temperature_grid", "Temperature Attribute")):
         name = node.inputs[socket].default_value
+        if attributes is not None and name:
+            if name not in attributes and name in ("temperature", "color") and (
+                    key != "temperature_grid" or node.inputs["Blackbody Intensity"].default_value > 0):
+                report.append(f"volume {ob.name}: Cycles' fluid attribute '{name}' ({socket}) is derived, not a grid "
+                              "of the cache: factor 1 (use 'flame' or 'heat')")
+            name = attributes.get(name, "")
         if name and name in grids:
             shader[key] = name
         elif name and key != "temperature_grid":
@@ -426,7 +462,7 @@ def export_volume(scene, ob, report: list):
     if data.render.space != "WORLD" or data.render.precision != "FULL" or data.render.clipping > 0:
         report.append(f"volume {ob.name}: render space / precision / clipping ({data.render.space}, "
                       f"{data.render.precision}, {data.render.clipping}) have no Brume equivalent (Brume: exact)")
-    out = {"file": path, "transform": {"matrix": [float(m[r][c]) for r in range(4) for c in range(4)]}}
+    out = {"file": path, "transform": {"matrix": matrix_entries(m)}}
     mat = ob.active_material or (data.materials[0] if len(data.materials) else None)
     node = principled_of(mat)
     v1 = export_v1_model(ob, node, report)
@@ -443,13 +479,91 @@ def export_volume(scene, ob, report: list):
     return out
 
 
+# Cycles' attribute names on a gas domain -> the grid names of Mantaflow's OpenVDB cache (its
+# "temperature" grid is the heat; Cycles' "temperature" is derived from the flame grid).
+FLUID_ATTRIBUTES = {"density": "density", "flame": "flame", "heat": "temperature"}
+
+
+def fluid_cache_file(scene, ob, mod, report: list):
+    """The OpenVDB cache file of the current frame (Blender's layout cache_directory/data/
+    fluid_data_NNNN.vdb), or None with the reason in the report."""
+    fds = mod.domain_settings
+    if fds.domain_type != "GAS":
+        report.append(f"fluid domain {ob.name}: a {fds.domain_type} (liquid) domain is not exported (only smoke)")
+        return None
+    if fds.cache_data_format != "OPENVDB":
+        report.append(f"fluid domain {ob.name}: cache format {fds.cache_data_format.lower()} is not exported "
+                      "(only OpenVDB caches: set Cache > Format Volumes to OpenVDB and bake again)")
+        return None
+    frame = scene.frame_current
+    if not fds.cache_frame_start <= frame <= fds.cache_frame_end:
+        report.append(f"fluid domain {ob.name}: frame {frame} is outside its cache "
+                      f"({fds.cache_frame_start}..{fds.cache_frame_end}): not exported")
+        return None
+    folder = Path(bpy.path.abspath(fds.cache_directory, library=ob.library))
+    path = Path(os.path.normpath(folder / "data" / f"fluid_data_{frame:04d}.vdb"))
+    if not path.is_file():
+        report.append(f"fluid domain {ob.name}: not exported: no OpenVDB cache file {path} (bake the domain)")
+        return None
+    return path
+
+
 def export_fluid_domain(scene, ob, report: list):
+    """A gas domain of the FLUID modifier as a volume of its OpenVDB cache file of the current
+    frame. Cycles stretches the domain's texture space over the base resolution's cells and
+    samples cell i at (i + 0.5) cells from its corner; the cache stores cell i at index i with
+    a uniform voxel of (largest scaled side) / resolution. So the transform maps the file's
+    index space onto the cells: TO_SCENE x world x translate(corner + cell/2) x scale(cell) x
+    inverse(index-to-file)."""
     mod = next((m for m in ob.modifiers if m.type == "FLUID" and m.fluid_type == "DOMAIN"), None)
     if mod is None:
         return None
-    report.append(f"fluid domain {ob.name}: not exported (bake it and load the cache's .vdb as a Volume object; "
-                  "the domain's own cache transform is not mapped yet)")
-    return None
+    path = fluid_cache_file(scene, ob, mod, report)
+    if path is None:
+        return None
+    fds = mod.domain_settings
+    if fds.use_noise:
+        report.append(f"fluid domain {ob.name}: the noise upres is not exported (the base resolution's cache is)")
+    if fds.use_adaptive_domain:
+        report.append(f"fluid domain {ob.name}: an adaptive domain is not exported (its moving bounds are not in "
+                      "the cache): the whole domain's bounds are used")
+    for m in ob.modifiers:
+        if m != mod:
+            report.append(f"fluid domain {ob.name}: modifier {m.name} ({m.type}) is not exported")
+    if scene.render.use_motion_blur:
+        report.append(f"fluid domain {ob.name}: velocity motion blur is not exported (staggered velocity)")
+    # The resolution and texture space are the evaluated domain's (the original's are unset).
+    ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    res = Vector(ev.modifiers[mod.name].domain_settings.domain_resolution)
+    if min(res) < 1:
+        report.append(f"fluid domain {ob.name}: Blender reports no domain resolution: not exported")
+        return None
+    loc, size = Vector(ev.data.texspace_location), Vector(ev.data.texspace_size)
+    corner = loc - size
+    cell = Vector([2.0 * size[k] / res[k] for k in range(3)])
+    probe = bpy.data.volumes.new(f"brume_probe_{ob.name}")
+    try:
+        probe.filepath = str(path)
+        probe.grids.load()
+        grids = [g.name for g in probe.grids]
+        if "density" not in grids:
+            report.append(f"fluid domain {ob.name}: {path}: no density grid ({probe.grids.error_message or grids}): "
+                          "not exported")
+            return None
+        i2f = Matrix(probe.grids["density"].matrix_object)
+    finally:
+        bpy.data.volumes.remove(probe)
+    m = (TO_SCENE @ ob.matrix_world @ Matrix.Translation(corner + 0.5 * cell)
+         @ Matrix.Diagonal((*cell, 1.0)) @ i2f.inverted())
+    out = {"file": str(path), "transform": {"matrix": matrix_entries(m)}}
+    mat = ob.active_material
+    node = principled_of(mat)
+    out["shader"] = export_shader(ob, node, grids, report, attributes=FLUID_ATTRIBUTES)
+    if mat is not None and mat.use_nodes:
+        o = next((n for n in mat.node_tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+        if o is not None and o.inputs["Surface"].is_linked:
+            report.append(f"fluid domain {ob.name}: the surface shader of material {mat.name} is not exported")
+    return out
 
 
 # ----------------------------------------------------------------------------- meshes
@@ -626,7 +740,11 @@ def export_scene(scene, filepath, selected_only: bool = False, exported: list | 
                 volumes.append(v)
                 exported.append(ob.name)
         elif ob.type == "MESH":
-            if export_fluid_domain(scene, ob, report) is not None:
+            if any(m.type == "FLUID" and m.fluid_type == "DOMAIN" for m in ob.modifiers):
+                v = export_fluid_domain(scene, ob, report)
+                if v is not None:
+                    volumes.append(v)
+                    exported.append(ob.name)
                 continue
             if any(m.type == "FLUID" for m in ob.modifiers):
                 report.append(f"fluid object {ob.name}: not exported")
