@@ -1,10 +1,13 @@
 //! Velocity motion blur and frame sequences (issue 14).
 //!
 //! - A homogeneous absorbing box moving at a uniform velocity (rotated and scaled by the
-//!   volume's transform, `velocity_scale` applied): each pixel is z-tested against the
-//!   closed form, the time average over the shutter of `exp(-sigma ∫ρ(x - v t))` along the
-//!   very camera rays the renderer traced, integrated over time in the test (Simpson). The
-//!   same render is far from the static closed form (the test can fail).
+//!   volume's transform, `velocity_scale` applied, an off-centre shutter): each pixel is
+//!   tested exactly against the closed form, the time average over the shutter of
+//!   `exp(-sigma ∫ρ(x - v t))` along the very camera rays the renderer traced (the box's
+//!   trilinear density integrated analytically, time by Simpson in the test). Every sample
+//!   is 0 or 1 there, so a pixel's absorbed count is Poisson-binomial and its p-value is
+//!   exact (`binary_test`). The same render is far from the static closed form, and the
+//!   static render matches it (the test can fail, and the closed form is the renderer's box).
 //! - Majorants stay conservative: sigma_t at advected points never exceeds the majorant of
 //!   the un-advected point's cell.
 //! - A closed shutter, or no velocity grid: bit-identical to a static render, no time drawn,
@@ -14,16 +17,17 @@
 //!   (warned, read as zero: bit-identical to zeros), two `#` runs, a frame whose file is
 //!   missing (naming the frame and the frames present).
 //!
-//! Statistical tolerance: Sidak-corrected per-value z-tests at family-wise 1% plus the
-//! image-mean z-test (`ZTest::pass`), fixed seeds.
+//! Statistical tolerance: Sidak-corrected per-pixel exact tests at family-wise 1% plus a
+//! z-test of the total count (|z| < 4), fixed seeds. At 256 spp the per-pixel test tells
+//! the velocity's sign, a static box and the shutter's placement apart; a velocity off by
+//! 10% is within its noise.
 
 use std::path::{Path, PathBuf};
 
 use brume_render::{Ray, RenderOutput, Sampler, VolPath, render};
 use brume_scene::build::{BuiltScene, build_scene};
-use brume_tests::stats::z_test;
+use brume_tests::scratch_dir;
 use brume_tests::vdb_write::{GridSpec, GridValues, write_multi_grid_vdb};
-use brume_tests::{density_integral, scratch_dir};
 use glam::{DMat4, DQuat, DVec3};
 
 /// The moving box's velocity in the VDB's own units (m/s), and the scene's scale on it.
@@ -32,8 +36,9 @@ const VELOCITY_SCALE: f64 = 0.5;
 /// The volume's transform: rotate_y 30°, uniform scale 1.2.
 const ROTATE_Y: f64 = 30.0;
 const SCALE: f64 = 1.2;
-/// fps 1 and a shutter of [-0.25, 0.25] frames: times in [-0.25, 0.25] s.
-const SHUTTER: [f64; 2] = [-0.25, 0.25];
+/// fps 1 and a shutter of [-0.1, 0.4] frames: times in [-0.1, 0.4] s (not centred, so
+/// that the time average tells the velocity's sign and the shutter's convention).
+const SHUTTER: [f64; 2] = [-0.1, 0.4];
 
 /// A folder holding `box.vdb`: a density cube of 8³ voxels (1 m, value 1, centred on the
 /// origin), and vec3 grids "velocity" (uniform `VELOCITY` on a coarser 0.5 m grid covering
@@ -142,45 +147,87 @@ fn world_velocity() -> DVec3 {
     m.transform_vector3(v)
 }
 
-/// The optical depth per unit sigma_t of the static box along `ray`.
-fn depth(built: &BuiltScene, ray: &Ray) -> f64 {
-    density_integral(&built.scene.media[0], ray, 0.0, f64::INFINITY)
-}
-
-/// Per pixel, the mean over its samples' camera rays (the first two numbers of each
-/// sample's stream) of `f(ray)`.
-fn per_pixel(built: &BuiltScene, f: &dyn Fn(&Ray) -> f64) -> Vec<f64> {
-    let (w, h, spp) = (built.settings.width, built.settings.height, built.settings.spp);
-    let mut out = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            let mut sum = 0.0;
-            for s in 0..spp {
-                let mut smp = Sampler::new(built.settings.seed, u64::from(y * w + x), u64::from(s));
-                let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
-                sum += f(&ray);
+/// The box's optical depth per unit sigma_t along the world ray `o + s d` (`d` a unit
+/// vector, `s >= 0`), in closed form and independent of the renderer's grids and maps: in
+/// the box's own index space (undo `rotate_y`, then `scale`, then the VDB's voxel 0.125 and
+/// translation -0.4375) the trilinear reconstruction of 8³ unit voxels over a zero
+/// background is a product of per-axis trapezoids (1 on [0, 7], linear to 0 at -1 and 8).
+/// Along a line that is a cubic between the parameters where a coordinate crosses -1, 0, 7
+/// or 8, where Simpson's rule is exact.
+fn box_depth(o: DVec3, d: DVec3) -> f64 {
+    let rot = DQuat::from_rotation_y(-ROTATE_Y.to_radians());
+    let to_index = |p: DVec3| (rot * p / SCALE + 0.4375) / 0.125;
+    let a = to_index(o);
+    let b = to_index(o + d) - a;
+    let (mut s0, mut s1) = (0.0f64, f64::INFINITY);
+    for axis in 0..3 {
+        if b[axis] == 0.0 {
+            if !(-1.0..=8.0).contains(&a[axis]) {
+                return 0.0;
             }
-            out.push(sum / f64::from(spp));
+            continue;
+        }
+        let (e0, e1) = ((-1.0 - a[axis]) / b[axis], (8.0 - a[axis]) / b[axis]);
+        s0 = s0.max(e0.min(e1));
+        s1 = s1.min(e0.max(e1));
+    }
+    if !(s0 < s1) {
+        return 0.0;
+    }
+    let mut breaks = [s1; 14];
+    breaks[0] = s0;
+    let mut n = 2;
+    for axis in 0..3 {
+        if b[axis] != 0.0 {
+            for c in [0.0, 7.0] {
+                let s = (c - a[axis]) / b[axis];
+                if s > s0 && s < s1 {
+                    breaks[n] = s;
+                    n += 1;
+                }
+            }
         }
     }
-    out
+    let breaks = &mut breaks[..n];
+    breaks.sort_by(f64::total_cmp);
+    let trap = |x: f64| (x + 1.0).min(1.0).min(8.0 - x).max(0.0);
+    let f = |s: f64| {
+        let p = a + b * s;
+        trap(p.x) * trap(p.y) * trap(p.z)
+    };
+    breaks
+        .windows(2)
+        .map(|w| (w[1] - w[0]) / 6.0 * (f(w[0]) + 4.0 * f(0.5 * (w[0] + w[1])) + f(w[1])))
+        .sum()
+}
+
+/// Per pixel, per sample, `f` of the sample's camera ray (the first two numbers of each
+/// sample's stream).
+fn per_sample(built: &BuiltScene, f: &dyn Fn(&Ray) -> f64) -> Vec<Vec<f64>> {
+    let (w, h, spp) = (built.settings.width, built.settings.height, built.settings.spp);
+    (0..h * w)
+        .map(|pixel| {
+            let (x, y) = (pixel % w, pixel / w);
+            (0..spp)
+                .map(|s| {
+                    let mut smp = Sampler::new(built.settings.seed, u64::from(pixel), u64::from(s));
+                    f(&built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64()))
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// The time average over the shutter of `exp(-2 ∫ρ(x - v t) ds)` along `ray`: the box
 /// moved by `v t` is the static box seen from the origin moved by `-v t`. Composite
-/// Simpson over 64 intervals of time.
-fn moving_transmittance(built: &BuiltScene, ray: &Ray) -> f64 {
+/// Simpson over 128 intervals of time (the optical depth is a smooth function of time
+/// but where the ray grazes the box's corners).
+fn moving_transmittance(ray: &Ray) -> f64 {
     let v = world_velocity();
     let (t0, t1) = (SHUTTER[0], SHUTTER[1]);
-    let n = 64;
+    let n = 128;
     let h = (t1 - t0) / f64::from(n);
-    let f = |t: f64| {
-        let moved = Ray {
-            o: ray.o - v * t,
-            d: ray.d,
-        };
-        (-2.0 * depth(built, &moved)).exp()
-    };
+    let f = |t: f64| (-2.0 * box_depth(ray.o - v * t, ray.d)).exp();
     let mut sum = f(t0) + f(t1);
     for i in 1..n {
         sum += f(t0 + h * f64::from(i)) * if i % 2 == 1 { 4.0 } else { 2.0 };
@@ -188,16 +235,73 @@ fn moving_transmittance(built: &BuiltScene, ray: &Ray) -> f64 {
     sum * h / 3.0 / (t1 - t0)
 }
 
-/// Red channel values and variances of a render.
-fn red(out: &RenderOutput) -> (Vec<f64>, Vec<f64>) {
-    (
-        out.rgba.iter().map(|p| f64::from(p[0])).collect(),
-        out.variance.iter().map(|v| f64::from(v[0])).collect(),
-    )
+/// The outcome of [`binary_test`].
+#[derive(Debug)]
+struct BinaryTest {
+    /// Pixels whose count is beyond the Sidak-corrected level.
+    failures: usize,
+    /// The smallest two-sided p-value: (p, pixel, absorbed samples seen, expected).
+    worst: (f64, usize, usize, f64),
+    /// z of all pixels' absorbed samples together against their exact mean and variance.
+    total_z: f64,
+}
+
+/// An exact test of a binary estimator. In these scenes (a black absorber before a white
+/// environment, a box filter) every sample is 1 (it escaped) or 0 (absorbed): the sample
+/// of pixel `i` escapes with probability `escape[i][s]` (the closed form for its camera ray),
+/// and pixel `i` renders `values[i]` = escaped samples / spp. The absorbed count of a pixel
+/// is Poisson-binomial: its two-sided p-value is computed exactly and compared with the
+/// Sidak-corrected level for family-wise `alpha`. (A z-test with the render's own sample
+/// variance cannot do this: at the blur's fringe, where the box is met at a few samples'
+/// times only, most pixels see no absorption at all, their sample variance is 0, and any
+/// closed form below 1 gives an infinite z.) The total count over all pixels is z-tested
+/// against its exact mean and variance.
+fn binary_test(values: &[f64], escape: &[Vec<f64>], alpha: f64) -> BinaryTest {
+    let level = -((-alpha).ln_1p() / values.len() as f64).exp_m1();
+    let mut out = BinaryTest {
+        failures: 0,
+        worst: (1.0, 0, 0, 0.0),
+        total_z: 0.0,
+    };
+    let (mut seen, mut mean, mut var) = (0.0, 0.0, 0.0);
+    for (i, (&a, p)) in values.iter().zip(escape).enumerate() {
+        let n = p.len();
+        let escaped = a * n as f64;
+        assert!(
+            (escaped - escaped.round()).abs() < 1e-3,
+            "pixel {i}: {a} is not a count of {n} binary samples"
+        );
+        let k = n - escaped.round() as usize;
+        // pmf[j]: the probability of j absorbed samples.
+        let mut pmf = vec![0.0; n + 1];
+        pmf[0] = 1.0;
+        for (s, &e) in p.iter().enumerate() {
+            for j in (0..=s + 1).rev() {
+                pmf[j] = pmf[j] * e + if j > 0 { pmf[j - 1] * (1.0 - e) } else { 0.0 };
+            }
+        }
+        let below: f64 = pmf[..=k].iter().sum();
+        let above: f64 = pmf[k..].iter().sum();
+        let pv = (2.0 * below.min(above)).min(1.0);
+        let expected: f64 = p.iter().map(|e| 1.0 - e).sum();
+        out.failures += usize::from(pv < level);
+        if pv < out.worst.0 {
+            out.worst = (pv, i, k, expected);
+        }
+        seen += k as f64;
+        mean += expected;
+        var += p.iter().map(|e| e * (1.0 - e)).sum::<f64>();
+    }
+    out.total_z = (seen - mean) / var.max(1e-300).sqrt();
+    out
+}
+
+/// The red channel of a render.
+fn red(out: &RenderOutput) -> Vec<f64> {
+    out.rgba.iter().map(|p| f64::from(p[0])).collect()
 }
 
 #[test]
-#[ignore = "open (issue 14): 23 of 108 pixels at the blur's outer fringe render 1.0 (the box never met) where the closed form gives 0.99; the golden moving_box passes against Mitsuba's time average"]
 fn moving_box_matches_the_time_averaged_closed_form_per_pixel() {
     let dir = assets("closed_form");
     let volume = format!("velocity_grid = \"velocity\"\nvelocity_scale = {VELOCITY_SCALE}");
@@ -208,20 +312,23 @@ fn moving_box_matches_the_time_averaged_closed_form_per_pixel() {
     // Every sample drew a time; every lookup in the box was advected.
     assert_eq!(out.stats.time_samples, 12 * 9 * 256);
     assert!(out.stats.advected_lookups > 0);
-    let expect = per_pixel(&built, &|ray| moving_transmittance(&built, ray));
-    let (a, va) = red(&out);
-    let zt = z_test(&a, &va, &expect, &vec![0.0; expect.len()], 0.01, 1e-6);
-    assert!(zt.pass(), "moving box vs the time-averaged closed form: {zt:?}");
-    // The static closed form is far off: the blur is really there.
-    let still = per_pixel(&built, &|ray| (-2.0 * depth(&built, ray)).exp());
-    let zs = z_test(&a, &va, &still, &vec![0.0; still.len()], 0.01, 1e-6);
+    let a = red(&out);
+    let expect = per_sample(&built, &moving_transmittance);
+    let t = binary_test(&a, &expect, 0.01);
     assert!(
-        !zs.pass() && zs.failures > 10,
-        "the moving box should not match the static one: {zs:?}"
+        t.failures == 0 && t.total_z.abs() < 4.0,
+        "moving box vs the time-averaged closed form: {t:?}"
     );
-    // The cost of the dilated majorants, for the record.
+    // The static closed form is far off: the blur is really there.
+    let still = per_sample(&built, &|ray| (-2.0 * box_depth(ray.o, ray.d)).exp());
+    let ts = binary_test(&a, &still, 0.01);
+    assert!(ts.failures > 10, "the moving box should not match the static one: {ts:?}");
+    // The closed form is the renderer's static box: a static render passes the same test.
     let static_built = build_ok(&dir, "static", &scene_text(256, "", ""));
     let static_out = render_built(&static_built);
+    let st = binary_test(&red(&static_out), &still, 0.01);
+    assert!(st.failures == 0 && st.total_z.abs() < 4.0, "static box vs its closed form: {st:?}");
+    // The cost of the dilated majorants, for the record.
     eprintln!(
         "null collisions: static {} ({:.3} per real), blurred {} ({:.3} per real); dilation {:?} voxels",
         static_out.stats.null_collisions,
