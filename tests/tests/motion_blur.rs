@@ -43,7 +43,8 @@ const SHUTTER: [f64; 2] = [-0.1, 0.4];
 /// A folder holding `box.vdb`: a density cube of 8³ voxels (1 m, value 1, centred on the
 /// origin), and vec3 grids "velocity" (uniform `VELOCITY` on a coarser 0.5 m grid covering
 /// [-3, 4] m, so that every lookup near the box reads it exactly), "nanvel" (the same with
-/// one NaN component inside the box's reach) and "zerovel" (that component 0).
+/// one NaN component inside the box's reach), "zerovel" (that component 0) and "hugevel"
+/// (the uniform velocity with one component of 1e30 and two voxels of infinities and NaN).
 fn assets(name: &str) -> PathBuf {
     let dir = scratch_dir(&format!("motion_blur_{name}"));
     let density: Vec<([i32; 3], f32)> = (0..8)
@@ -74,6 +75,22 @@ fn assets(name: &str) -> PathBuf {
         GridSpec {
             name: "nanvel".into(),
             values: GridValues::Vec3(velocity(Some(f32::NAN))),
+            voxel_size: 0.5,
+            translation: [0.0; 3],
+        },
+        GridSpec {
+            name: "hugevel".into(),
+            values: GridValues::Vec3(
+                velocity(None)
+                    .into_iter()
+                    .map(|(c, v)| match c {
+                        [0, 0, 0] => (c, [1e30, v[1], v[2]]),
+                        [1, 0, 0] => (c, [f32::INFINITY, v[1], v[2]]),
+                        [2, 0, 0] => (c, [v[0], f32::NEG_INFINITY, f32::NAN]),
+                        _ => (c, v),
+                    })
+                    .collect(),
+            ),
             voxel_size: 0.5,
             translation: [0.0; 3],
         },
@@ -414,6 +431,38 @@ fn nan_velocities_are_warned_and_read_as_zero() {
     assert_eq!(a.stats, b.stats);
 }
 
+/// Huge velocities: non-finite voxels are counted, warned and read as zero; a finite 1e30
+/// dilates the majorants to the 2^32 clamp, but the bounds stop at the velocity grid's
+/// stored extent (nothing moves outside it), so the work stays bounded; a warning names the
+/// grid and points at `velocity_scale`.
+#[test]
+fn huge_velocities_are_warned_and_stay_bounded() {
+    let dir = assets("huge");
+    let built = build_ok(&dir, "huge", &scene_text(8, "velocity_grid = \"hugevel\"", &animation()));
+    let warned = |parts: &[&str]| built.warnings.iter().any(|w| parts.iter().all(|p| w.contains(p)));
+    assert!(warned(&["hugevel", "2 non-finite velocity voxels"]), "{:?}", built.warnings);
+    assert!(
+        warned(&["volumes[0]", "hugevel", "more than twice the volume's extent", "velocity_scale"]),
+        "{:?}",
+        built.warnings
+    );
+    let m = &built.scene.media[0];
+    assert_eq!(m.motion_dilation().x, 1 << 32);
+    // The velocity's stored values cover index [-128, 127] of its 0.5 m voxels (two lower
+    // nodes): the bounds stay within that box (scaled by 1.2), whose diagonal is 266 m.
+    let ray = Ray {
+        o: DVec3::new(0.0, 0.0, 3.0),
+        d: DVec3::new(0.0, 0.0, -1.0),
+    };
+    let lr = m.intersect(&ray, f64::INFINITY).expect("the ray meets the volume");
+    assert!(lr.t_max - lr.t_min < 266.0, "bounds [{}, {}] m along the ray", lr.t_min, lr.t_max);
+    let out = render_built(&built);
+    assert!(out.rgba.iter().all(|p| p.iter().all(|c| c.is_finite())));
+    // Majorant 2/m over at most 266 m: about 530 null collisions per sample at most.
+    let per_sample = out.stats.null_collisions as f64 / out.stats.camera_samples as f64;
+    assert!(per_sample < 1000.0, "{per_sample} null collisions per sample");
+}
+
 #[test]
 fn velocity_grid_of_the_wrong_type_is_refused() {
     let dir = assets("wrong_type");
@@ -511,12 +560,25 @@ fn frame_patterns_substitute_and_name_the_missing_frame() {
 }
 
 /// Blender's own velocity grid (`blender_smoke_dev.vdb`: half-float vec3s, class
-/// `staggered`): it decodes, the medium is advected, and every advected lookup stays
-/// under the (dilated) majorant of its point's cell.
+/// `staggered`): it decodes as OpenVDB reads it, the medium is advected, and every
+/// advected lookup stays under the (dilated) majorant of its point's cell.
+///
+/// Units: Blender 3.4's Mantaflow caches store velocity in voxels (grid cells) per second,
+/// not in the VDB's world units: two bakes of the same smoke at 24 and 48 cells (tools/
+/// blender/mantaflow_units.py) give velocities in the ratio of their resolutions, and
+/// their frames advance by `v / 24` cells per frame. Brume and Cycles both read a
+/// velocity grid in the VDB's world units per second (Cycles' `velocity_unit = SECOND`),
+/// so such a cache takes `velocity_scale` = the voxel size (0.0375 m here) for physical
+/// motion. The old scale of 4 read the plume's 31 cells/s as 124 m/s: a dilation of
+/// [88, 88, 231] voxels.
 #[test]
-#[ignore = "open (issue 14): Blender's velocity grid gives a dilation of [88, 88, 231] voxels (its units or its half-float decode need checking against Cycles)"]
 fn blender_staggered_velocity_stays_under_the_majorant() {
     let dir = scratch_dir("motion_blur_blender");
+    // The largest |component| over the active voxels, as pyopenvdb (OpenVDB 10) reads them.
+    let file = brume_vdb::VdbFile::open(Path::new(&brume_tests::asset("blender_smoke_dev.vdb"))).expect("opens");
+    let velocity = file.read_vec3_grid_at(file.find_grid("velocity").expect("velocity")).expect("vec3");
+    assert!(matches!(velocity.class(), brume_vdb::GridClass::Staggered));
+    assert_eq!(velocity.component_abs_max(), [38.8125, 38.8125, 103.375]);
     let text = format!(
         r#"
 [film]
@@ -540,15 +602,16 @@ density_grid = "density"
 density_scale = 20.0
 albedo = [0.8, 0.8, 0.8]
 velocity_grid = "velocity"
-velocity_scale = 4.0
+velocity_scale = 0.0375
 "#,
         file = brume_tests::asset("blender_smoke_dev.vdb")
     );
     let built = build_ok(&dir, "blender", &text);
     let m = &built.scene.media[0];
     assert!(m.has_velocity());
-    let d = m.motion_dilation();
-    assert!(d.min_element() >= 1 && d.max_element() < 64, "dilation {d}");
+    // Per axis ceil(max |v_a| / 24 / 2 voxels) + 1 (the f32 margin): 38.8 and 103.4 cells/s
+    // over half a frame at 24 fps are 0.81 and 2.15 voxels.
+    assert_eq!(m.motion_dilation(), glam::I64Vec3::new(2, 2, 4));
     let motion = built.scene.motion.expect("motion blur");
     let (lo, hi) = m.density().active_index_bbox().expect("active voxels");
     let (lo, hi) = (lo.as_vec3() - 4.0, hi.as_vec3() + 4.0);

@@ -180,6 +180,10 @@ struct VelocityField {
     to_index: Mat3,
     /// The majorant dilation, voxels per axis.
     dilation: I64Vec3,
+    /// The density-index box outside which the velocity reads exactly zero (the velocity
+    /// grid's stored values grown by its reconstruction's reach); `None` for a non-zero
+    /// background (everything moves).
+    support: Option<(I64Vec3, I64Vec3)>,
 }
 
 #[derive(Debug)]
@@ -347,7 +351,13 @@ impl GridMedium {
         // Motion blur: the bounds and each cell's footprint grow by the largest displacement.
         let velocity = velocity.map(|v| velocity_field(&density, index_to_world, v));
         let dilation = velocity.as_ref().map_or(I64Vec3::ZERO, |v| v.dilation);
-        let (lo, hi) = (lo - dilation, hi + dilation);
+        // Outside the velocity grid's support nothing moves: no lookup there sees density
+        // unless it lies in the static bounds, so the grown bounds stop at the union of the
+        // two (work stays bounded by the grids' own extents, whatever the velocities).
+        let (lo, hi) = match velocity.as_ref().and_then(|v| v.support) {
+            Some((slo, shi)) => ((lo - dilation).max(lo.min(slo)), (hi + dilation).min(hi.max(shi))),
+            None => (lo - dilation, hi + dilation),
+        };
         let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, dilation, floor, &needs_floor);
         Some(GridMedium {
             density,
@@ -832,11 +842,26 @@ fn velocity_field(density: &FloatGrid, index_to_world: DMat4, v: Velocity) -> Ve
             limit as i64
         }
     }));
+    // Trilinear lookups reach one voxel beyond the stored values, staggered ones half a
+    // voxel more: two voxels of margin, mapped to density index space.
+    let support = (v.grid.background() == [0.0; 3])
+        .then(|| v.grid.stored_index_bbox())
+        .flatten()
+        .map(|(slo, shi)| {
+            let to_density = density_to_velocity.map_or(DMat4::IDENTITY, |m| m.inverse());
+            let (slo, shi) = transform_box(&to_density, slo.as_dvec3() - 2.0, shi.as_dvec3() + 2.0);
+            let limit = I64Vec3::splat(1 << 32);
+            (
+                slo.floor().as_i64vec3().clamp(-limit, limit),
+                shi.ceil().as_i64vec3().clamp(-limit, limit),
+            )
+        });
     VelocityField {
         grid: v.grid,
         staggered: v.staggered,
         density_to_velocity,
         to_index: to_index.as_mat3(),
         dilation,
+        support,
     }
 }

@@ -621,6 +621,26 @@ fn build_medium(
             d.y,
             d.z
         ));
+        // Issue 14: a displacement beyond the volume's own size is most likely a unit slip
+        // (Blender's Mantaflow caches store voxels per second); the bounds stop at the
+        // velocity grid's extent, so the render stays bounded either way.
+        if let Some((alo, ahi)) = m.density().active_index_bbox() {
+            let extent = (ahi - alo).as_i64vec3() + glam::I64Vec3::ONE;
+            if d.cmpgt(extent * 2).any() {
+                warnings.push(format!(
+                    "{}: {}: velocity grid \"{}\" moves lookups by up to [{}, {}, {}] voxels over the shutter, more than twice the volume's extent [{}, {}, {}]: check `velocity_scale` and the velocity's units (Blender's Mantaflow caches store voxels per second: scale by the voxel size)",
+                    vol.file.display(),
+                    vol.key,
+                    vol.velocity_grid.as_deref().unwrap_or_default(),
+                    d.x,
+                    d.y,
+                    d.z,
+                    extent.x,
+                    extent.y,
+                    extent.z
+                ));
+            }
+        }
     }
     // v2: the colour grid multiplying the albedo (decoded only when named).
     let color = match &vol.color_grid {

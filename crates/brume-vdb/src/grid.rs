@@ -358,6 +358,39 @@ impl<T: GridValue> SparseGrid<T> {
         self.stats.active_bbox
     }
 
+    /// Inclusive index bounds outside which every lookup returns the background: the lower
+    /// (128³) nodes and the tiles whose value is not the background, active or not (a
+    /// reconstruction reads inactive values too), at 128-voxel granularity (4096 for a root
+    /// tile). `None` when every lookup returns the background. (Motion blur: where the
+    /// velocity reads zero nothing moves.)
+    pub fn stored_index_bbox(&self) -> Option<(IVec3, IVec3)> {
+        let mut bbox: Option<(IVec3, IVec3)> = None;
+        let mut add = |o: IVec3, dim: i32| {
+            let (lo, hi) = (o, o.saturating_add(IVec3::splat(dim - 1)));
+            bbox = Some(bbox.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))));
+        };
+        for entry in &self.root {
+            match entry.slot {
+                RootSlot::Tile(t) => {
+                    if self.tile_value(t) != self.background {
+                        add(entry.origin, UPPER_DIM);
+                    }
+                }
+                RootSlot::Upper(u) => {
+                    for (n, slot) in self.upper_table.node_slots(u as usize).enumerate() {
+                        let background_tile = slot & TILE_BIT != 0 && self.tile_value(slot & !TILE_BIT) == self.background;
+                        if slot == MISSING_SLOT || background_tile {
+                            continue;
+                        }
+                        let l = IVec3::new((n >> 10) as i32, ((n >> 5) & 31) as i32, (n & 31) as i32);
+                        add(entry.origin + l * LOWER_DIM, LOWER_DIM);
+                    }
+                }
+            }
+        }
+        bbox
+    }
+
     /// World-space AABB of the voxel centres at the corners of the active index bbox.
     pub fn active_world_bbox(&self) -> Option<(DVec3, DVec3)> {
         let (lo, hi) = self.stats.active_bbox?;
