@@ -26,7 +26,6 @@ grep -q velocity_grid "$work/blurred.toml"
 printf '%-8s %5s %9s %11s %14s  %s\n' config spp seconds relMSE "relMSE*s" "statistics line"
 for config in static blurred; do
   "$brume" render "$work/$config.toml" --spp "$ref_spp" --seed 1 -o "$work/${config}_ref.exr" > /dev/null 2>&1
-  [ "$config" = static ] || "$brume" render "$work/$config.toml" --spp 1 -o "$work/warn.exr" 2>&1 | grep -i "dilates" || true
   stats=$("$brume" render "$work/$config.toml" --spp "$spp" --seed 0 -o "$work/${config}.exr" 2>&1 | grep -E "render [0-9.]+ s" | tail -1)
   # The render's own seconds (loading excluded), from its statistics line.
   secs=$(echo "$stats" | sed -E 's/.*render ([0-9.]+) s.*/\1/')

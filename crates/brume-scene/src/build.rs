@@ -611,36 +611,8 @@ fn build_medium(
     };
     let velocity = velocity(scene, vol, grids, file, object_to_world, shutter, warnings)?;
     let medium = GridMedium::with_motion(density, object_to_world, &params, emission, velocity);
-    if let Some(m) = medium.as_ref().filter(|m| m.has_velocity()) {
-        let d = m.motion_dilation();
-        warnings.push(format!(
-            "{}: {}: motion blur dilates each majorant cell by [{}, {}, {}] voxels (the largest displacement over the shutter): expect more null collisions",
-            vol.file.display(),
-            vol.key,
-            d.x,
-            d.y,
-            d.z
-        ));
-        // Issue 14: a displacement beyond the volume's own size is most likely a unit slip
-        // (Blender's Mantaflow caches store voxels per second); the bounds stop at the
-        // velocity grid's extent, so the render stays bounded either way.
-        if let Some((alo, ahi)) = m.density().active_index_bbox() {
-            let extent = (ahi - alo).as_i64vec3() + glam::I64Vec3::ONE;
-            if d.cmpgt(extent * 2).any() {
-                warnings.push(format!(
-                    "{}: {}: velocity grid \"{}\" moves lookups by up to [{}, {}, {}] voxels over the shutter, more than twice the volume's extent [{}, {}, {}]: check `velocity_scale` and the velocity's units (Blender's Mantaflow caches store voxels per second: scale by the voxel size)",
-                    vol.file.display(),
-                    vol.key,
-                    vol.velocity_grid.as_deref().unwrap_or_default(),
-                    d.x,
-                    d.y,
-                    d.z,
-                    extent.x,
-                    extent.y,
-                    extent.z
-                ));
-            }
-        }
+    if let Some(m) = medium.as_ref() {
+        motion_warnings(vol, m, warnings);
     }
     // v2: the colour grid multiplying the albedo (decoded only when named).
     let color = match &vol.color_grid {
@@ -705,7 +677,48 @@ fn build_principled(
     };
     // Motion blur advects the principled medium's every grid as it does a v1 medium's.
     let velocity = velocity(scene, vol, grids, file, object_to_world, shutter, warnings)?;
-    Ok(GridMedium::principled(density, object_to_world, &params, velocity))
+    let medium = GridMedium::principled(density, object_to_world, &params, velocity);
+    if let Some(m) = medium.as_ref() {
+        motion_warnings(vol, m, warnings);
+    }
+    Ok(medium)
+}
+
+/// The motion-blur warnings of a built medium (issue 14): its majorant dilation, and a
+/// displacement beyond twice its extent. Nothing for a static medium.
+fn motion_warnings(vol: &VolumeDesc, m: &GridMedium, warnings: &mut Vec<String>) {
+    if !m.has_velocity() {
+        return;
+    }
+    let d = m.motion_dilation();
+    warnings.push(format!(
+        "{}: {}: motion blur dilates each majorant cell by [{}, {}, {}] voxels (the largest displacement over the shutter): expect more null collisions",
+        vol.file.display(),
+        vol.key,
+        d.x,
+        d.y,
+        d.z
+    ));
+    // Issue 14: a displacement beyond the volume's own size is most likely a unit slip
+    // (Blender's Mantaflow caches store voxels per second); the bounds stop at the
+    // velocity grid's extent, so the render stays bounded either way.
+    if let Some((alo, ahi)) = m.density().active_index_bbox() {
+        let extent = (ahi - alo).as_i64vec3() + glam::I64Vec3::ONE;
+        if d.cmpgt(extent * 2).any() {
+            warnings.push(format!(
+                "{}: {}: velocity grid \"{}\" moves lookups by up to [{}, {}, {}] voxels over the shutter, more than twice the volume's extent [{}, {}, {}]: check `velocity_scale` and the velocity's units (Blender's Mantaflow caches store voxels per second: scale by the voxel size)",
+                vol.file.display(),
+                vol.key,
+                vol.velocity_grid.as_deref().unwrap_or_default(),
+                d.x,
+                d.y,
+                d.z,
+                extent.x,
+                extent.y,
+                extent.z
+            ));
+        }
+    }
 }
 
 /// The render crate's phase function for a volume's `phase`.
