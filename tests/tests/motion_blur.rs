@@ -1,10 +1,13 @@
 //! Velocity motion blur and frame sequences (issue 14).
 //!
 //! - A homogeneous absorbing box moving at a uniform velocity (rotated and scaled by the
-//!   volume's transform, `velocity_scale` applied): each pixel is z-tested against the
-//!   closed form, the time average over the shutter of `exp(-sigma ∫ρ(x - v t))` along the
-//!   very camera rays the renderer traced, integrated over time in the test (Simpson). The
-//!   same render is far from the static closed form (the test can fail).
+//!   volume's transform, `velocity_scale` applied, an off-centre shutter): each pixel is
+//!   tested exactly against the closed form, the time average over the shutter of
+//!   `exp(-sigma ∫ρ(x - v t))` along the very camera rays the renderer traced (the box's
+//!   trilinear density integrated analytically, time by Simpson in the test). Every sample
+//!   is 0 or 1 there, so a pixel's absorbed count is Poisson-binomial and its p-value is
+//!   exact (`binary_test`). The same render is far from the static closed form, and the
+//!   static render matches it (the test can fail, and the closed form is the renderer's box).
 //! - Majorants stay conservative: sigma_t at advected points never exceeds the majorant of
 //!   the un-advected point's cell.
 //! - A closed shutter, or no velocity grid: bit-identical to a static render, no time drawn,
@@ -14,16 +17,17 @@
 //!   (warned, read as zero: bit-identical to zeros), two `#` runs, a frame whose file is
 //!   missing (naming the frame and the frames present).
 //!
-//! Statistical tolerance: Sidak-corrected per-value z-tests at family-wise 1% plus the
-//! image-mean z-test (`ZTest::pass`), fixed seeds.
+//! Statistical tolerance: Sidak-corrected per-pixel exact tests at family-wise 1% plus a
+//! z-test of the total count (|z| < 4), fixed seeds. At 256 spp the per-pixel test tells
+//! the velocity's sign, a static box and the shutter's placement apart; a velocity off by
+//! 10% is within its noise.
 
 use std::path::{Path, PathBuf};
 
 use brume_render::{Ray, RenderOutput, Sampler, VolPath, render};
 use brume_scene::build::{BuiltScene, build_scene};
-use brume_tests::stats::z_test;
+use brume_tests::scratch_dir;
 use brume_tests::vdb_write::{GridSpec, GridValues, write_multi_grid_vdb};
-use brume_tests::{density_integral, scratch_dir};
 use glam::{DMat4, DQuat, DVec3};
 
 /// The moving box's velocity in the VDB's own units (m/s), and the scene's scale on it.
@@ -32,13 +36,15 @@ const VELOCITY_SCALE: f64 = 0.5;
 /// The volume's transform: rotate_y 30°, uniform scale 1.2.
 const ROTATE_Y: f64 = 30.0;
 const SCALE: f64 = 1.2;
-/// fps 1 and a shutter of [-0.25, 0.25] frames: times in [-0.25, 0.25] s.
-const SHUTTER: [f64; 2] = [-0.25, 0.25];
+/// fps 1 and a shutter of [-0.1, 0.4] frames: times in [-0.1, 0.4] s (not centred, so
+/// that the time average tells the velocity's sign and the shutter's convention).
+const SHUTTER: [f64; 2] = [-0.1, 0.4];
 
 /// A folder holding `box.vdb`: a density cube of 8³ voxels (1 m, value 1, centred on the
 /// origin), and vec3 grids "velocity" (uniform `VELOCITY` on a coarser 0.5 m grid covering
 /// [-3, 4] m, so that every lookup near the box reads it exactly), "nanvel" (the same with
-/// one NaN component inside the box's reach) and "zerovel" (that component 0).
+/// one NaN component inside the box's reach), "zerovel" (that component 0) and "hugevel"
+/// (the uniform velocity with one component of 1e30 and two voxels of infinities and NaN).
 fn assets(name: &str) -> PathBuf {
     let dir = scratch_dir(&format!("motion_blur_{name}"));
     let density: Vec<([i32; 3], f32)> = (0..8)
@@ -69,6 +75,22 @@ fn assets(name: &str) -> PathBuf {
         GridSpec {
             name: "nanvel".into(),
             values: GridValues::Vec3(velocity(Some(f32::NAN))),
+            voxel_size: 0.5,
+            translation: [0.0; 3],
+        },
+        GridSpec {
+            name: "hugevel".into(),
+            values: GridValues::Vec3(
+                velocity(None)
+                    .into_iter()
+                    .map(|(c, v)| match c {
+                        [0, 0, 0] => (c, [1e30, v[1], v[2]]),
+                        [1, 0, 0] => (c, [f32::INFINITY, v[1], v[2]]),
+                        [2, 0, 0] => (c, [v[0], f32::NEG_INFINITY, f32::NAN]),
+                        _ => (c, v),
+                    })
+                    .collect(),
+            ),
             voxel_size: 0.5,
             translation: [0.0; 3],
         },
@@ -142,45 +164,87 @@ fn world_velocity() -> DVec3 {
     m.transform_vector3(v)
 }
 
-/// The optical depth per unit sigma_t of the static box along `ray`.
-fn depth(built: &BuiltScene, ray: &Ray) -> f64 {
-    density_integral(&built.scene.media[0], ray, 0.0, f64::INFINITY)
-}
-
-/// Per pixel, the mean over its samples' camera rays (the first two numbers of each
-/// sample's stream) of `f(ray)`.
-fn per_pixel(built: &BuiltScene, f: &dyn Fn(&Ray) -> f64) -> Vec<f64> {
-    let (w, h, spp) = (built.settings.width, built.settings.height, built.settings.spp);
-    let mut out = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            let mut sum = 0.0;
-            for s in 0..spp {
-                let mut smp = Sampler::new(built.settings.seed, u64::from(y * w + x), u64::from(s));
-                let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
-                sum += f(&ray);
+/// The box's optical depth per unit sigma_t along the world ray `o + s d` (`d` a unit
+/// vector, `s >= 0`), in closed form and independent of the renderer's grids and maps: in
+/// the box's own index space (undo `rotate_y`, then `scale`, then the VDB's voxel 0.125 and
+/// translation -0.4375) the trilinear reconstruction of 8³ unit voxels over a zero
+/// background is a product of per-axis trapezoids (1 on [0, 7], linear to 0 at -1 and 8).
+/// Along a line that is a cubic between the parameters where a coordinate crosses -1, 0, 7
+/// or 8, where Simpson's rule is exact.
+fn box_depth(o: DVec3, d: DVec3) -> f64 {
+    let rot = DQuat::from_rotation_y(-ROTATE_Y.to_radians());
+    let to_index = |p: DVec3| (rot * p / SCALE + 0.4375) / 0.125;
+    let a = to_index(o);
+    let b = to_index(o + d) - a;
+    let (mut s0, mut s1) = (0.0f64, f64::INFINITY);
+    for axis in 0..3 {
+        if b[axis] == 0.0 {
+            if !(-1.0..=8.0).contains(&a[axis]) {
+                return 0.0;
             }
-            out.push(sum / f64::from(spp));
+            continue;
+        }
+        let (e0, e1) = ((-1.0 - a[axis]) / b[axis], (8.0 - a[axis]) / b[axis]);
+        s0 = s0.max(e0.min(e1));
+        s1 = s1.min(e0.max(e1));
+    }
+    if !(s0 < s1) {
+        return 0.0;
+    }
+    let mut breaks = [s1; 14];
+    breaks[0] = s0;
+    let mut n = 2;
+    for axis in 0..3 {
+        if b[axis] != 0.0 {
+            for c in [0.0, 7.0] {
+                let s = (c - a[axis]) / b[axis];
+                if s > s0 && s < s1 {
+                    breaks[n] = s;
+                    n += 1;
+                }
+            }
         }
     }
-    out
+    let breaks = &mut breaks[..n];
+    breaks.sort_by(f64::total_cmp);
+    let trap = |x: f64| (x + 1.0).min(1.0).min(8.0 - x).max(0.0);
+    let f = |s: f64| {
+        let p = a + b * s;
+        trap(p.x) * trap(p.y) * trap(p.z)
+    };
+    breaks
+        .windows(2)
+        .map(|w| (w[1] - w[0]) / 6.0 * (f(w[0]) + 4.0 * f(0.5 * (w[0] + w[1])) + f(w[1])))
+        .sum()
+}
+
+/// Per pixel, per sample, `f` of the sample's camera ray (the first two numbers of each
+/// sample's stream).
+fn per_sample(built: &BuiltScene, f: &dyn Fn(&Ray) -> f64) -> Vec<Vec<f64>> {
+    let (w, h, spp) = (built.settings.width, built.settings.height, built.settings.spp);
+    (0..h * w)
+        .map(|pixel| {
+            let (x, y) = (pixel % w, pixel / w);
+            (0..spp)
+                .map(|s| {
+                    let mut smp = Sampler::new(built.settings.seed, u64::from(pixel), u64::from(s));
+                    f(&built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64()))
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// The time average over the shutter of `exp(-2 ∫ρ(x - v t) ds)` along `ray`: the box
 /// moved by `v t` is the static box seen from the origin moved by `-v t`. Composite
-/// Simpson over 64 intervals of time.
-fn moving_transmittance(built: &BuiltScene, ray: &Ray) -> f64 {
+/// Simpson over 128 intervals of time (the optical depth is a smooth function of time
+/// but where the ray grazes the box's corners).
+fn moving_transmittance(ray: &Ray) -> f64 {
     let v = world_velocity();
     let (t0, t1) = (SHUTTER[0], SHUTTER[1]);
-    let n = 64;
+    let n = 128;
     let h = (t1 - t0) / f64::from(n);
-    let f = |t: f64| {
-        let moved = Ray {
-            o: ray.o - v * t,
-            d: ray.d,
-        };
-        (-2.0 * depth(built, &moved)).exp()
-    };
+    let f = |t: f64| (-2.0 * box_depth(ray.o - v * t, ray.d)).exp();
     let mut sum = f(t0) + f(t1);
     for i in 1..n {
         sum += f(t0 + h * f64::from(i)) * if i % 2 == 1 { 4.0 } else { 2.0 };
@@ -188,16 +252,73 @@ fn moving_transmittance(built: &BuiltScene, ray: &Ray) -> f64 {
     sum * h / 3.0 / (t1 - t0)
 }
 
-/// Red channel values and variances of a render.
-fn red(out: &RenderOutput) -> (Vec<f64>, Vec<f64>) {
-    (
-        out.rgba.iter().map(|p| f64::from(p[0])).collect(),
-        out.variance.iter().map(|v| f64::from(v[0])).collect(),
-    )
+/// The outcome of [`binary_test`].
+#[derive(Debug)]
+struct BinaryTest {
+    /// Pixels whose count is beyond the Sidak-corrected level.
+    failures: usize,
+    /// The smallest two-sided p-value: (p, pixel, absorbed samples seen, expected).
+    worst: (f64, usize, usize, f64),
+    /// z of all pixels' absorbed samples together against their exact mean and variance.
+    total_z: f64,
+}
+
+/// An exact test of a binary estimator. In these scenes (a black absorber before a white
+/// environment, a box filter) every sample is 1 (it escaped) or 0 (absorbed): the sample
+/// of pixel `i` escapes with probability `escape[i][s]` (the closed form for its camera ray),
+/// and pixel `i` renders `values[i]` = escaped samples / spp. The absorbed count of a pixel
+/// is Poisson-binomial: its two-sided p-value is computed exactly and compared with the
+/// Sidak-corrected level for family-wise `alpha`. (A z-test with the render's own sample
+/// variance cannot do this: at the blur's fringe, where the box is met at a few samples'
+/// times only, most pixels see no absorption at all, their sample variance is 0, and any
+/// closed form below 1 gives an infinite z.) The total count over all pixels is z-tested
+/// against its exact mean and variance.
+fn binary_test(values: &[f64], escape: &[Vec<f64>], alpha: f64) -> BinaryTest {
+    let level = -((-alpha).ln_1p() / values.len() as f64).exp_m1();
+    let mut out = BinaryTest {
+        failures: 0,
+        worst: (1.0, 0, 0, 0.0),
+        total_z: 0.0,
+    };
+    let (mut seen, mut mean, mut var) = (0.0, 0.0, 0.0);
+    for (i, (&a, p)) in values.iter().zip(escape).enumerate() {
+        let n = p.len();
+        let escaped = a * n as f64;
+        assert!(
+            (escaped - escaped.round()).abs() < 1e-3,
+            "pixel {i}: {a} is not a count of {n} binary samples"
+        );
+        let k = n - escaped.round() as usize;
+        // pmf[j]: the probability of j absorbed samples.
+        let mut pmf = vec![0.0; n + 1];
+        pmf[0] = 1.0;
+        for (s, &e) in p.iter().enumerate() {
+            for j in (0..=s + 1).rev() {
+                pmf[j] = pmf[j] * e + if j > 0 { pmf[j - 1] * (1.0 - e) } else { 0.0 };
+            }
+        }
+        let below: f64 = pmf[..=k].iter().sum();
+        let above: f64 = pmf[k..].iter().sum();
+        let pv = (2.0 * below.min(above)).min(1.0);
+        let expected: f64 = p.iter().map(|e| 1.0 - e).sum();
+        out.failures += usize::from(pv < level);
+        if pv < out.worst.0 {
+            out.worst = (pv, i, k, expected);
+        }
+        seen += k as f64;
+        mean += expected;
+        var += p.iter().map(|e| e * (1.0 - e)).sum::<f64>();
+    }
+    out.total_z = (seen - mean) / var.max(1e-300).sqrt();
+    out
+}
+
+/// The red channel of a render.
+fn red(out: &RenderOutput) -> Vec<f64> {
+    out.rgba.iter().map(|p| f64::from(p[0])).collect()
 }
 
 #[test]
-#[ignore = "open (issue 14): 23 of 108 pixels at the blur's outer fringe render 1.0 (the box never met) where the closed form gives 0.99; the golden moving_box passes against Mitsuba's time average"]
 fn moving_box_matches_the_time_averaged_closed_form_per_pixel() {
     let dir = assets("closed_form");
     let volume = format!("velocity_grid = \"velocity\"\nvelocity_scale = {VELOCITY_SCALE}");
@@ -208,20 +329,23 @@ fn moving_box_matches_the_time_averaged_closed_form_per_pixel() {
     // Every sample drew a time; every lookup in the box was advected.
     assert_eq!(out.stats.time_samples, 12 * 9 * 256);
     assert!(out.stats.advected_lookups > 0);
-    let expect = per_pixel(&built, &|ray| moving_transmittance(&built, ray));
-    let (a, va) = red(&out);
-    let zt = z_test(&a, &va, &expect, &vec![0.0; expect.len()], 0.01, 1e-6);
-    assert!(zt.pass(), "moving box vs the time-averaged closed form: {zt:?}");
-    // The static closed form is far off: the blur is really there.
-    let still = per_pixel(&built, &|ray| (-2.0 * depth(&built, ray)).exp());
-    let zs = z_test(&a, &va, &still, &vec![0.0; still.len()], 0.01, 1e-6);
+    let a = red(&out);
+    let expect = per_sample(&built, &moving_transmittance);
+    let t = binary_test(&a, &expect, 0.01);
     assert!(
-        !zs.pass() && zs.failures > 10,
-        "the moving box should not match the static one: {zs:?}"
+        t.failures == 0 && t.total_z.abs() < 4.0,
+        "moving box vs the time-averaged closed form: {t:?}"
     );
-    // The cost of the dilated majorants, for the record.
+    // The static closed form is far off: the blur is really there.
+    let still = per_sample(&built, &|ray| (-2.0 * box_depth(ray.o, ray.d)).exp());
+    let ts = binary_test(&a, &still, 0.01);
+    assert!(ts.failures > 10, "the moving box should not match the static one: {ts:?}");
+    // The closed form is the renderer's static box: a static render passes the same test.
     let static_built = build_ok(&dir, "static", &scene_text(256, "", ""));
     let static_out = render_built(&static_built);
+    let st = binary_test(&red(&static_out), &still, 0.01);
+    assert!(st.failures == 0 && st.total_z.abs() < 4.0, "static box vs its closed form: {st:?}");
+    // The cost of the dilated majorants, for the record.
     eprintln!(
         "null collisions: static {} ({:.3} per real), blurred {} ({:.3} per real); dilation {:?} voxels",
         static_out.stats.null_collisions,
@@ -305,6 +429,38 @@ fn nan_velocities_are_warned_and_read_as_zero() {
     assert!(a.rgba.iter().all(|p| p.iter().all(|c| c.is_finite())));
     assert!(a.rgba.iter().zip(&b.rgba).all(|(x, y)| x.map(f32::to_bits) == y.map(f32::to_bits)));
     assert_eq!(a.stats, b.stats);
+}
+
+/// Huge velocities: non-finite voxels are counted, warned and read as zero; a finite 1e30
+/// dilates the majorants to the 2^32 clamp, but the bounds stop at the velocity grid's
+/// stored extent (nothing moves outside it), so the work stays bounded; a warning names the
+/// grid and points at `velocity_scale`.
+#[test]
+fn huge_velocities_are_warned_and_stay_bounded() {
+    let dir = assets("huge");
+    let built = build_ok(&dir, "huge", &scene_text(8, "velocity_grid = \"hugevel\"", &animation()));
+    let warned = |parts: &[&str]| built.warnings.iter().any(|w| parts.iter().all(|p| w.contains(p)));
+    assert!(warned(&["hugevel", "2 non-finite velocity voxels"]), "{:?}", built.warnings);
+    assert!(
+        warned(&["volumes[0]", "hugevel", "more than twice the volume's extent", "velocity_scale"]),
+        "{:?}",
+        built.warnings
+    );
+    let m = &built.scene.media[0];
+    assert_eq!(m.motion_dilation().x, 1 << 32);
+    // The velocity's stored values cover index [-128, 127] of its 0.5 m voxels (two lower
+    // nodes): the bounds stay within that box (scaled by 1.2), whose diagonal is 266 m.
+    let ray = Ray {
+        o: DVec3::new(0.0, 0.0, 3.0),
+        d: DVec3::new(0.0, 0.0, -1.0),
+    };
+    let lr = m.intersect(&ray, f64::INFINITY).expect("the ray meets the volume");
+    assert!(lr.t_max - lr.t_min < 266.0, "bounds [{}, {}] m along the ray", lr.t_min, lr.t_max);
+    let out = render_built(&built);
+    assert!(out.rgba.iter().all(|p| p.iter().all(|c| c.is_finite())));
+    // Majorant 2/m over at most 266 m: about 530 null collisions per sample at most.
+    let per_sample = out.stats.null_collisions as f64 / out.stats.camera_samples as f64;
+    assert!(per_sample < 1000.0, "{per_sample} null collisions per sample");
 }
 
 #[test]
@@ -404,12 +560,25 @@ fn frame_patterns_substitute_and_name_the_missing_frame() {
 }
 
 /// Blender's own velocity grid (`blender_smoke_dev.vdb`: half-float vec3s, class
-/// `staggered`): it decodes, the medium is advected, and every advected lookup stays
-/// under the (dilated) majorant of its point's cell.
+/// `staggered`): it decodes as OpenVDB reads it, the medium is advected, and every
+/// advected lookup stays under the (dilated) majorant of its point's cell.
+///
+/// Units: Blender 3.4's Mantaflow caches store velocity in voxels (grid cells) per second,
+/// not in the VDB's world units: two bakes of the same smoke at 24 and 48 cells (tools/
+/// blender/mantaflow_units.py) give velocities in the ratio of their resolutions, and
+/// their frames advance by `v / 24` cells per frame. Brume and Cycles both read a
+/// velocity grid in the VDB's world units per second (Cycles' `velocity_unit = SECOND`),
+/// so such a cache takes `velocity_scale` = the voxel size (0.0375 m here) for physical
+/// motion. The old scale of 4 read the plume's 31 cells/s as 124 m/s: a dilation of
+/// [88, 88, 231] voxels.
 #[test]
-#[ignore = "open (issue 14): Blender's velocity grid gives a dilation of [88, 88, 231] voxels (its units or its half-float decode need checking against Cycles)"]
 fn blender_staggered_velocity_stays_under_the_majorant() {
     let dir = scratch_dir("motion_blur_blender");
+    // The largest |component| over the active voxels, as pyopenvdb (OpenVDB 10) reads them.
+    let file = brume_vdb::VdbFile::open(Path::new(&brume_tests::asset("blender_smoke_dev.vdb"))).expect("opens");
+    let velocity = file.read_vec3_grid_at(file.find_grid("velocity").expect("velocity")).expect("vec3");
+    assert!(matches!(velocity.class(), brume_vdb::GridClass::Staggered));
+    assert_eq!(velocity.component_abs_max(), [38.8125, 38.8125, 103.375]);
     let text = format!(
         r#"
 [film]
@@ -433,15 +602,16 @@ density_grid = "density"
 density_scale = 20.0
 albedo = [0.8, 0.8, 0.8]
 velocity_grid = "velocity"
-velocity_scale = 4.0
+velocity_scale = 0.0375
 "#,
         file = brume_tests::asset("blender_smoke_dev.vdb")
     );
     let built = build_ok(&dir, "blender", &text);
     let m = &built.scene.media[0];
     assert!(m.has_velocity());
-    let d = m.motion_dilation();
-    assert!(d.min_element() >= 1 && d.max_element() < 64, "dilation {d}");
+    // Per axis ceil(max |v_a| / 24 / 2 voxels) + 1 (the f32 margin): 38.8 and 103.4 cells/s
+    // over half a frame at 24 fps are 0.81 and 2.15 voxels.
+    assert_eq!(m.motion_dilation(), glam::I64Vec3::new(2, 2, 4));
     let motion = built.scene.motion.expect("motion blur");
     let (lo, hi) = m.density().active_index_bbox().expect("active voxels");
     let (lo, hi) = (lo.as_vec3() - 4.0, hi.as_vec3() + 4.0);
