@@ -224,7 +224,11 @@ fn closed_meshes_have_no_holes() {
         let radius = f64::from(scale) * 0.55;
         // 100k random rays per mesh in the default tier, 600k in the slow one
         // (`BRUME_SLOW_TESTS=1`); the aimed rays below are the targeted part either way.
-        let n_random = if std::env::var_os("BRUME_SLOW_TESTS").is_some_and(|v| v != "0") { 600_000 } else { 100_000 };
+        let n_random = if std::env::var_os("BRUME_SLOW_TESTS").is_some_and(|v| v != "0") {
+            600_000
+        } else {
+            100_000
+        };
         let random = (0..n_random).map(|_| (centre + rng.point_in_ball(radius), rng.unit_vector()));
         let (count, holes, examples) = count_holes(&bvh, random);
         assert_eq!(holes, 0, "{name}: {holes} of {count} random rays escaped, e.g. {examples:?}");

@@ -19,40 +19,7 @@ fn assets() -> PathBuf {
 /// and a sky, `width` x `height` at `spp`, density scale `density`.
 fn case(name: &str, width: u32, height: u32, spp: u32, density: f64) -> (PathBuf, PathBuf) {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("farm").join(name);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("create the case folder");
-    std::fs::copy(assets().join("box.vdb"), dir.join("box.vdb")).expect("copy box.vdb");
-    let scene = dir.join("scene.toml");
-    let text = format!(
-        r#"[film]
-width  = {width}
-height = {height}
-spp    = {spp}
-seed   = 7
-
-[camera]
-position = [0.6, 1.2, 2.6]
-look_at  = [0.0, 0.45, 0.0]
-up       = [0.0, 1.0, 0.0]
-fov_y    = 40.0
-
-[environment]
-radiance = [0.3, 0.35, 0.5]
-
-[[lights]]
-kind       = "directional"
-direction  = [-0.4, -1.0, -0.3]
-irradiance = [3.0, 3.0, 3.0]
-
-[[volumes]]
-file          = "box.vdb"
-density_scale = {density}
-albedo        = [0.8, 0.8, 0.8]
-anisotropy    = 0.3
-transform     = {{ scale = 0.9, rotate_y = 30.0 }}
-"#
-    );
-    std::fs::write(&scene, text).expect("write the scene");
+    let scene = common::box_scene(&dir, width, height, spp, 7, density, "anisotropy    = 0.3\n");
     (dir, scene)
 }
 
