@@ -2,7 +2,7 @@
 """Brume's render of the add-on-exported smoke scene against Cycles' render of the same .blend
 (tools/blender/addon/smoke_vs_cycles.sh runs it, with tools/.venv's Python for EXR reading):
 
-    tools/.venv/bin/python tools/blender/addon/smoke_compare.py WORK
+    tools/.venv/bin/python tools/blender/addon/smoke_compare.py WORK [BRUME.exr SUMMARY.json]
 
 WORK holds brume.exr (`brume render --variance`: RGB and the variance of each pixel's mean),
 cycles.exr / cycles.var.exr / cycles.json (tools/mean_var_exr.py over K seeds: the mean and
@@ -18,7 +18,8 @@ seeds at 2, 4 and 8 times the step rate).
    Student's t with Welch degrees of freedom for Cycles' K-seed variance, with each pixel's
    step-bias bound |I(2R) - I(R)| + 3 se (cycles.bias.exr) added in quadrature to Cycles'
    standard deviation (as tests/tests/golden.rs does for the Cycles golden).
-Writes WORK/summary.json with every figure; exit status 1 if either test fails.
+Writes WORK/summary.json (or SUMMARY.json, comparing BRUME.exr: the negative controls of
+the motion-blurred variant) with every figure; exit status 1 if either test fails.
 """
 
 from __future__ import annotations
@@ -52,7 +53,9 @@ def read_layers(path: Path) -> dict:
 
 def main(argv) -> int:
     work = Path(argv[0])
-    brume = read_layers(work / "brume.exr")
+    brume_exr = work / (argv[1] if len(argv) > 1 else "brume.exr")
+    summary_json = work / (argv[2] if len(argv) > 2 else "summary.json")
+    brume = read_layers(brume_exr)
     b, vb = brume[""][..., :3], brume["variance"][..., :3]
     c = compare_exr.read_exr(str(work / "cycles.exr"))
     vc = compare_exr.read_exr(str(work / "cycles.var.exr"))
@@ -85,7 +88,7 @@ def main(argv) -> int:
               f"(Sidak 1%, {r['ztest_distribution']}), max |z| {r['ztest_max_abs_z']:.2f}, mean z^2 "
               f"{r['ztest_chi2_mean']:.3f}; relMSE {r['relmse']:.2e} (from noise {r['expected_relmse_from_noise']:.2e})")
     summary = {
-        "scene": str(work / "smoke.toml"), "blend": str(work / "smoke.blend"),
+        "scene": str(work / "smoke.toml"), "brume": str(brume_exr), "blend": str(work / "smoke.blend"),
         "cycles": {"chunks": k, "spp_per_chunk": info.get("spp_per_chunk"), "step_rate": sb["reference_rate"],
                    "step_bias": sb},
         "image_mean": channels,
@@ -93,8 +96,8 @@ def main(argv) -> int:
         "per_pixel_with_bias_floor": floored,
         "pass": bool(mean_ok.all() and floored["ztest_pass"]),
     }
-    (work / "summary.json").write_text(json.dumps(summary, indent=1, default=float) + "\n")
-    print(f"smoke vs Cycles: {'PASS' if summary['pass'] else 'FAIL'} -> {work / 'summary.json'}")
+    summary_json.write_text(json.dumps(summary, indent=1, default=float) + "\n")
+    print(f"smoke vs Cycles: {'PASS' if summary['pass'] else 'FAIL'} -> {summary_json}")
     return 0 if summary["pass"] else 1
 
 

@@ -1,7 +1,7 @@
 """The Blender-authored smoke scene of the Cycles comparison (tools/blender/addon/smoke_vs_cycles.sh),
 made with Blender's own API (not from a Brume scene), and its Cycles renders.
 
-    blender -b --factory-startup --python-exit-code 1 -P smoke_scene.py -- build OUT.blend [--vdb FILE]
+    blender -b --factory-startup --python-exit-code 1 -P smoke_scene.py -- build OUT.blend [--vdb FILE] [--blur SCALE [--shutter FRAMES]]
     blender -b OUT.blend --python-exit-code 1 -P smoke_scene.py -- cycles DIR --rate R --seeds S... --spp N [--threads T]
 
 `build`: a Volume object holding the Mantaflow bake ../shared/assets/blender_smoke_dev.vdb
@@ -12,6 +12,11 @@ lit by a sun (Blender's default angle) and a constant world colour, seen by a 50
 make Cycles differ from the scene's meaning for reasons other than its ray marching are set
 as a careful user would: volume precision FULL, clipping 0, space WORLD; no clamping, light
 threshold 0, no denoising or adaptive sampling; every bounce type = max_bounces.
+
+`--blur SCALE` (the motion-blurred variant, issue 14): render.use_motion_blur on, a shutter of
+FRAMES (0.5) centred on the frame (motion_blur_position CENTER), and the Volume data's
+velocity_grid "velocity", velocity_scale SCALE, velocity_unit SECOND (Mantaflow writes
+voxels per second; Cycles and Brume both read the grid's numbers as units per second).
 
 `cycles`: renders the .blend at step rate R for each seed into DIR/r{R}_s{seed}.exr (the layout
 of tools/blender/step_bias.py), 32-bit EXR, linear.
@@ -33,7 +38,7 @@ DEFAULT_VDB = ROOT.parent / "shared" / "assets" / "blender_smoke_dev.vdb"
 BOUNCES = 8
 
 
-def build(out: Path, vdb: Path):
+def build(out: Path, vdb: Path, blur: float | None = None, shutter: float = 0.5):
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)   # keeps the preferences (add-ons)
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
@@ -108,6 +113,13 @@ def build(out: Path, vdb: Path):
     c.volume_step_rate = 0.1
     c.volume_max_steps = 100000
     scene.view_settings.view_transform = "Standard"
+    if blur is not None:
+        r.use_motion_blur = True
+        r.motion_blur_shutter = shutter
+        c.motion_blur_position = "CENTER"
+        data.velocity_grid = "velocity"
+        data.velocity_scale = blur
+        data.velocity_unit = "SECOND"
     bpy.ops.wm.save_as_mainfile(filepath=str(out))
     print(f"smoke_scene: wrote {out}")
 
@@ -145,6 +157,8 @@ def main():
     b = sub.add_parser("build")
     b.add_argument("out")
     b.add_argument("--vdb", default=str(DEFAULT_VDB))
+    b.add_argument("--blur", type=float, default=None)
+    b.add_argument("--shutter", type=float, default=0.5)
     cy = sub.add_parser("cycles")
     cy.add_argument("folder")
     cy.add_argument("--rate", type=float, default=0.1)
@@ -153,7 +167,7 @@ def main():
     cy.add_argument("--threads", type=int, default=0)
     args = ap.parse_args(argv)
     if args.cmd == "build":
-        build(Path(args.out).resolve(), Path(args.vdb).resolve())
+        build(Path(args.out).resolve(), Path(args.vdb).resolve(), args.blur, args.shutter)
     else:
         cycles(Path(args.folder).resolve(), args.rate, args.seeds, args.spp, args.threads)
 

@@ -13,6 +13,18 @@
 #    0.8 (tools/blender/step_bias.py measures the step bias from those pairs);
 # 4. brume render WORK/smoke.toml --spp BRUME_SPP --variance;
 # 5. smoke_compare.py: image mean per channel and per-pixel z-test (WORK/summary.json).
+# Motion-blurred variant (issue 14): BLUR=SCALE builds the .blend with Cycles' motion blur
+# (smoke_scene.py --blur: shutter SHUTTER (0.5) frames centred on the frame, velocity grid
+# "velocity", velocity_scale SCALE, unit SECOND); the add-on exports the same `[animation]`
+# and `velocity_grid`/`velocity_scale`. After the comparison (which must pass) it runs two
+# negative controls that must FAIL against the blurred Cycles image: the same scene without
+# `[animation]` (no blur) and with the velocity scale negated; then a 3-frame `--frames 1-3`
+# run of a frame pattern (WORK/frames/smoke_0001..0003.vdb, links to the VDB) with blur on,
+# whose frame 2's pixels must be bit-identical to a `--frame 2` render (the headers differ). WORK defaults to
+# target/blender-smoke-blur. The figures are in tools/blender/README.md:
+#
+#   BLUR=0.25 tools/blender/addon/smoke_vs_cycles.sh
+#
 # Environment: SEEDS (8), SPP (32), BIAS_SEEDS (3), BRUME_SPP (1024), THREADS (1), BRUME (the
 # binary, default target/release/brume), WORK (target/blender-smoke). Cycles renders already in
 # WORK/cycles are reused (delete the folder after changing the scene). Renders run under nice.
@@ -25,9 +37,11 @@ py="${PY:-$root/tools/.venv/bin/python}"
 brume=$(realpath "${BRUME:-target/release/brume}")
 [[ -x "$brume" ]] || { echo "error: $brume is missing: cargo build --release -p brume-cli" >&2; exit 1; }
 seeds=${SEEDS:-8}; spp=${SPP:-32}; bias_seeds=${BIAS_SEEDS:-3}; brume_spp=${BRUME_SPP:-1024}; threads=${THREADS:-1}
-work=$(realpath -m "${WORK:-target/blender-smoke}")
+blur=${BLUR:-}; shutter=${SHUTTER:-0.5}
+build_args=(); [[ -n "$blur" ]] && build_args=(--blur "$blur" --shutter "$shutter")
+work=$(realpath -m "${WORK:-target/blender-smoke${blur:+-blur}}")
 mkdir -p "$work/cycles"
-blender -b --factory-startup --python-exit-code 1 -P "$here/smoke_scene.py" -- build "$work/smoke.blend" | grep 'smoke_scene'
+blender -b --factory-startup --python-exit-code 1 -P "$here/smoke_scene.py" -- build "$work/smoke.blend" "${build_args[@]}" | grep 'smoke_scene'
 scripts=$(mktemp -d)
 trap 'rm -rf "$scripts"' EXIT
 BLENDER_USER_SCRIPTS="$scripts" blender -b "$work/smoke.blend" --python-exit-code 1 --python-expr "
@@ -51,3 +65,36 @@ chunks=(); for s in $(seq 1 "$seeds"); do chunks+=("$work/cycles/r0.1_s$s.exr");
   --seeds $(seq 1 "$bias_seeds") --spp-per-chunk "$spp"
 nice "$brume" render "$work/smoke.toml" -o "$work/brume.exr" --spp "$brume_spp" --seed 1 --variance --threads "$threads"
 "$py" "$here/smoke_compare.py" "$work"
+[[ -n "$blur" ]] || exit 0
+grep -q '^\[animation\]' "$work/smoke.toml" && grep -q '^velocity_grid' "$work/smoke.toml" \
+  || { echo "error: the add-on exported no [animation] / velocity_grid" >&2; exit 1; }
+# Negative controls: each must fail against the blurred Cycles image.
+awk '/^\[animation\]/{skip=1; next} /^\[/{skip=0} !skip' "$work/smoke.toml" > "$work/smoke_static.toml"
+sed -E 's/^velocity_scale = (.*)$/velocity_scale = -\1/' "$work/smoke.toml" > "$work/smoke_reversed.toml"
+grep -q '^velocity_scale = -' "$work/smoke_reversed.toml" || { echo "error: no velocity_scale to negate" >&2; exit 1; }
+for control in static reversed; do
+  nice "$brume" render "$work/smoke_$control.toml" -o "$work/brume_$control.exr" --spp "$brume_spp" --seed 1 --variance --threads "$threads"
+  if "$py" "$here/smoke_compare.py" "$work" "brume_$control.exr" "summary_$control.json"; then
+    echo "error: negative control '$control' passed against the blurred Cycles image: the test cannot fail" >&2; exit 1
+  fi
+  echo "negative control '$control': fails as it must"
+done
+# The sequence path with blur on: a 3-frame pattern.
+mkdir -p "$work/frames"
+vdb=$(sed -nE 's/^file = "(.*\.vdb)"$/\1/p' "$work/smoke.toml" | head -1)
+[[ -f "$vdb" ]] || { echo "error: no volume file in $work/smoke.toml" >&2; exit 1; }
+for f in 1 2 3; do ln -sf "$vdb" "$work/frames/smoke_000$f.vdb"; done
+sed "s|^file = \"$vdb\"|file = \"$work/frames/smoke_####.vdb\"|" "$work/smoke.toml" > "$work/smoke_seq.toml"
+grep -q 'smoke_####.vdb' "$work/smoke_seq.toml" || { echo "error: the frame pattern was not set" >&2; exit 1; }
+nice "$brume" render "$work/smoke_seq.toml" --frames 1-3 -o "$work/frames/out_####.exr" --spp 16 --seed 1 --threads "$threads"
+nice "$brume" render "$work/smoke_seq.toml" --frame 2 -o "$work/frames/single_2.exr" --spp 16 --seed 1 --threads "$threads"
+for f in 1 2 3; do [[ -f "$work/frames/out_000$f.exr" ]] || { echo "error: --frames wrote no frame $f" >&2; exit 1; }; done
+"$py" - "$work/frames/out_0002.exr" "$work/frames/single_2.exr" <<'EOF'
+import sys
+import numpy as np
+sys.path.insert(0, "tools")
+import compare_exr
+a, b = (compare_exr.read_exr(p) for p in sys.argv[1:3])
+assert a.shape == b.shape and np.array_equal(a, b), "frame 2 of --frames 1-3 differs from --frame 2"
+print("--frames 1-3 with blur: 3 frames written; frame 2's pixels bit-identical to --frame 2")
+EOF
