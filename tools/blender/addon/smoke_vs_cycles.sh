@@ -21,7 +21,7 @@
 # `[animation]` (no blur) and with the velocity scale negated; then a 3-frame `--frames 1-3`
 # run of a frame pattern (WORK/frames/smoke_0001..0003.vdb, links to the VDB) with blur on,
 # whose frame 2's pixels must be bit-identical to a `--frame 2` render (the headers differ). WORK defaults to
-# target/blender-smoke-blur. The figures are in tools/blender/README.md:
+# target/blender-smoke-blurSCALE. The figures are in tools/blender/README.md:
 #
 #   BLUR=0.25 tools/blender/addon/smoke_vs_cycles.sh
 #
@@ -39,7 +39,7 @@ brume=$(realpath "${BRUME:-target/release/brume}")
 seeds=${SEEDS:-8}; spp=${SPP:-32}; bias_seeds=${BIAS_SEEDS:-3}; brume_spp=${BRUME_SPP:-1024}; threads=${THREADS:-1}
 blur=${BLUR:-}; shutter=${SHUTTER:-0.5}
 build_args=(); [[ -n "$blur" ]] && build_args=(--blur "$blur" --shutter "$shutter")
-work=$(realpath -m "${WORK:-target/blender-smoke${blur:+-blur}}")
+work=$(realpath -m "${WORK:-target/blender-smoke${blur:+-blur$blur}}")
 mkdir -p "$work/cycles"
 blender -b --factory-startup --python-exit-code 1 -P "$here/smoke_scene.py" -- build "$work/smoke.blend" "${build_args[@]}" | grep 'smoke_scene'
 scripts=$(mktemp -d)
