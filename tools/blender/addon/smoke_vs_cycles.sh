@@ -16,14 +16,14 @@
 # Motion-blurred variant (issue 14): BLUR=SCALE builds the .blend with Cycles' motion blur
 # (smoke_scene.py --blur: shutter SHUTTER (0.5) frames centred on the frame, velocity grid
 # "velocity", velocity_scale SCALE, unit SECOND); the add-on exports the same `[animation]`
-# and `velocity_grid`/`velocity_scale`. After the comparison (which must pass) it runs two
+# and `velocity_grid`/`velocity_scale`. After the comparison (which must pass; the exit status) it runs two
 # negative controls that must FAIL against the blurred Cycles image: the same scene without
 # `[animation]` (no blur) and with the velocity scale negated; then a 3-frame `--frames 1-3`
 # run of a frame pattern (WORK/frames/smoke_0001..0003.vdb, links to the VDB) with blur on,
 # whose frame 2's pixels must be bit-identical to a `--frame 2` render (the headers differ). WORK defaults to
 # target/blender-smoke-blurSCALE. The figures are in tools/blender/README.md:
 #
-#   BLUR=0.25 tools/blender/addon/smoke_vs_cycles.sh
+#   BLUR=1 tools/blender/addon/smoke_vs_cycles.sh
 #
 # Environment: SEEDS (8), SPP (32), BIAS_SEEDS (3), BRUME_SPP (1024), THREADS (1), BRUME (the
 # binary, default target/release/brume), WORK (target/blender-smoke). Cycles renders already in
@@ -64,8 +64,8 @@ chunks=(); for s in $(seq 1 "$seeds"); do chunks+=("$work/cycles/r0.1_s$s.exr");
 "$py" tools/blender/step_bias.py "$work/cycles.json" "$work/cycles" --rates 0.1 0.2 0.4 0.8 \
   --seeds $(seq 1 "$bias_seeds") --spp-per-chunk "$spp"
 nice "$brume" render "$work/smoke.toml" -o "$work/brume.exr" --spp "$brume_spp" --seed 1 --variance --threads "$threads"
-"$py" "$here/smoke_compare.py" "$work"
-[[ -n "$blur" ]] || exit 0
+status=0; "$py" "$here/smoke_compare.py" "$work" || status=$?
+[[ -n "$blur" ]] || exit "$status"
 grep -q '^\[animation\]' "$work/smoke.toml" && grep -q '^velocity_grid' "$work/smoke.toml" \
   || { echo "error: the add-on exported no [animation] / velocity_grid" >&2; exit 1; }
 # Negative controls: each must fail against the blurred Cycles image.
@@ -98,3 +98,4 @@ a, b = (compare_exr.read_exr(p) for p in sys.argv[1:3])
 assert a.shape == b.shape and np.array_equal(a, b), "frame 2 of --frames 1-3 differs from --frame 2"
 print("--frames 1-3 with blur: 3 frames written; frame 2's pixels bit-identical to --frame 2")
 EOF
+exit "$status"
