@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{run, s, stderr};
+use common::{CAMERA, run, s, stderr};
 
 fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/assets")
@@ -30,11 +30,7 @@ width  = 8
 height = 6
 spp    = 1
 
-[camera]
-position = [0.6, 1.2, 2.6]
-look_at  = [0.0, 0.45, 0.0]
-up       = [0.0, 1.0, 0.0]
-fov_y    = 40.0
+{CAMERA}
 
 [environment]
 radiance = [0.9, 0.8, 0.6]

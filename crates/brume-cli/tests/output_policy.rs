@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 mod common;
-use common::{pixels, run, s, stderr};
+use common::{CAMERA, pixels, run, s, stderr};
 
 fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/assets")
@@ -41,11 +41,7 @@ height = 6
 spp    = 2
 {film}
 
-[camera]
-position = [0.6, 1.2, 2.6]
-look_at  = [0.0, 0.45, 0.0]
-up       = [0.0, 1.0, 0.0]
-fov_y    = 40.0
+{CAMERA}
 
 [environment]
 radiance = [0.9, 0.8, 0.6]

@@ -6,6 +6,13 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// The camera of the CLI tests' box scenes, as TOML.
+pub const CAMERA: &str = "[camera]
+position = [0.6, 1.2, 2.6]
+look_at  = [0.0, 0.45, 0.0]
+up       = [0.0, 1.0, 0.0]
+fov_y    = 40.0";
+
 /// The `brume` binary of this build.
 pub const BRUME: &str = env!("CARGO_BIN_EXE_brume");
 
@@ -62,11 +69,7 @@ height = {height}
 spp    = {spp}
 seed   = {seed}
 
-[camera]
-position = [0.6, 1.2, 2.6]
-look_at  = [0.0, 0.45, 0.0]
-up       = [0.0, 1.0, 0.0]
-fov_y    = 40.0
+{CAMERA}
 
 [environment]
 radiance = [0.3, 0.35, 0.5]
