@@ -495,3 +495,151 @@ fn principled_decodes_only_named_grids_and_defaults_are_blenders() {
     );
     assert_eq!(built.grids.grids_decoded, 3, "{:?}", built.grids);
 }
+
+/// A colour grid that steps from 0 to 1 half-way across a dense cube, with an absorption
+/// colour: `k` is 0.05–0.16 on one side and 1 on the other. The majorant is bounded per
+/// cell from the colour values its lookups reach (low where the colour is 0), never below
+/// the extinction at any point (random points, also with the colour grid on another
+/// voxel size), and the emission seen directly through the medium (max depth 1, no lights)
+/// matches the closed form `∫ Le · exp(−∫ σt,c)` per pixel (z-test).
+#[test]
+fn color_grid_majorant_is_bounded_per_cell_and_unbiased() {
+    use glam::DVec3;
+    let dir = scratch_dir("principled");
+    let write = |name: &str, color_voxel: f64, color_translation: [f64; 3], step_x: i32| {
+        let path = dir.join(name);
+        let mut density = Vec::new();
+        for x in 0..20 {
+            for y in 0..20 {
+                for z in 0..20 {
+                    density.push(([x, y, z], 1.0f32));
+                }
+            }
+        }
+        let n = (1.0 / color_voxel).round() as i32;
+        let mut color = Vec::new();
+        for x in -2..n + 2 {
+            for y in -2..n + 2 {
+                for z in -2..n + 2 {
+                    let c = if x >= step_x { 1.0f32 } else { 0.0 };
+                    color.push(([x, y, z], [c; 3]));
+                }
+            }
+        }
+        let spec = |name: &str, values: GridValues, voxel_size: f64, translation: [f64; 3]| GridSpec {
+            name: name.into(),
+            values,
+            voxel_size,
+            translation,
+        };
+        write_multi_grid_vdb(
+            &path,
+            &[
+                spec("density", GridValues::Float(density), 0.05, [-0.475, 0.025, -0.475]),
+                spec("color", GridValues::Vec3(color), color_voxel, color_translation),
+            ],
+        );
+        path
+    };
+    let (density, absorption) = (100.0f64, [0.9f64, 0.8, 0.7]);
+    let shader = format!(
+        "shader = {{ kind = \"principled\", density = {density}, color = [1.0, 1.0, 1.0], color_grid = \"color\", \
+         absorption_color = {absorption:?}, emission_strength = 1.0, emission_color = [1.0, 1.0, 1.0] }}"
+    );
+    let same = write("step_same.vdb", 0.05, [-0.475, 0.025, -0.475], 10);
+    let coarse = write("step_coarse.vdb", 0.1, [-0.43, 0.07, -0.41], 5);
+    let (w, h, spp) = (12, 10, 64);
+    for (name, file) in [("principled_step_same", &same), ("principled_step_coarse", &coarse)] {
+        let built = build_toml(name, &scene_toml(file, w, h, spp, "", &shader));
+        let medium = &built.scene.media[0];
+        let majorant = medium.majorant();
+        // Conservative: every lookup's largest channel is below its cell's majorant.
+        let mut acc = medium.accessor();
+        let mut rng = brume_tests::TestRng(0x5eed_c01);
+        let mut worst = 0.0f64;
+        for _ in 0..100_000 {
+            let p = DVec3::new(rng.range(-1.5, 21.5), rng.range(-1.5, 21.5), rng.range(-1.5, 21.5));
+            let s = medium.sigma_t_rgb(&mut acc, p.as_vec3()).max_element();
+            let m = majorant.sigma_at(p);
+            assert!(s <= m, "{name}: sigma_t {s} above the majorant {m} at {p}");
+            worst = worst.max(f64::from(s / m.max(1e-30)));
+        }
+        // Tight: the majorant follows the colour, cell by cell.
+        let (low, high) = (
+            majorant.sigma_at(DVec3::new(3.0, 10.0, 10.0)),
+            majorant.sigma_at(DVec3::new(16.0, 10.0, 10.0)),
+        );
+        eprintln!("{name}: majorant {low} where the colour is 0, {high} where it is 1; largest sigma_t / majorant {worst:.4}");
+        assert!(high >= 100.0 && low <= 0.2 * high, "{name}: {low} vs {high}");
+    }
+    // Unbiased: the emission seen directly, against the closed form (same voxel sizes; the
+    // colour is 0 below index x = 9, 1 from 10, a linear ramp between).
+    let built = build_toml("principled_step_same", &scene_toml(&same, w, h, spp, "", &shader));
+    let medium = &built.scene.media[0];
+    let grid = medium.density();
+    let a: [f64; 3] = absorption.map(|x| (1.0 - x.sqrt()).max(0.0));
+    let sigma = |p: glam::Vec3| -> [f64; 3] {
+        let d = f64::from(grid.sample_trilinear(p).max(0.0));
+        let c = (f64::from(p.x) - 9.0).clamp(0.0, 1.0);
+        std::array::from_fn(|ch| density * d * (c + (1.0 - c).max(0.0) * a[ch]))
+    };
+    let scene = &built.scene;
+    let mut expect = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let mut e = [0.0f64; 3];
+            for s in 0..spp {
+                let mut smp = Sampler::new(built.settings.seed, u64::from(y * w + x), u64::from(s));
+                let ray = scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let Some(lr) = medium.intersect(&ray, f64::INFINITY) else {
+                    continue;
+                };
+                // Pieces between voxel planes (where the integrand's derivative jumps), each
+                // split in 8 for Simpson's rule on sigma and on the emission integral.
+                let mut breaks = vec![lr.t_min, lr.t_max];
+                for axis in 0..3 {
+                    let (o, d) = (lr.o[axis], lr.d[axis]);
+                    if d != 0.0 {
+                        let (pa, pb) = (o + d * lr.t_min, o + d * lr.t_max);
+                        for k in pa.min(pb).ceil() as i64..=pa.max(pb).floor() as i64 {
+                            let t = (k as f64 - o) / d;
+                            if t > lr.t_min && t < lr.t_max {
+                                breaks.push(t);
+                            }
+                        }
+                    }
+                }
+                breaks.sort_by(f64::total_cmp);
+                let mut tau = [0.0f64; 3];
+                for piece in breaks.windows(2) {
+                    let n = 8;
+                    let dt = (piece[1] - piece[0]) / f64::from(n);
+                    for i in 0..n {
+                        let t0 = piece[0] + dt * f64::from(i);
+                        let (s0, sm, s1) = (sigma(lr.at(t0)), sigma(lr.at(t0 + 0.5 * dt)), sigma(lr.at(t0 + dt)));
+                        for c in 0..3 {
+                            let tau_m = tau[c] + dt / 24.0 * (5.0 * s0[c] + 8.0 * sm[c] - s1[c]);
+                            let tau_1 = tau[c] + dt / 6.0 * (s0[c] + 4.0 * sm[c] + s1[c]);
+                            let f = |t: f64| (-t).exp();
+                            e[c] += dt / 6.0 * (f(tau[c]) + 4.0 * f(tau_m) + f(tau_1)) / f64::from(spp);
+                            tau[c] = tau_1;
+                        }
+                    }
+                }
+            }
+            expect.push(e);
+        }
+    }
+    let out = render(&built.scene, &VolPath::new(1), &built.settings, &|_| {});
+    let (mut got, mut var, mut want) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, e) in expect.iter().enumerate() {
+        for c in 0..3 {
+            got.push(f64::from(out.rgba[i][c]));
+            var.push(f64::from(out.variance[i][c]));
+            want.push(e[c]);
+        }
+    }
+    let zt = z_test(&got, &var, &want, &vec![0.0; want.len()], 0.01, 1e-6);
+    eprintln!("colour step, emission through the medium against the closed form: {zt:?}");
+    assert!(zt.pass(), "{zt:?}");
+}

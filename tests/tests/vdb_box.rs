@@ -102,3 +102,41 @@ fn block_ranges_bound_every_trilinear_sample() {
     }
     assert!(n_samples > 1000);
 }
+
+/// A vec3 grid's per-component box ranges equal the ranges of its voxel values over the box
+/// (Blender's velocity grid: leaves, tiles and background; boxes inside, across and outside
+/// the tree).
+#[test]
+fn component_ranges_equal_the_voxel_values_of_the_box() {
+    let file = VdbFile::open(&assets().join("blender_smoke_dev.vdb")).expect("opens");
+    let grid = file.read_vec3_grid_at(file.find_grid("velocity").expect("velocity")).expect("vec3");
+    let (lo, hi) = grid.active_index_bbox().expect("active voxels");
+    let mut h = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = |n: i32| {
+        h ^= h << 13;
+        h ^= h >> 7;
+        h ^= h << 17;
+        (h % n as u64) as i32
+    };
+    let span = hi - lo + IVec3::splat(8);
+    for _ in 0..300 {
+        let a = lo - IVec3::splat(4) + IVec3::new(next(span.x), next(span.y), next(span.z));
+        let b = a + IVec3::new(next(12), next(12), next(12));
+        let got = grid.component_ranges(a, b);
+        let mut want = [brume_vdb::ValueRange::EMPTY; 3];
+        for x in a.x..=b.x {
+            for y in a.y..=b.y {
+                for z in a.z..=b.z {
+                    let v = grid.value(IVec3::new(x, y, z));
+                    for c in 0..3 {
+                        want[c].include(v[c]);
+                    }
+                }
+            }
+        }
+        assert_eq!(got, want, "{a}..{b}");
+    }
+    let far = grid.component_ranges(IVec3::splat(100_000), IVec3::splat(100_004));
+    assert_eq!(far.map(|r| (r.min, r.max)), [(0.0, 0.0); 3], "the background");
+    assert!(grid.component_ranges(IVec3::ONE, IVec3::ZERO).iter().all(|r| r.is_empty()));
+}

@@ -33,6 +33,9 @@ pub struct MajorantGrid {
     dims: [i32; 3],
     /// Per cell, x slowest: (majorant, minorant).
     cells: Vec<[f32; 2]>,
+    /// Whether the cells were scaled by a `cell_factor` ([`MajorantGrid::build_dilated`]):
+    /// then refined segments, bounded by the density alone, are capped at their cell's.
+    scaled: bool,
 }
 
 /// Relative pad of a minorant against the f32 rounding of a trilinear lookup (a few ulps
@@ -143,13 +146,18 @@ impl MajorantGrid {
         floor: f32,
         needs_floor: &dyn Fn(I64Vec3, I64Vec3) -> bool,
     ) -> Self {
-        Self::build_dilated(density, density_scale, lo, hi, I64Vec3::ZERO, floor, needs_floor)
+        Self::build_dilated(density, density_scale, lo, hi, I64Vec3::ZERO, floor, needs_floor, None)
     }
 
     /// [`Self::build`] for a medium whose lookups may be displaced by up to `dilation`
     /// voxels per axis (motion blur's advection): each cell bounds the density of its box
     /// grown by `dilation` (and asks `needs_floor` about that grown box). Zero dilation is
     /// [`Self::build`] exactly.
+    ///
+    /// `cell_factor`, where extinction is `density_scale · density` times a per-point factor
+    /// in [0, 1] (a colour grid's channel ratios), bounds that factor over a cell's box: the
+    /// cell's majorant is scaled by it (`None`: factor 1 everywhere).
+    #[allow(clippy::too_many_arguments)]
     pub fn build_dilated(
         density: &FloatGrid,
         density_scale: f32,
@@ -158,6 +166,7 @@ impl MajorantGrid {
         dilation: I64Vec3,
         floor: f32,
         needs_floor: &dyn Fn(I64Vec3, I64Vec3) -> bool,
+        cell_factor: Option<&dyn Fn(I64Vec3, I64Vec3) -> f32>,
     ) -> Self {
         let extent = (hi - lo).max(I64Vec3::ONE);
         let mut cell = 8i64;
@@ -176,7 +185,11 @@ impl MajorantGrid {
                     let c_lo = origin + I64Vec3::new(x.into(), y.into(), z.into()) * cell - dilation;
                     let c_hi = c_lo + I64Vec3::splat(cell) + 2 * dilation;
                     let range = box_range(density, c_lo, c_hi);
-                    let mut s = majorant_of(density_scale, range.max);
+                    let scale = match cell_factor {
+                        Some(factor) => density_scale * factor(c_lo, c_hi).clamp(0.0, 1.0),
+                        None => density_scale,
+                    };
+                    let mut s = majorant_of(scale, range.max);
                     if floor > 0.0 && s < floor && needs_floor(c_lo, c_hi) {
                         s = floor;
                     }
@@ -189,7 +202,13 @@ impl MajorantGrid {
                 }
             }
         }
-        MajorantGrid { origin, cell, dims, cells }
+        MajorantGrid {
+            origin,
+            cell,
+            dims,
+            cells,
+            scaled: cell_factor.is_some(),
+        }
     }
 
     /// Heap bytes of the cell array (at most `MAX_CELLS` cells of 8 bytes: 16 MiB).
@@ -405,6 +424,10 @@ pub struct Dda<'a> {
     refine: Option<(&'a FloatGrid, f32)>,
     /// The least majorant of refined segments ([`Dda::with_floor`]).
     floor: f64,
+    /// The largest majorant of the refined segments of the current coarse cell: its own,
+    /// where the cells carry a factor the density-only refinement does not see; else
+    /// infinity.
+    cap: f64,
     o: DVec3,
     d: DVec3,
     fine: Option<Box<FineDda>>,
@@ -536,6 +559,7 @@ impl<'a> Dda<'a> {
             grid,
             refine,
             floor: 0.0,
+            cap: f64::INFINITY,
             o,
             d,
             fine: None,
@@ -556,9 +580,13 @@ impl<'a> Dda<'a> {
         self
     }
 
-    /// A refined segment with the floor applied.
+    /// A refined segment with the cap and the floor applied.
     #[inline]
     fn floored(&self, mut seg: MajorantSegment) -> MajorantSegment {
+        if seg.sigma_maj > self.cap {
+            seg.sigma_maj = self.cap;
+            seg.sigma_min = seg.sigma_min.min(self.cap);
+        }
         if seg.sigma_maj < self.floor {
             seg.sigma_maj = self.floor;
         }
@@ -985,6 +1013,9 @@ impl Iterator for Dda<'_> {
             }
             let (seg, index) = self.next_coarse()?;
             if self.refine.is_some() && seg.sigma_maj * (seg.t_max - seg.t_min) > REFINE_TAU {
+                if self.grid.scaled {
+                    self.cap = seg.sigma_maj;
+                }
                 if self.grid.cell > 8 {
                     // A wide thick cell: walk its sub-cells.
                     let origin = self.coarse_origin(index);

@@ -12,7 +12,8 @@
 //! constant `extinction_color` and `c / k` the albedo; with one, `k` varies per point and
 //! the medium's channel ratios are looked up per point (`k(x) / K` against the bound `K`
 //! of `k` over the colour grid's values, so the scalar majorant of `density · K · grid`
-//! stays conservative). Its emission is `emission_strength · emission_color` plus the
+//! stays conservative; each majorant cell scales it by the bound of `k / K` over the colour
+//! values within the cell's reach). Its emission is `emission_strength · emission_color` plus the
 //! blackbody term of the temperature, per metre, wherever the medium is.
 //!
 //! All geometry is in f64 (world and index space); density lookups take an f32 index-space
@@ -264,7 +265,7 @@ impl GridMedium {
         emission: Option<Emission>,
         velocity: Option<Velocity>,
     ) -> Option<Self> {
-        Self::assemble(density, object_to_world, params, emission.map(EmissionSource::Grid), velocity)
+        Self::assemble(density, object_to_world, params, emission.map(EmissionSource::Grid), velocity, None)
     }
 
     /// The medium of [`GridMedium::with_motion`] with any emission source.
@@ -274,6 +275,7 @@ impl GridMedium {
         params: &MediumParams,
         emission: Option<EmissionSource>,
         velocity: Option<Velocity>,
+        cell_factor: Option<&dyn Fn(&DMat4, I64Vec3, I64Vec3) -> f32>,
     ) -> Option<Self> {
         let (amin, amax) = density.active_index_bbox()?;
         let index_to_world = object_to_world * density.index_to_world();
@@ -358,7 +360,9 @@ impl GridMedium {
             Some((slo, shi)) => ((lo - dilation).max(lo.min(slo)), (hi + dilation).min(hi.max(shi))),
             None => (lo - dilation, hi + dilation),
         };
-        let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, dilation, floor, &needs_floor);
+        let cell_factor = cell_factor.map(|f| move |c_lo: I64Vec3, c_hi: I64Vec3| f(&index_to_world, c_lo, c_hi));
+        let cell_factor = cell_factor.as_ref().map(|f| f as &dyn Fn(I64Vec3, I64Vec3) -> f32);
+        let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, dilation, floor, &needs_floor, cell_factor);
         Some(GridMedium {
             density,
             world_to_index,
@@ -473,7 +477,41 @@ impl GridMedium {
                 },
             }
         });
-        let mut medium = Self::assemble(density, object_to_world, &params, emission, velocity)?;
+        // With a colour grid, each majorant cell bounds `k / K` over the colour values its
+        // lookups can reach (`k` grows with the colour in every channel), not over the grid.
+        let cell_ratio = |density_to_world: &DMat4, c_lo: I64Vec3, c_hi: I64Vec3| -> f32 {
+            let (
+                Some((grid, color_to_world)),
+                Some(ColorModel::Principled {
+                    color, absorb, inv_k_max, ..
+                }),
+            ) = (&p.color_grid, color_model)
+            else {
+                return 1.0;
+            };
+            let to_color = color_to_world.inverse() * *density_to_world;
+            // Every f32 lookup point of the cell (a sixteenth of a voxel and the f32
+            // rounding of far coordinates beyond it), then the trilinear corners of every
+            // colour-space point of that box, the same slack again for its own rounding.
+            let slack = |v: DVec3| 1.0 / 16.0 + v.abs().max_element() * f64::powi(2.0, -22);
+            let (dlo, dhi) = (c_lo.as_dvec3(), c_hi.as_dvec3());
+            let pad = slack(dlo).max(slack(dhi));
+            let (qlo, qhi) = transform_box(&to_color, dlo - pad, dhi + pad);
+            if !(qlo.is_finite() && qhi.is_finite()) {
+                return 1.0;
+            }
+            let pad = slack(qlo).max(slack(qhi));
+            // Saturating casts: a far corner maps to the i32 range's end.
+            let lo = (qlo - pad).floor().as_ivec3();
+            let hi = ((qhi + pad).floor() + 1.0).as_ivec3();
+            let ranges = grid.component_ranges(lo, hi);
+            let c_max = Vec3::from_array(ranges.map(|r| if r.is_empty() { 0.0 } else { r.max.max(0.0) }));
+            let k = extinction_factor(color * c_max, absorb).max_element() * (1.0 + 1e-5);
+            if k.is_finite() { (k * inv_k_max).min(1.0) } else { 1.0 }
+        };
+        let varying = matches!(color_model, Some(ColorModel::Principled { grey: false, inv_k_max, .. }) if inv_k_max > 0.0);
+        let cell_ratio = varying.then_some(&cell_ratio as &dyn Fn(&DMat4, I64Vec3, I64Vec3) -> f32);
+        let mut medium = Self::assemble(density, object_to_world, &params, emission, velocity, cell_ratio)?;
         if let (Some((grid, index_to_world)), Some(model)) = (&p.color_grid, color_model) {
             medium = medium.with_color_field(Arc::clone(grid), *index_to_world, model);
             if let ColorModel::Principled {

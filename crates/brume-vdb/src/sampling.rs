@@ -7,6 +7,7 @@ use crate::grid::{
     LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, Resolved, RootSlot, SparseGrid, TILE_BIT, UPPER_DIM, ValueRange, leaf_offset,
     slot_local,
 };
+use crate::value::GridValue;
 
 /// A float grid (float, half and double files all load as `f32`).
 pub type FloatGrid = SparseGrid<f32>;
@@ -141,107 +142,12 @@ impl FloatGrid {
     /// background where the box leaves the tree; non-finite values are ignored. Uses the
     /// per-node ranges and scans only partially covered leaves.
     pub fn value_range(&self, lo: IVec3, hi: IVec3) -> ValueRange {
-        let mut range = ValueRange::EMPTY;
-        if lo.cmpgt(hi).any() {
-            return range;
-        }
-        let mut covered = 0i128;
-        // The root is sorted by x first: only entries whose x slab meets the box matter.
-        let x_first = lo.x & !(UPPER_DIM - 1);
-        let start = self.root.partition_point(|entry| entry.origin.x < x_first);
-        let end = self.root.partition_point(|entry| entry.origin.x <= hi.x);
-        for entry in self.root.get(start..end.max(start)).unwrap_or(&[]) {
-            let (node_lo, node_hi) = node_box(entry.origin, UPPER_DIM);
-            let Some((a, b)) = clip(lo, hi, node_lo, node_hi) else { continue };
-            covered += box_volume(a, b);
-            match entry.slot {
-                RootSlot::Tile(idx) => range.include(self.tile_value(idx)),
-                RootSlot::Upper(idx) => self.upper_range(idx as usize, a, b, &mut range),
-            }
-        }
-        if covered < box_volume(lo, hi) {
-            range.include(self.background);
-        }
-        range
-    }
-
-    /// Adds the range of upper node `idx` over `lo..=hi` (inside the node).
-    fn upper_range(&self, idx: usize, lo: IVec3, hi: IVec3, range: &mut ValueRange) {
-        let origin = self.upper_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
-        if lo == origin && hi == origin + IVec3::splat(UPPER_DIM - 1) {
-            if let Some(&node) = self.ranges.upper.get(idx) {
-                range.union(node);
-            }
-            return;
-        }
-        let (s_lo, s_hi): (IVec3, IVec3) = ((lo - origin) >> 7_i32, (hi - origin) >> 7_i32);
-        for sx in s_lo.x..=s_hi.x {
-            for sy in s_lo.y..=s_hi.y {
-                for sz in s_lo.z..=s_hi.z {
-                    let n = ((sx << 10) | (sy << 5) | sz) as usize;
-                    let Some(slot) = self.upper_table.get(idx, n) else { continue };
-                    if slot & TILE_BIT != 0 {
-                        range.include(self.tile_value(slot & !TILE_BIT));
-                        continue;
-                    }
-                    let child_origin = origin + (IVec3::new(sx, sy, sz) << 7);
-                    let (node_lo, node_hi) = node_box(child_origin, LOWER_DIM);
-                    if let Some((a, b)) = clip(lo, hi, node_lo, node_hi) {
-                        self.lower_range(slot as usize, a, b, range);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Adds the range of lower node `idx` over `lo..=hi` (inside the node).
-    fn lower_range(&self, idx: usize, lo: IVec3, hi: IVec3, range: &mut ValueRange) {
-        let origin = self.lower_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
-        if lo == origin && hi == origin + IVec3::splat(LOWER_DIM - 1) {
-            if let Some(&node) = self.ranges.lower.get(idx) {
-                range.union(node);
-            }
-            return;
-        }
-        let table = self.lower_table.get(idx * LOWER_SLOTS..(idx + 1) * LOWER_SLOTS).unwrap_or(&[]);
-        let (s_lo, s_hi): (IVec3, IVec3) = ((lo - origin) >> 3_i32, (hi - origin) >> 3_i32);
-        for sx in s_lo.x..=s_hi.x {
-            for sy in s_lo.y..=s_hi.y {
-                for sz in s_lo.z..=s_hi.z {
-                    let n = ((sx << 8) | (sy << 4) | sz) as usize;
-                    let Some(&slot) = table.get(n) else { continue };
-                    if slot & TILE_BIT != 0 {
-                        range.include(self.tile_value(slot & !TILE_BIT));
-                        continue;
-                    }
-                    let leaf_origin = origin + (IVec3::new(sx, sy, sz) << 3);
-                    let (node_lo, node_hi) = node_box(leaf_origin, LEAF_DIM);
-                    if let Some((a, b)) = clip(lo, hi, node_lo, node_hi) {
-                        self.leaf_range(slot as usize, leaf_origin, a, b, range);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Adds the range of leaf `idx` over `lo..=hi` (inside the leaf).
-    fn leaf_range(&self, idx: usize, origin: IVec3, lo: IVec3, hi: IVec3, range: &mut ValueRange) {
-        if lo == origin && hi == origin + IVec3::splat(LEAF_DIM - 1) {
-            if let Some(&leaf) = self.ranges.leaf.get(idx) {
-                range.union(leaf);
-            }
-            return;
-        }
-        let values = self.leaf_values.get(idx * LEAF_VOXELS..(idx + 1) * LEAF_VOXELS).unwrap_or(&[]);
-        for x in lo.x..=hi.x {
-            for y in lo.y..=hi.y {
-                for z in lo.z..=hi.z {
-                    if let Some(&v) = values.get(leaf_offset(IVec3::new(x, y, z))) {
-                        range.include(v);
-                    }
-                }
-            }
-        }
+        let mut fold = RangeFold {
+            ranges: &self.ranges,
+            range: ValueRange::EMPTY,
+        };
+        self.fold_box(lo, hi, &mut fold);
+        fold.range
     }
 
     /// Every leaf and every tile (active or not), with the value range of its trilinear
@@ -289,6 +195,169 @@ impl FloatGrid {
             dim,
             is_leaf,
             range: self.value_range(lo, hi),
+        }
+    }
+}
+
+/// What a walk over an index box ([`SparseGrid::fold_box`]) gathers: every stored value the
+/// box covers, or for a node (or leaf) the box covers whole, its precomputed summary where
+/// the grid keeps one.
+trait BoxFold<T> {
+    /// Folds one stored value (a voxel, a tile or the background).
+    fn value(&mut self, value: T);
+    /// Folds the summary of a whole node of `level` (`idx` in that level's arrays); `false`
+    /// if there is none (the walk then visits the node's values).
+    fn whole(&mut self, level: NodeLevel, idx: usize) -> bool;
+}
+
+/// The levels of the tree below the root.
+#[derive(Clone, Copy)]
+enum NodeLevel {
+    Upper,
+    Lower,
+    Leaf,
+}
+
+/// Min/max of a float grid's values, whole nodes from their precomputed ranges.
+struct RangeFold<'a> {
+    ranges: &'a Ranges,
+    range: ValueRange,
+}
+
+impl BoxFold<f32> for RangeFold<'_> {
+    #[inline]
+    fn value(&mut self, value: f32) {
+        self.range.include(value);
+    }
+
+    #[inline]
+    fn whole(&mut self, level: NodeLevel, idx: usize) -> bool {
+        let table = match level {
+            NodeLevel::Upper => &self.ranges.upper,
+            NodeLevel::Lower => &self.ranges.lower,
+            NodeLevel::Leaf => &self.ranges.leaf,
+        };
+        if let Some(&node) = table.get(idx) {
+            self.range.union(node);
+        }
+        true
+    }
+}
+
+/// Per component min/max of a vec3 grid's values (no per-node summaries: every covered
+/// voxel is visited).
+struct ComponentFold {
+    ranges: [ValueRange; 3],
+}
+
+impl BoxFold<[f32; 3]> for ComponentFold {
+    #[inline]
+    fn value(&mut self, value: [f32; 3]) {
+        for (range, v) in self.ranges.iter_mut().zip(value) {
+            range.include(v);
+        }
+    }
+
+    #[inline]
+    fn whole(&mut self, _level: NodeLevel, _idx: usize) -> bool {
+        false
+    }
+}
+
+/// Walks of index boxes over the tree, shared by the float and vec3 range queries.
+impl<T: GridValue> SparseGrid<T> {
+    /// Folds every stored value in the inclusive index box `lo..=hi` into `fold`, and the
+    /// background once where the box leaves the tree.
+    fn fold_box(&self, lo: IVec3, hi: IVec3, fold: &mut impl BoxFold<T>) {
+        if lo.cmpgt(hi).any() {
+            return;
+        }
+        let mut covered = 0i128;
+        // The root is sorted by x first: only entries whose x slab meets the box matter.
+        let x_first = lo.x & !(UPPER_DIM - 1);
+        let start = self.root.partition_point(|entry| entry.origin.x < x_first);
+        let end = self.root.partition_point(|entry| entry.origin.x <= hi.x);
+        for entry in self.root.get(start..end.max(start)).unwrap_or(&[]) {
+            let (node_lo, node_hi) = node_box(entry.origin, UPPER_DIM);
+            let Some((a, b)) = clip(lo, hi, node_lo, node_hi) else { continue };
+            covered += box_volume(a, b);
+            match entry.slot {
+                RootSlot::Tile(idx) => fold.value(self.tile_value(idx)),
+                RootSlot::Upper(idx) => self.fold_upper(idx as usize, a, b, fold),
+            }
+        }
+        if covered < box_volume(lo, hi) {
+            fold.value(self.background);
+        }
+    }
+
+    /// Folds upper node `idx` over `lo..=hi` (inside the node).
+    fn fold_upper(&self, idx: usize, lo: IVec3, hi: IVec3, fold: &mut impl BoxFold<T>) {
+        let origin = self.upper_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
+        if lo == origin && hi == origin + IVec3::splat(UPPER_DIM - 1) && fold.whole(NodeLevel::Upper, idx) {
+            return;
+        }
+        let (s_lo, s_hi): (IVec3, IVec3) = ((lo - origin) >> 7_i32, (hi - origin) >> 7_i32);
+        for sx in s_lo.x..=s_hi.x {
+            for sy in s_lo.y..=s_hi.y {
+                for sz in s_lo.z..=s_hi.z {
+                    let n = ((sx << 10) | (sy << 5) | sz) as usize;
+                    let Some(slot) = self.upper_table.get(idx, n) else { continue };
+                    if slot & TILE_BIT != 0 {
+                        fold.value(self.tile_value(slot & !TILE_BIT));
+                        continue;
+                    }
+                    let child_origin = origin + (IVec3::new(sx, sy, sz) << 7);
+                    let (node_lo, node_hi) = node_box(child_origin, LOWER_DIM);
+                    if let Some((a, b)) = clip(lo, hi, node_lo, node_hi) {
+                        self.fold_lower(slot as usize, a, b, fold);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Folds lower node `idx` over `lo..=hi` (inside the node).
+    fn fold_lower(&self, idx: usize, lo: IVec3, hi: IVec3, fold: &mut impl BoxFold<T>) {
+        let origin = self.lower_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
+        if lo == origin && hi == origin + IVec3::splat(LOWER_DIM - 1) && fold.whole(NodeLevel::Lower, idx) {
+            return;
+        }
+        let table = self.lower_table.get(idx * LOWER_SLOTS..(idx + 1) * LOWER_SLOTS).unwrap_or(&[]);
+        let (s_lo, s_hi): (IVec3, IVec3) = ((lo - origin) >> 3_i32, (hi - origin) >> 3_i32);
+        for sx in s_lo.x..=s_hi.x {
+            for sy in s_lo.y..=s_hi.y {
+                for sz in s_lo.z..=s_hi.z {
+                    let n = ((sx << 8) | (sy << 4) | sz) as usize;
+                    let Some(&slot) = table.get(n) else { continue };
+                    if slot & TILE_BIT != 0 {
+                        fold.value(self.tile_value(slot & !TILE_BIT));
+                        continue;
+                    }
+                    let leaf_origin = origin + (IVec3::new(sx, sy, sz) << 3);
+                    let (node_lo, node_hi) = node_box(leaf_origin, LEAF_DIM);
+                    if let Some((a, b)) = clip(lo, hi, node_lo, node_hi) {
+                        self.fold_leaf(slot as usize, leaf_origin, a, b, fold);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Folds leaf `idx` over `lo..=hi` (inside the leaf).
+    fn fold_leaf(&self, idx: usize, origin: IVec3, lo: IVec3, hi: IVec3, fold: &mut impl BoxFold<T>) {
+        if lo == origin && hi == origin + IVec3::splat(LEAF_DIM - 1) && fold.whole(NodeLevel::Leaf, idx) {
+            return;
+        }
+        let values = self.leaf_values.get(idx * LEAF_VOXELS..(idx + 1) * LEAF_VOXELS).unwrap_or(&[]);
+        for x in lo.x..=hi.x {
+            for y in lo.y..=hi.y {
+                for z in lo.z..=hi.z {
+                    if let Some(&v) = values.get(leaf_offset(IVec3::new(x, y, z))) {
+                        fold.value(v);
+                    }
+                }
+            }
         }
     }
 }
@@ -418,6 +487,18 @@ impl SparseGrid<[f32; 3]> {
             }
         }
         max
+    }
+
+    /// Per component, min/max of every finite value stored in the inclusive index box
+    /// `lo..=hi`, including the background where the box leaves the tree (the values a
+    /// trilinear lookup inside the box shrunk by a voxel interpolates between). Visits every
+    /// covered voxel: a vec3 grid keeps no per-node ranges.
+    pub fn component_ranges(&self, lo: IVec3, hi: IVec3) -> [ValueRange; 3] {
+        let mut fold = ComponentFold {
+            ranges: [ValueRange::EMPTY; 3],
+        };
+        self.fold_box(lo, hi, &mut fold);
+        fold.ranges
     }
 }
 
