@@ -33,9 +33,11 @@ pub struct MajorantGrid {
     dims: [i32; 3],
     /// Per cell, x slowest: (majorant, minorant).
     cells: Vec<[f32; 2]>,
-    /// Whether the cells were scaled by a `cell_factor` ([`MajorantGrid::build_dilated`]):
-    /// then refined segments, bounded by the density alone, are capped at their cell's.
-    scaled: bool,
+    /// Per cell, the `cell_factor` its majorant was scaled by ([`MajorantGrid::build_dilated`]),
+    /// which the refined levels apply too; empty without one (factor 1).
+    factors: Vec<f32>,
+    /// The density scale the grid was built with (the refined levels' scale at factor 1).
+    density_scale: f32,
 }
 
 /// Relative pad of a minorant against the f32 rounding of a trilinear lookup (a few ulps
@@ -177,6 +179,7 @@ impl MajorantGrid {
         let dims = [0, 1, 2].map(|a| (((hi[a] - origin[a]) + cell - 1).div_euclid(cell).max(1)) as i32);
         let n_cells = dims.iter().map(|&n| n as usize).product();
         let mut cells = Vec::with_capacity(n_cells);
+        let mut factors = Vec::with_capacity(if cell_factor.is_some() { n_cells } else { 0 });
         // Non-finite voxels reconstruct as zero anywhere near them: no minorant at all.
         let finite = density.nonfinite_count() == 0;
         for x in 0..dims[0] {
@@ -186,7 +189,19 @@ impl MajorantGrid {
                     let c_hi = c_lo + I64Vec3::splat(cell) + 2 * dilation;
                     let range = box_range(density, c_lo, c_hi);
                     let scale = match cell_factor {
-                        Some(factor) => density_scale * factor(c_lo, c_hi).clamp(0.0, 1.0),
+                        Some(factor) => {
+                            // (A NaN factor counts as 1.)
+                            let f = factor(c_lo, c_hi);
+                            let f = if f >= 0.0 {
+                                f.min(1.0)
+                            } else if f.is_nan() {
+                                1.0
+                            } else {
+                                0.0
+                            };
+                            factors.push(f);
+                            density_scale * f
+                        }
                         None => density_scale,
                     };
                     let mut s = majorant_of(scale, range.max);
@@ -207,13 +222,14 @@ impl MajorantGrid {
             cell,
             dims,
             cells,
-            scaled: cell_factor.is_some(),
+            factors,
+            density_scale,
         }
     }
 
-    /// Heap bytes of the cell array (at most `MAX_CELLS` cells of 8 bytes: 16 MiB).
+    /// Heap bytes of the cell array (at most `MAX_CELLS` cells of 8 bytes, 12 with factors).
     pub fn memory_bytes(&self) -> usize {
-        self.cells.capacity() * std::mem::size_of::<[f32; 2]>()
+        self.cells.capacity() * std::mem::size_of::<[f32; 2]>() + self.factors.capacity() * std::mem::size_of::<f32>()
     }
 
     /// Cell edge length in voxels.
@@ -424,13 +440,12 @@ pub struct Dda<'a> {
     refine: Option<(&'a FloatGrid, f32)>,
     /// The least majorant of refined segments ([`Dda::with_floor`]).
     floor: f64,
-    /// The largest majorant of the refined segments of the current coarse cell: its own,
-    /// where the cells carry a factor the density-only refinement does not see; else
-    /// infinity.
-    cap: f64,
     o: DVec3,
     d: DVec3,
+    /// The lattice-level walk's storage, allocated once per ray and reused by every thick
+    /// cell (`fine_on`: whether a walk is under way).
     fine: Option<Box<FineDda>>,
+    fine_on: bool,
     /// The sub-cell walks of thick coarse cells wider than 8 voxels, innermost last.
     mid: Vec<SubWalk>,
     walk: CoarseWalk,
@@ -559,10 +574,10 @@ impl<'a> Dda<'a> {
             grid,
             refine,
             floor: 0.0,
-            cap: f64::INFINITY,
             o,
             d,
             fine: None,
+            fine_on: false,
             mid: Vec::new(),
             walk: coarse,
             t: t_min,
@@ -580,13 +595,23 @@ impl<'a> Dda<'a> {
         self
     }
 
-    /// A refined segment with the cap and the floor applied.
+    /// Starts a lattice-level walk over `[t0, t1]` in the reused storage.
+    #[inline]
+    fn start_fine(&mut self, t0: f64, t1: f64) -> &mut FineDda {
+        let walk = FineDda::new(self.o, self.d, t0, t1);
+        self.fine_on = true;
+        match &mut self.fine {
+            Some(fine) => {
+                **fine = walk;
+                fine
+            }
+            none => none.insert(Box::new(walk)),
+        }
+    }
+
+    /// A refined segment with the floor applied.
     #[inline]
     fn floored(&self, mut seg: MajorantSegment) -> MajorantSegment {
-        if seg.sigma_maj > self.cap {
-            seg.sigma_maj = self.cap;
-            seg.sigma_min = seg.sigma_min.min(self.cap);
-        }
         if seg.sigma_maj < self.floor {
             seg.sigma_maj = self.floor;
         }
@@ -669,11 +694,11 @@ impl<'a> Dda<'a> {
                 continue;
             }
             if seg.sigma_maj * (t1 - t0) > REFINE_TAU && t1 > t0 {
-                let mut fine = Box::new(FineDda::new(self.o, self.d, t0, t1));
-                if let Some(first) = fine.next(density, scale, self.o, self.d) {
-                    self.fine = Some(fine);
+                let (o, d) = (self.o, self.d);
+                if let Some(first) = self.start_fine(t0, t1).next(density, scale, o, d) {
                     return Some(first);
                 }
+                self.fine_on = false;
                 continue;
             }
             return Some(seg);
@@ -993,13 +1018,13 @@ impl Iterator for Dda<'_> {
     #[inline(always)]
     fn next(&mut self) -> Option<MajorantSegment> {
         loop {
-            if let Some(fine) = &mut self.fine {
-                if let Some((density, scale)) = self.refine {
+            if self.fine_on {
+                if let (Some(fine), Some((density, scale))) = (&mut self.fine, self.refine) {
                     if let Some(seg) = fine.next(density, scale, self.o, self.d) {
                         return Some(self.floored(seg));
                     }
                 }
-                self.fine = None;
+                self.fine_on = false;
             }
             if !self.mid.is_empty() {
                 if let Some((density, scale)) = self.refine {
@@ -1013,8 +1038,10 @@ impl Iterator for Dda<'_> {
             }
             let (seg, index) = self.next_coarse()?;
             if self.refine.is_some() && seg.sigma_maj * (seg.t_max - seg.t_min) > REFINE_TAU {
-                if self.grid.scaled {
-                    self.cap = seg.sigma_maj;
+                if let (false, Some((density, _))) = (self.grid.factors.is_empty(), self.refine) {
+                    // The cell's factor on the refined levels' density bounds.
+                    let factor = self.grid.factors.get(index as usize).copied().unwrap_or(1.0);
+                    self.refine = Some((density, self.grid.density_scale * factor));
                 }
                 if self.grid.cell > 8 {
                     // A wide thick cell: walk its sub-cells.
@@ -1022,7 +1049,7 @@ impl Iterator for Dda<'_> {
                     self.mid
                         .push(SubWalk::new(origin, self.grid.cell, self.o, self.d, seg.t_min, seg.t_max));
                 } else {
-                    self.fine = Some(Box::new(FineDda::new(self.o, self.d, seg.t_min, seg.t_max)));
+                    self.start_fine(seg.t_min, seg.t_max);
                 }
                 continue;
             }
