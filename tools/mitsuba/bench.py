@@ -3,7 +3,7 @@
 
     tools/.venv/bin/python tools/mitsuba/bench.py [--spp 256] [--repeats 3]
         [--scenes cloud_sky cloud_sun] [--variants llvm_ad_rgb scalar_rgb] [--brume [BINARY]]
-        [--json OUT.json]
+        [--json OUT.json] [--pbrt [BINARY]] [--threads 2]
 
 For each scene and variant: the scene is loaded once, then rendered --repeats times with
 seeds 0, 1, 2, ...; the table gives the median render time (scene loading excluded, the
@@ -15,6 +15,9 @@ process CPU time (all threads) is printed too: on a machine shared with compiler
 time swells with the load average, the CPU time much less; both are printed with the load.
 --brume times Brume's own `render` at the same spp in the same run (a speed claim needs both
 figures from one run).
+--pbrt (issue 17) times pbrt-v4 the same way (tools/pbrt/pbrt_bench.py: whole process,
+--threads threads, the scene exported once by tools/pbrt/brume2pbrt.py) and prints the
+Brume / pbrt-v4 ratio too.
 """
 
 from __future__ import annotations
@@ -81,6 +84,10 @@ def main() -> int:
                     help="also time `BINARY render SCENE --spp N --seed S` in the same run (process wall "
                          "time, scene loading included; default binary target/release/brume)")
     ap.add_argument("--json", help="also write the rows here")
+    # issue 17: pbrt-v4 in the same run
+    ap.add_argument("--pbrt", nargs="?", const="tools/pbrt/build/bin/pbrt", metavar="BINARY",
+                    help="also time pbrt-v4 (whole process; default binary tools/pbrt/build/bin/pbrt)")
+    ap.add_argument("--threads", type=int, default=2, help="pbrt-v4 --nthreads (with --pbrt)")
     args = ap.parse_args()
     shared = Path(args.shared)
 
@@ -120,6 +127,13 @@ def main() -> int:
             if row:
                 rows.append(row)
 
+    if args.pbrt:  # issue 17
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "pbrt"))
+        import pbrt_bench
+
+        for name in args.scenes:
+            rows.append(pbrt_bench.bench_pbrt(args.pbrt, shared, name, args.spp, args.repeats, args.threads))
+
     print()
     print(f"Mitsuba {mi.__version__}, {args.spp} spp, median of {args.repeats} (render only), "
           f"relMSE eps 1e-2 vs shared/refs; cpus {os.cpu_count()}")
@@ -134,7 +148,8 @@ def main() -> int:
         brume = [r for r in rows if r["scene"] == name and r["variant"].startswith("brume")]
         for r in rows:
             if brume and r["scene"] == name and not r["variant"].startswith("brume") and r["relmse_x_s"] > 0:
-                print(f"{name}: Brume / Mitsuba {r['variant']} relMSE x s = "
+                who = "" if r["variant"].startswith("pbrt") else "Mitsuba "
+                print(f"{name}: Brume / {who}{r['variant']} relMSE x s = "
                       f"{brume[0]['relmse_x_s']:.4f} / {r['relmse_x_s']:.4f} = {brume[0]['relmse_x_s'] / r['relmse_x_s']:.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
