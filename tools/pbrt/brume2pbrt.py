@@ -167,16 +167,15 @@ class PbrtVolume:
         return f"vol{self.index}"
 
     def medium_lines(self) -> list:
+        # Options block (AttributeBegin is world-only there): each medium from the identity.
         return [
-            "AttributeBegin",
-            "  Identity",
-            f"  ConcatTransform [ {col_major(self.object_to_world)} ]",
-            f'  MakeNamedMedium "{self.medium_name}" "string type" "nanovdb"',
-            f'    "string filename" "{self.nvdb.name}" "string gridname" "density"',
-            f"    {spectrum('sigma_a', self.sigma_a, 'auto')}",
-            f"    {spectrum('sigma_s', self.sigma_s, 'auto')}",
-            f'    "float scale" {self.density_scale:.9g} "float g" {self.g:.9g}',
-            "AttributeEnd",
+            "Identity",
+            f"ConcatTransform [ {col_major(self.object_to_world)} ]",
+            f'MakeNamedMedium "{self.medium_name}" "string type" "nanovdb"',
+            f'  "string filename" "{self.nvdb.name}" "string gridname" "density"',
+            f"  {spectrum('sigma_a', self.sigma_a, 'auto')}",
+            f"  {spectrum('sigma_s', self.sigma_s, 'auto')}",
+            f'  "float scale" {self.density_scale:.9g} "float g" {self.g:.9g}',
         ]
 
     def box_lines(self) -> list:
@@ -343,6 +342,8 @@ def export(scene: bs.Scene, out: Path, spp: int, seed: int, max_depth: int) -> P
             scene.warn("the camera is inside more than one volume: pbrt-v4 uses the first")
         lines.append(f'MediumInterface "" "{inside[0].medium_name}"  # the camera medium (declared below)')
     lines += camera_lines(scene)
+    if inside:
+        lines.append('MediumInterface "" ""  # back to vacuum for the lights and shapes')
     lines += film_lines(scene, image.name, spp, max_depth)
     # A named medium's transform is fixed when it is read, and render space is known only
     # after Camera: media come after Camera, each from the identity.
