@@ -90,6 +90,11 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=2, help="pbrt-v4 --nthreads (with --pbrt)")
     args = ap.parse_args()
     shared = Path(args.shared)
+    if args.pbrt:  # issue 17: fail before any render when pbrt-v4 is missing
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "pbrt"))
+        import pbrt_bench
+
+        pbrt_bench.b2p.pbrt_binary(args.pbrt)
 
     rows = []
     for variant in args.variants:
@@ -128,9 +133,6 @@ def main() -> int:
                 rows.append(row)
 
     if args.pbrt:  # issue 17
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "pbrt"))
-        import pbrt_bench
-
         for name in args.scenes:
             rows.append(pbrt_bench.bench_pbrt(args.pbrt, shared, name, args.spp, args.repeats, args.threads))
 
