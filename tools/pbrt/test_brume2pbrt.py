@@ -92,6 +92,17 @@ def main() -> int:
             orig.copyToArray(a, ijk=start)
             got.copyToArray(b, ijk=start)
             check(np.array_equal(a, b), "NanoVDB values equal the original grid's (the pad is 0)")
+            # pbrt's medium bounds are the grid's worldBBox (GridData: 296-byte name block,
+            # 264-byte Map, then 6 doubles): it must be index [lo - 1, hi + 1].
+            import struct
+
+            data = (tmp / "cloud_sun.vol0.nvdb").read_bytes()
+            g = data.find(b"NanoVDB0", 8)
+            box = np.array(struct.unpack_from("<6d", data, g + 560))
+            o = np.array(orig.transform.indexToWorld((0.0, 0.0, 0.0)))
+            vox = np.array(orig.transform.indexToWorld((1.0, 1.0, 1.0))) - o
+            want = np.r_[o + vox * (np.array(lo) - 1), o + vox * (np.array(hi) + 1)]
+            check(g > 0 and np.allclose(box, want, atol=1e-9), f"NanoVDB world box {box} = index [lo - 1, hi + 1]")
 
         # What pbrt cannot express is refused with the key named.
         hdri = HERE.parents[1] / "scenes" / "golden" / "cloud_hdri_small.toml"
