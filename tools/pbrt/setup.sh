@@ -97,6 +97,9 @@ checkout() {
     if [ -d "$dir/.git" ] && [ "$(git -C "$dir" rev-parse HEAD 2>/dev/null)" = "$commit" ]; then
         return 0
     fi
+    if [ -n "$optional" ] && [ -d "$dir/.git" ] && ! git -C "$dir" cat-file -e "$commit^{commit}" 2>/dev/null; then
+        return 1  # an earlier run already fell back to the newest commit
+    fi
     rm -rf "$dir"
     if [ "$FROM_GITHUB" = 1 ]; then
         git clone --quiet --no-checkout "$src" "$dir"
