@@ -8,7 +8,7 @@
 //! never culls a box the exact ray touches; the exact answer is left to the leaf tests.
 
 use glam::{DVec3, Vec3A};
-use obvhs::cwbvh::node::{CwBvhNode, extract_byte64};
+use obvhs::cwbvh::node::CwBvhNode;
 
 /// Relative error bound of one slab distance, `(p + q e - o) / d` evaluated in f32 as
 /// `q (e / d) + (p - o) / d`: rounding of the origin and direction to f32, of `p - o`, of
@@ -55,7 +55,11 @@ pub(crate) struct NodeRay {
     origin: Vec3A,
     /// The direction handed to obvhs for the child order (octant); no zero components.
     pub(crate) direction: Vec3A,
-    inv_direction: [f32; 3],
+    inv_direction: Vec3A,
+    /// The slab widening per unit of coordinate magnitude: `SLAB_ERROR |1 / d|`.
+    pad_scale: Vec3A,
+    /// The origin's share of the widening: `SLAB_ERROR |o| |1 / d|`.
+    pad_origin: Vec3A,
     negative: [bool; 3],
     t_min: f32,
     /// Upper end of the parameter range; closest-hit traversal lowers it.
@@ -66,7 +70,6 @@ impl NodeRay {
     /// Prepares `o + t d`, `t` in `[t_min, t_max]`, rounding the range outwards.
     pub(crate) fn new(o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Self {
         let mut direction = [0.0f32; 3];
-        let mut inv_direction = [0.0f32; 3];
         let mut negative = [false; 3];
         for axis in 0..3 {
             let mut component = d[axis] as f32;
@@ -75,13 +78,18 @@ impl NodeRay {
                 component = if component < 0.0 { -MIN_DIRECTION } else { MIN_DIRECTION };
             }
             direction[axis] = component;
-            inv_direction[axis] = 1.0 / component;
             negative[axis] = component < 0.0;
         }
+        let direction = Vec3A::from(direction);
+        let inv_direction = direction.recip();
+        let origin = Vec3A::new(o.x as f32, o.y as f32, o.z as f32);
+        let pad_scale = SLAB_ERROR * inv_direction.abs();
         Self {
-            origin: Vec3A::new(o.x as f32, o.y as f32, o.z as f32),
-            direction: Vec3A::from(direction),
+            origin,
+            direction,
             inv_direction,
+            pad_scale,
+            pad_origin: origin.abs() * pad_scale,
             negative,
             t_min: f32_down(t_min),
             t_max: f32_up(t_max),
@@ -94,54 +102,72 @@ impl NodeRay {
     }
 }
 
+/// `max(a, b)` as `maxps` computes it: `b` when either is NaN. Chains of these that end
+/// in a non-NaN operand (the ray's `t_min`) skip NaN slabs, which only widens the interval.
+#[inline(always)]
+fn max_or_second(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+/// `min(a, b)` as `minps` computes it: `b` when either is NaN.
+#[inline(always)]
+fn min_or_second(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+
 /// obvhs's child hit mask for `node`: a bit for every child box the ray may cross within
 /// its range. Conservative: every child the exact ray touches is reported.
+///
+/// Written lane-wise over the eight children (arrays, no early exits) so that it compiles
+/// to 8-wide vector code: u8 -> f32 conversions, products, sums, `maxps`/`minps`, one
+/// compare and per-lane shifts for the mask.
 #[inline(always)]
 pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> u32 {
     let extent = node.compute_extent();
     let corner = Vec3A::from(node.p);
     // Per axis: t = q * scale + offset, with the offset widened by the error bound
-    // (lowered for entries, raised for exits).
-    let mut scale = [0.0f32; 3];
-    let mut offset_in = [0.0f32; 3];
-    let mut offset_out = [0.0f32; 3];
-    for axis in 0..3 {
-        let inv = ray.inv_direction[axis];
-        let base = (corner[axis] - ray.origin[axis]) * inv;
-        let magnitude = corner[axis].abs() + 255.0 * extent[axis] + ray.origin[axis].abs();
-        let pad = SLAB_ERROR * magnitude * inv.abs();
-        scale[axis] = extent[axis] * inv;
-        offset_in[axis] = base - pad;
-        offset_out[axis] = base + pad;
-    }
+    // (lowered for entries, raised for exits). The bound is that of the slab distance
+    // `(p + q e - o) / d`: SLAB_ERROR (|p| + 255 e + |o|) / |d|.
+    let base = (corner - ray.origin) * ray.inv_direction;
+    let pad = ray.pad_scale * (corner.abs() + 255.0 * extent) + ray.pad_origin;
+    let scale = extent * ray.inv_direction;
+    let offset_in = base - pad;
+    let offset_out = base + pad;
     let pick = |negative: bool, min: &[u8; 8], max: &[u8; 8]| if negative { (*max, *min) } else { (*min, *max) };
     let (in_x, out_x) = pick(ray.negative[0], &node.child_min_x, &node.child_max_x);
     let (in_y, out_y) = pick(ray.negative[1], &node.child_min_y, &node.child_max_y);
     let (in_z, out_z) = pick(ray.negative[2], &node.child_min_z, &node.child_max_z);
 
-    let mut crossed = [false; 8];
-    for child in 0..8 {
-        // f32::max/min return the other operand for a NaN (an overflowing slab), which
-        // only ever widens the interval.
-        let t_in = (f32::from(in_x[child]) * scale[0] + offset_in[0])
-            .max(f32::from(in_y[child]) * scale[1] + offset_in[1])
-            .max(f32::from(in_z[child]) * scale[2] + offset_in[2])
-            .max(ray.t_min);
-        let t_out = (f32::from(out_x[child]) * scale[0] + offset_out[0])
-            .min(f32::from(out_y[child]) * scale[1] + offset_out[1])
-            .min(f32::from(out_z[child]) * scale[2] + offset_out[2])
-            .min(ray.t_max);
-        crossed[child] = t_in <= t_out;
-    }
-
     let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
-    let mut hit_mask = 0u32;
-    for (child, &is_crossed) in crossed.iter().enumerate() {
-        if is_crossed {
-            hit_mask |= extract_byte64(child_bits8, child) << extract_byte64(bit_index8, child);
-        }
+    let (child_bits, bit_index) = (child_bits8.to_le_bytes(), bit_index8.to_le_bytes());
+    let mut lanes = [0u32; 8];
+    for child in 0..8 {
+        // An overflowing slab (0 * inf, inf - inf) is NaN: the chains end in the ray's own
+        // range, so NaN slabs drop out and the interval only grows.
+        let t_in = max_or_second(
+            max_or_second(
+                max_or_second(
+                    f32::from(in_x[child]) * scale.x + offset_in.x,
+                    f32::from(in_y[child]) * scale.y + offset_in.y,
+                ),
+                f32::from(in_z[child]) * scale.z + offset_in.z,
+            ),
+            ray.t_min,
+        );
+        let t_out = min_or_second(
+            min_or_second(
+                min_or_second(
+                    f32::from(out_x[child]) * scale.x + offset_out.x,
+                    f32::from(out_y[child]) * scale.y + offset_out.y,
+                ),
+                f32::from(out_z[child]) * scale.z + offset_out.z,
+            ),
+            ray.t_max,
+        );
+        let bits = u32::from(child_bits[child]) << (u32::from(bit_index[child]) & 31);
+        lanes[child] = if t_in <= t_out { bits } else { 0 };
     }
-    hit_mask
+    lanes.iter().fold(0, |mask, &lane| mask | lane)
 }
 
 #[cfg(test)]
