@@ -173,6 +173,7 @@ pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use obvhs::aabb::Aabb;
 
     #[test]
     fn rounding_brackets_the_value() {
@@ -183,5 +184,93 @@ mod tests {
         assert_eq!(f32_down(1.0), 1.0);
         assert_eq!(f32_up(1.0), 1.0);
         assert!(f32_down(0.1) < f32_up(0.1));
+    }
+
+    /// Whether the f64 ray `o + t d`, `t` in `[t_min, t_max]`, crosses the box `[lo, hi]`
+    /// with a margin of 1e-9 of the coordinates (so that f64 rounding cannot decide it).
+    fn crosses(lo: DVec3, hi: DVec3, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> bool {
+        let (mut t_in, mut t_out) = (t_min, t_max);
+        for axis in 0..3 {
+            let margin = 1e-9 * (lo[axis].abs().max(hi[axis].abs()) + o[axis].abs() + 1.0);
+            let (lo, hi) = (lo[axis] + margin, hi[axis] - margin);
+            if lo > hi {
+                return false;
+            }
+            if d[axis] == 0.0 {
+                if o[axis] < lo || o[axis] > hi {
+                    return false;
+                }
+                continue;
+            }
+            let (a, b) = ((lo - o[axis]) / d[axis], (hi - o[axis]) / d[axis]);
+            t_in = t_in.max(a.min(b));
+            t_out = t_out.min(a.max(b));
+        }
+        t_in < t_out
+    }
+
+    /// The node test never drops a child that the exact ray crosses, including rays whose
+    /// slabs overflow to infinity or NaN in f32 (tiny or zero direction components, origins
+    /// far away, infinite ranges).
+    #[test]
+    fn node_test_keeps_every_crossed_child() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut unit = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let boxes: Vec<Aabb> = (0..3000)
+            .map(|_| {
+                let lo = Vec3A::new(unit() as f32, unit() as f32, unit() as f32) * 20.0 - 10.0;
+                let size = Vec3A::new(unit() as f32, unit() as f32, unit() as f32) * 0.5;
+                Aabb::new(lo, lo + size)
+            })
+            .collect();
+        let (bvh, _) = crate::build::build(&boxes);
+        let (mut checked, mut crossed_children) = (0u64, 0u64);
+        for ray in 0..3000 {
+            let mut o = DVec3::new(unit(), unit(), unit()) * 24.0 - 12.0;
+            let mut d = DVec3::new(unit(), unit(), unit()) * 2.0 - 1.0;
+            match ray % 6 {
+                1 => d.x = 0.0,
+                2 => d.y = 1e-35 * d.y.signum(),
+                3 => (d.x, d.z) = (-0.0, 1e-38),
+                4 => o *= 1e15,
+                _ => {}
+            }
+            let t_max = if ray % 2 == 0 { f64::INFINITY } else { 1.0 + 30.0 * unit() };
+            let t_min = if ray % 3 == 0 { unit() } else { 0.0 };
+            let node_ray = NodeRay::new(o, d, t_min, t_max);
+            let oct_inv4 = bvh.new_traversal(node_ray.direction).oct_inv4;
+            for node in &bvh.nodes {
+                let mask = intersect_node(node, &node_ray, oct_inv4);
+                let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
+                let (p, e) = (node.p.as_dvec3(), node.compute_extent().as_dvec3());
+                for child in 0..8 {
+                    if node.child_meta[child] == 0 {
+                        continue;
+                    }
+                    let q = |v: &[u8; 8]| f64::from(v[child]);
+                    let lo = p + e * DVec3::new(q(&node.child_min_x), q(&node.child_min_y), q(&node.child_min_z));
+                    let hi = p + e * DVec3::new(q(&node.child_max_x), q(&node.child_max_y), q(&node.child_max_z));
+                    checked += 1;
+                    if crosses(lo, hi, o, d, t_min, t_max) {
+                        crossed_children += 1;
+                        let bits = (((child_bits8 >> (8 * child)) & 0xff) as u32) << ((bit_index8 >> (8 * child)) & 0xff);
+                        assert_eq!(
+                            mask & bits,
+                            bits,
+                            "ray {ray}: o {o} d {d} [{t_min}, {t_max}] child {child} of {node:?}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(
+            crossed_children > 3000 && checked > 10 * crossed_children,
+            "{crossed_children} of {checked}"
+        );
     }
 }
