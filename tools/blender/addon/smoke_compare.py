@@ -2,7 +2,7 @@
 """Brume's render of the add-on-exported smoke scene against Cycles' render of the same .blend
 (tools/blender/addon/smoke_vs_cycles.sh runs it, with tools/.venv's Python for EXR reading):
 
-    tools/.venv/bin/python tools/blender/addon/smoke_compare.py WORK [BRUME.exr SUMMARY.json]
+    tools/.venv/bin/python tools/blender/addon/smoke_compare.py WORK [BRUME.exr SUMMARY.json] [--advection-bias NPZ]
 
 WORK holds brume.exr (`brume render --variance`: RGB and the variance of each pixel's mean),
 cycles.exr / cycles.var.exr / cycles.json (tools/mean_var_exr.py over K seeds: the mean and
@@ -18,6 +18,10 @@ seeds at 2, 4 and 8 times the step rate).
    Student's t with Welch degrees of freedom for Cycles' K-seed variance, with each pixel's
    step-bias bound |I(2R) - I(R)| + 3 se (cycles.bias.exr) added in quadrature to Cycles'
    standard deviation (as tests/tests/golden.rs does for the Cycles golden).
+With `--advection-bias WORK/advection_bias.npz` (the motion-blurred variant; advection_bias.py:
+Cycles' advection scheme minus the contract's, per pixel, measured with Brume on time slices)
+both tests compare Brume + D with Cycles, D's variance added to Brume's. Without step-bias
+renders (BIAS_SEEDS=0) the step-bias bound is 0.
 Writes WORK/summary.json (or SUMMARY.json, comparing BRUME.exr: the negative controls of
 the motion-blurred variant) with every figure; exit status 1 if either test fails.
 """
@@ -52,6 +56,12 @@ def read_layers(path: Path) -> dict:
 
 
 def main(argv) -> int:
+    argv = list(argv)
+    adv = None
+    if "--advection-bias" in argv:
+        i = argv.index("--advection-bias")
+        adv = Path(argv[i + 1])
+        del argv[i:i + 2]
     work = Path(argv[0])
     brume_exr = work / (argv[1] if len(argv) > 1 else "brume.exr")
     summary_json = work / (argv[2] if len(argv) > 2 else "summary.json")
@@ -59,16 +69,36 @@ def main(argv) -> int:
     b, vb = brume[""][..., :3], brume["variance"][..., :3]
     c = compare_exr.read_exr(str(work / "cycles.exr"))
     vc = compare_exr.read_exr(str(work / "cycles.var.exr"))
-    bias = compare_exr.read_exr(str(work / "cycles.bias.exr"))
     info = json.loads((work / "cycles.json").read_text())
     k = int(info["chunks"])
-    sb = info["cycles_step_bias"]
+    if "cycles_step_bias" in info:
+        bias = compare_exr.read_exr(str(work / "cycles.bias.exr"))
+        sb = info["cycles_step_bias"]
+    else:
+        # BIAS_SEEDS=0: the step bias was not measured (no bound).
+        print("step bias: not measured (BIAS_SEEDS=0): no step-bias bound")
+        bias = np.zeros_like(c)
+        sb = {"reference_rate": 0.1, "fit": [{"bias_abs": 0.0, "bias_se": 0.0}] * 3, "measured": False}
     n = b.shape[0] * b.shape[1]
     chunks = sorted(work.glob(f"cycles/r{sb['reference_rate']:g}_s*.exr"))
     seed_means = np.array([compare_exr.read_exr(str(p)).reshape(-1, 3).mean(0) for p in chunks])
     assert len(seed_means) == k, (len(seed_means), k)
-    mb, mc = b.reshape(-1, 3).mean(0), c.reshape(-1, 3).mean(0)
     se_b = np.sqrt(vb.reshape(-1, 3).sum(0)) / n
+    adv_info = None
+    if adv is not None:
+        # Cycles' advection bias (advection_bias.py): Brume + D is what Cycles' scheme gives.
+        d = np.load(adv)
+        adv_json = json.loads(adv.with_suffix(".json").read_text())
+        se_d = np.array([adv_json["image_mean_bias"][ch]["se"] for ch in "RGB"])
+        print("advection bias D (Cycles' scheme - Brume's): " + ", ".join(
+            f"{ch} {adv_json['image_mean_bias'][ch]['bias']:+.2e} +- {se_d[i]:.1e}" for i, ch in enumerate("RGB"))
+            + ": comparing Brume + D with Cycles")
+        raw_mean = b.reshape(-1, 3).mean(0)
+        b = b + d["bias"]
+        vb = vb + d["var"]
+        se_b = np.sqrt(se_b ** 2 + se_d ** 2)
+        adv_info = {"file": str(adv), "image_mean_bias": adv_json["image_mean_bias"], "brume_mean_unadjusted": raw_mean}
+    mb, mc = b.reshape(-1, 3).mean(0), c.reshape(-1, 3).mean(0)
     se_c = seed_means.std(0, ddof=1) / math.sqrt(k)
     bound = np.array([abs(f["bias_abs"]) + 3.0 * f["bias_se"] for f in sb["fit"]])
     sigma = np.sqrt(se_b ** 2 + se_c ** 2)
@@ -92,6 +122,7 @@ def main(argv) -> int:
         "cycles": {"chunks": k, "spp_per_chunk": info.get("spp_per_chunk"), "step_rate": sb["reference_rate"],
                    "step_bias": sb},
         "image_mean": channels,
+        "advection_bias": adv_info,
         "per_pixel_plain": plain,
         "per_pixel_with_bias_floor": floored,
         "pass": bool(mean_ok.all() and floored["ztest_pass"]),
