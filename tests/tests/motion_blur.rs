@@ -637,3 +637,116 @@ velocity_scale = 0.0375
     assert!(out.rgba.iter().all(|p| p.iter().all(|c| c.is_finite())));
     assert!(out.stats.advected_lookups > 0 && out.stats.time_samples == 8 * 6 * 4);
 }
+
+/// Per-block majorant dilation (issue 14): a majorant cell is dilated by the displacement
+/// its own velocities allow, not the grid's largest. File `blocks.vdb`, voxel 1 m (index =
+/// world): density a 8 x 8 x 32 box of hashed values in (0.25, 1] at index [0, 8)² x [0, 32),
+/// and three velocity grids over [-8, 40] x [-8, 40] x [-8, 48]: `step` (cell-centred) and
+/// `step_stag` (staggered) = (40, 0, 0) m/s for z >= 24 and zero below; `shear` (staggered)
+/// = (1.5 z, -0.5 x, 0.3 y) m/s. Shutter [-0.5, 0.5] frames at 1 fps: the global dilation of
+/// `step` is ceil(40 · 0.5) + 1 = 21 voxels along x.
+fn block_assets() -> PathBuf {
+    let dir = scratch_dir("motion_blur_blocks");
+    let hash = |i: i32, j: i32, k: i32| -> f32 {
+        let h = (i as u32).wrapping_mul(73_856_093) ^ (j as u32).wrapping_mul(19_349_663) ^ (k as u32).wrapping_mul(83_492_791);
+        0.25 + 0.75 * ((h % 1000) as f32 + 1.0) / 1000.0
+    };
+    let density: Vec<([i32; 3], f32)> = (0..8)
+        .flat_map(|i| (0..8).flat_map(move |j| (0..32).map(move |k| ([i, j, k], hash(i, j, k)))))
+        .collect();
+    let region = || (-8..=40).flat_map(|i| (-8..=40).flat_map(move |j| (-8..=48).map(move |k| [i, j, k])));
+    let step: Vec<([i32; 3], [f32; 3])> = region()
+        .map(|c| (c, if c[2] >= 24 { [40.0, 0.0, 0.0] } else { [0.0; 3] }))
+        .collect();
+    let shear: Vec<([i32; 3], [f32; 3])> = region()
+        .map(|[i, j, k]| ([i, j, k], [1.5 * k as f32, -0.5 * i as f32, 0.3 * j as f32]))
+        .collect();
+    let spec = |name: &str, values| GridSpec {
+        name: name.into(),
+        values,
+        voxel_size: 1.0,
+        translation: [0.0; 3],
+    };
+    write_multi_grid_vdb(
+        &dir.join("blocks.vdb"),
+        &[
+            spec("density", GridValues::Float(density)),
+            spec("step", GridValues::Vec3(step.clone())),
+            spec("step_stag", GridValues::Vec3Staggered(step)),
+            spec("shear", GridValues::Vec3Staggered(shear)),
+        ],
+    );
+    dir
+}
+
+fn block_scene(grid: &str) -> String {
+    format!(
+        r#"
+[film]
+width = 8
+height = 6
+spp = 4
+[camera]
+position = [4.0, 4.0, 80.0]
+look_at = [4.0, 4.0, 16.0]
+up = [0.0, 1.0, 0.0]
+fov_y = 40.0
+[environment]
+radiance = [1.0, 1.0, 1.0]
+[animation]
+frame = 1
+fps = 1.0
+shutter = [-0.5, 0.5]
+[[volumes]]
+file = "blocks.vdb"
+density_grid = "density"
+density_scale = 3.0
+albedo = [0.5, 0.5, 0.5]
+velocity_grid = "{grid}"
+"#
+    )
+}
+
+#[test]
+fn per_block_dilation_stays_conservative_and_follows_the_local_velocity() {
+    let dir = block_assets();
+    for grid in ["step", "step_stag", "shear"] {
+        let built = build_ok(&dir, grid, &block_scene(grid));
+        let m = &built.scene.media[0];
+        let motion = built.scene.motion.expect("motion blur");
+        let maj = m.majorant();
+        let mut acc = m.accessor();
+        let mut rng = Sampler::new(17, 0, 0);
+        let (mut inside, mut moved) = (0, 0);
+        for _ in 0..150_000 {
+            // Points over the dilated bounds (the density box grown by 24 voxels in x, y, 12 in z).
+            let u = glam::Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32());
+            let p = glam::Vec3::new(-24.0, -24.0, -12.0) + glam::Vec3::new(56.0, 56.0, 56.0) * u;
+            let time = motion.time(rng.next_f64());
+            let q = m.advect(p, time);
+            moved += usize::from(q != p);
+            let s = m.sigma_t(&mut acc, q);
+            inside += usize::from(s > 0.0);
+            let bound = maj.sigma_at(p.as_dvec3());
+            assert!(
+                s <= bound,
+                "{grid}: sigma_t {s} above the majorant {bound} at {p} (advected to {q}, time {time})"
+            );
+        }
+        assert!(inside > 1_000 && moved > 20_000, "{grid}: inside {inside}, moved {moved}");
+        if grid.starts_with("step") {
+            // The grid's largest displacement is 20 voxels along x (21 with the f32 margin)...
+            assert_eq!(m.motion_dilation(), glam::I64Vec3::new(21, 1, 1), "{grid}");
+            // ...but the cells below z = 16 read no moving voxel (their velocity footprint
+            // ends at z = 18): 12 voxels beyond the box along x, their majorant is 0 (the
+            // global dilation would reach the box)...
+            for z in [2.0, 10.0] {
+                assert_eq!(maj.sigma_at(DVec3::new(20.5, 4.0, z)), 0.0, "{grid}: still cell at z = {z}");
+                assert!(maj.sigma_at(DVec3::new(4.0, 4.0, z)) > 0.0, "{grid}: the box itself at z = {z}");
+            }
+            // ...while above, where the box's upper part moves by 20 voxels, it covers it.
+            assert!(maj.sigma_at(DVec3::new(20.5, 4.0, 28.0)) > 0.0, "{grid}: moving cell");
+            assert_eq!(maj.sigma_at(DVec3::new(-14.5, 4.0, 10.0)), 0.0, "{grid}: still cell, -x");
+        }
+    }
+}

@@ -73,7 +73,7 @@ const FAR: f64 = (1u32 << 19) as f64;
 /// Voxels by which a box at index coordinates up to `max_abs` must grow to contain every
 /// f32 lookup point of the rays inside it: 0 below [`FAR`], else a little over the f32
 /// rounding error `max_abs · 2^-24` (129 voxels at 2^31).
-fn f32_slack(max_abs: f64) -> i64 {
+pub(crate) fn f32_slack(max_abs: f64) -> i64 {
     if max_abs < FAR {
         0
     } else {
@@ -143,19 +143,20 @@ impl MajorantGrid {
         floor: f32,
         needs_floor: &dyn Fn(I64Vec3, I64Vec3) -> bool,
     ) -> Self {
-        Self::build_dilated(density, density_scale, lo, hi, I64Vec3::ZERO, floor, needs_floor)
+        Self::build_dilated(density, density_scale, lo, hi, &|_, _| I64Vec3::ZERO, floor, needs_floor)
     }
 
-    /// [`Self::build`] for a medium whose lookups may be displaced by up to `dilation`
-    /// voxels per axis (motion blur's advection): each cell bounds the density of its box
-    /// grown by `dilation` (and asks `needs_floor` about that grown box). Zero dilation is
+    /// [`Self::build`] for a medium whose lookups may be displaced (motion blur's
+    /// advection): the lookups of points in the cell over `[c_lo, c_hi]` move by up to
+    /// `dilation(c_lo, c_hi)` voxels per axis, and the cell bounds the density of its box
+    /// grown by that (and asks `needs_floor` about the grown box). Zero dilation is
     /// [`Self::build`] exactly.
     pub fn build_dilated(
         density: &FloatGrid,
         density_scale: f32,
         lo: I64Vec3,
         hi: I64Vec3,
-        dilation: I64Vec3,
+        dilation: &dyn Fn(I64Vec3, I64Vec3) -> I64Vec3,
         floor: f32,
         needs_floor: &dyn Fn(I64Vec3, I64Vec3) -> bool,
     ) -> Self {
@@ -173,7 +174,9 @@ impl MajorantGrid {
         for x in 0..dims[0] {
             for y in 0..dims[1] {
                 for z in 0..dims[2] {
-                    let c_lo = origin + I64Vec3::new(x.into(), y.into(), z.into()) * cell - dilation;
+                    let cell_lo = origin + I64Vec3::new(x.into(), y.into(), z.into()) * cell;
+                    let dilation = dilation(cell_lo, cell_lo + I64Vec3::splat(cell));
+                    let c_lo = cell_lo - dilation;
                     let c_hi = c_lo + I64Vec3::splat(cell) + 2 * dilation;
                     let range = box_range(density, c_lo, c_hi);
                     let mut s = majorant_of(density_scale, range.max);

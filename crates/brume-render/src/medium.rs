@@ -24,7 +24,7 @@ use brume_vdb::{FloatAccessor, FloatGrid, Vec3Grid};
 use glam::{DMat3, DMat4, DVec3, I64Vec3, Mat3, Vec3};
 
 use crate::Ray;
-use crate::majorant::{Dda, MajorantGrid, box_range, extinction};
+use crate::majorant::{Dda, MajorantGrid, box_range, extinction, f32_slack};
 use crate::phase::{HenyeyGreenstein, Phase};
 use crate::principled::{Blackbody, CLOSURE_WEIGHT_CUTOFF, absorption_factor, extinction_factor};
 
@@ -178,8 +178,13 @@ struct VelocityField {
     /// world-to-index map (the scene transform maps velocities and points alike, so it
     /// cancels).
     to_index: Mat3,
-    /// The majorant dilation, voxels per axis.
+    /// The majorant dilation, voxels per axis: the largest over the whole grid (the
+    /// bounds' growth, and the build's warning); each cell gets its own
+    /// ([`VelocityField::cell_dilation`]).
     dilation: I64Vec3,
+    /// `to_index` in f64, and the largest |time| of the shutter, seconds (the dilations).
+    to_index_f64: DMat3,
+    max_time: f64,
     /// The density-index box outside which the velocity reads exactly zero (the velocity
     /// grid's stored values grown by its reconstruction's reach); `None` for a non-zero
     /// background (everything moves).
@@ -358,7 +363,9 @@ impl GridMedium {
             Some((slo, shi)) => ((lo - dilation).max(lo.min(slo)), (hi + dilation).min(hi.max(shi))),
             None => (lo - dilation, hi + dilation),
         };
-        let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, dilation, floor, &needs_floor);
+        // Each cell is dilated by the displacement its own velocities allow (issue 14).
+        let cell_dilation = |c_lo: I64Vec3, c_hi: I64Vec3| velocity.as_ref().map_or(I64Vec3::ZERO, |v| v.cell_dilation(c_lo, c_hi));
+        let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, &cell_dilation, floor, &needs_floor);
         Some(GridMedium {
             density,
             world_to_index,
@@ -832,16 +839,7 @@ fn velocity_field(density: &FloatGrid, index_to_world: DMat4, v: Velocity) -> Ve
     let density_to_velocity = v.index_to_world.inverse() * index_to_world;
     let density_to_velocity = (!density_to_velocity.abs_diff_eq(DMat4::IDENTITY, 1e-12)).then_some(density_to_velocity);
     let vmax = DVec3::from(v.grid.component_abs_max().map(f64::from));
-    let rows = to_index.transpose();
-    let limit = (1i64 << 32) as f64;
-    let dilation = I64Vec3::from_array([0, 1, 2].map(|a| {
-        let d = rows.col(a).abs().dot(vmax) * v.max_time.abs();
-        if d.is_finite() {
-            (d.ceil() + 1.0).min(limit) as i64
-        } else {
-            limit as i64
-        }
-    }));
+    let dilation = displacement_voxels(&to_index, vmax, v.max_time, true);
     // Trilinear lookups reach one voxel beyond the stored values, staggered ones half a
     // voxel more: two voxels of margin, mapped to density index space.
     let support = (v.grid.background() == [0.0; 3])
@@ -862,6 +860,64 @@ fn velocity_field(density: &FloatGrid, index_to_world: DMat4, v: Velocity) -> Ve
         density_to_velocity,
         to_index: to_index.as_mat3(),
         dilation,
+        to_index_f64: to_index,
+        max_time: v.max_time.abs(),
         support,
+    }
+}
+
+/// Per axis, the voxels (of density index space) by which lookups move at most over the
+/// shutter when every velocity component `j` is at most `vmax[j]` in magnitude:
+/// `Σ_j |to_index[a][j]| · vmax[j] · max_time` rounded up, plus one for the f32 arithmetic
+/// of the lookup point, clamped to 2^32. Without `always_pad`, 0 where that displacement is
+/// exactly 0 (every velocity read is 0, so `p - to_index · (0 · t)` is `p` itself).
+fn displacement_voxels(to_index: &DMat3, vmax: DVec3, max_time: f64, always_pad: bool) -> I64Vec3 {
+    let rows = to_index.transpose();
+    let limit = (1i64 << 32) as f64;
+    I64Vec3::from_array([0, 1, 2].map(|a| {
+        let d = rows.col(a).abs().dot(vmax) * max_time.abs();
+        if d == 0.0 && !always_pad {
+            0
+        } else if d.is_finite() {
+            (d.ceil() + 1.0).min(limit) as i64
+        } else {
+            limit as i64
+        }
+    }))
+}
+
+/// Per-block majorant dilation (issue 14).
+impl VelocityField {
+    /// The dilation of the majorant cell over density-index box `[lo, hi]` (continuous:
+    /// every lookup point of a ray inside it): the lookups there read the velocity at the
+    /// point itself (first-order advection), so they move by at most the shutter's largest
+    /// |time| times the largest velocity stored where those reads reach, the box mapped to
+    /// the velocity grid's index space grown by the trilinear and staggered footprints (one
+    /// voxel below, two above, and the f32 slack far from the origin). Never above the global
+    /// [`VelocityField::dilation`]; 0 where every velocity there reads exactly 0.
+    fn cell_dilation(&self, lo: I64Vec3, hi: I64Vec3) -> I64Vec3 {
+        let (vlo, vhi) = match &self.density_to_velocity {
+            None => (lo.as_dvec3(), hi.as_dvec3()),
+            Some(m) => transform_box(m, lo.as_dvec3(), hi.as_dvec3()),
+        };
+        if !(vlo.is_finite() && vhi.is_finite()) {
+            return self.dilation;
+        }
+        let slack = f32_slack(vlo.abs().max(vhi.abs()).max_element()) as f64;
+        let (vlo, vhi) = ((vlo - 1.0 - slack).floor(), (vhi + 2.0 + slack).ceil());
+        let (min, max) = (DVec3::splat(f64::from(i32::MIN)), DVec3::splat(f64::from(i32::MAX)));
+        let (a, b) = (vlo.clamp(min, max), vhi.clamp(min, max));
+        let mut m = self.grid.component_abs_max_in(a.as_ivec3(), b.as_ivec3());
+        if a != vlo || b != vhi {
+            // The box leaves the i32 range: lookups there read the background.
+            let bg = self.grid.background();
+            for c in 0..3 {
+                if bg[c].is_finite() {
+                    m[c] = m[c].max(bg[c].abs());
+                }
+            }
+        }
+        let vmax = DVec3::from(m.map(f64::from));
+        displacement_voxels(&self.to_index_f64, vmax, self.max_time, false).min(self.dilation)
     }
 }

@@ -464,4 +464,94 @@ impl SparseGrid<[f32; 3]> {
         }
         max
     }
+
+    /// [`Self::component_abs_max`] over the values stored in the inclusive index box
+    /// `lo..=hi` (leaf voxels, active or not, and tiles meeting it; the background where the
+    /// box leaves the tree): no lookup of [`Self::sample_vector_finite`] whose corners all
+    /// lie in the box returns a component larger in magnitude. Work: the tree's nodes
+    /// meeting the box and the box's voxels inside leaves (motion blur's per-block majorant
+    /// dilation, issue 14).
+    pub fn component_abs_max_in(&self, lo: IVec3, hi: IVec3) -> [f32; 3] {
+        let mut max = [0.0f32; 3];
+        if lo.cmpgt(hi).any() {
+            return max;
+        }
+        let mut add = |v: [f32; 3]| {
+            for c in 0..3 {
+                if v[c].is_finite() {
+                    max[c] = max[c].max(v[c].abs());
+                }
+            }
+        };
+        let mut covered = 0i128;
+        let x_first = lo.x & !(UPPER_DIM - 1);
+        let start = self.root.partition_point(|entry| entry.origin.x < x_first);
+        let end = self.root.partition_point(|entry| entry.origin.x <= hi.x);
+        for entry in self.root.get(start..end.max(start)).unwrap_or(&[]) {
+            let (node_lo, node_hi) = node_box(entry.origin, UPPER_DIM);
+            let Some((a, b)) = clip(lo, hi, node_lo, node_hi) else { continue };
+            covered += box_volume(a, b);
+            let idx = match entry.slot {
+                RootSlot::Tile(t) => {
+                    add(self.tile_value(t));
+                    continue;
+                }
+                RootSlot::Upper(idx) => idx as usize,
+            };
+            let origin = self.upper_origins.get(idx).copied().unwrap_or(IVec3::ZERO);
+            let (u_lo, u_hi): (IVec3, IVec3) = ((a - origin) >> 7_i32, (b - origin) >> 7_i32);
+            for ux in u_lo.x..=u_hi.x {
+                for uy in u_lo.y..=u_hi.y {
+                    for uz in u_lo.z..=u_hi.z {
+                        let n = ((ux << 10) | (uy << 5) | uz) as usize;
+                        let Some(slot) = self.upper_table.get(idx, n) else { continue };
+                        if slot & TILE_BIT != 0 {
+                            add(self.tile_value(slot & !TILE_BIT));
+                            continue;
+                        }
+                        let lower_origin = origin + (IVec3::new(ux, uy, uz) << 7);
+                        let (node_lo, node_hi) = node_box(lower_origin, LOWER_DIM);
+                        let Some((la, lb)) = clip(a, b, node_lo, node_hi) else { continue };
+                        let table = self
+                            .lower_table
+                            .get(slot as usize * LOWER_SLOTS..(slot as usize + 1) * LOWER_SLOTS)
+                            .unwrap_or(&[]);
+                        let (s_lo, s_hi): (IVec3, IVec3) = ((la - lower_origin) >> 3_i32, (lb - lower_origin) >> 3_i32);
+                        for sx in s_lo.x..=s_hi.x {
+                            for sy in s_lo.y..=s_hi.y {
+                                for sz in s_lo.z..=s_hi.z {
+                                    let m = ((sx << 8) | (sy << 4) | sz) as usize;
+                                    let Some(&leaf) = table.get(m) else { continue };
+                                    if leaf & TILE_BIT != 0 {
+                                        add(self.tile_value(leaf & !TILE_BIT));
+                                        continue;
+                                    }
+                                    let leaf_origin = lower_origin + (IVec3::new(sx, sy, sz) << 3);
+                                    let (node_lo, node_hi) = node_box(leaf_origin, LEAF_DIM);
+                                    let Some((va, vb)) = clip(la, lb, node_lo, node_hi) else { continue };
+                                    let values = self
+                                        .leaf_values
+                                        .get(leaf as usize * LEAF_VOXELS..(leaf as usize + 1) * LEAF_VOXELS)
+                                        .unwrap_or(&[]);
+                                    for x in va.x..=vb.x {
+                                        for y in va.y..=vb.y {
+                                            for z in va.z..=vb.z {
+                                                if let Some(&v) = values.get(leaf_offset(IVec3::new(x, y, z))) {
+                                                    add(v);
+                                                }
+                                            }
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if covered < box_volume(lo, hi) {
+            add(self.background);
+        }
+        max
+    }
 }
