@@ -16,9 +16,11 @@
 # 4. addon/smoke_vs_cycles.sh: the Blender-authored smoke scene, exported by the add-on and
 #    rendered by Brume, against Cycles (image mean per channel + per-pixel z-test);
 # 5. only with BRUME_BLENDER_MOTION=1: the same with Cycles' velocity motion blur (BLUR=1:
-#    issue 14): the comparison, two negative controls that must fail (no blur; velocity
-#    reversed) and a 3-frame `--frames` run with blur on (about 15 more minutes). It FAILS
-#    today (Brume's blur is 0.5% darker than Cycles'): tools/blender/README.md, "motion blur".
+#    issue 14): Cycles' advection bias measured with Brume (time slices of its two-lookup
+#    scheme), the comparison of Brume + that bias, two negative controls that must fail (no
+#    blur; velocity reversed) and a 3-frame `--frames` run with blur on. At reduced settings
+#    (4 Cycles seeds) the image means pass and 3 of 9,216 pixel-channels fail (max |z| 5.9):
+#    tools/blender/README.md, "The causes separated"; the defaults were not run yet.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"

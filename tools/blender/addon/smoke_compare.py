@@ -97,7 +97,7 @@ def main(argv) -> int:
         b = b + d["bias"]
         vb = vb + d["var"]
         se_b = np.sqrt(se_b ** 2 + se_d ** 2)
-        adv_info = {"file": str(adv), "image_mean_bias": adv_json["image_mean_bias"], "brume_mean_unadjusted": raw_mean}
+        adv_info = {"file": str(adv), "image_mean_bias": adv_json["image_mean_bias"], "brume_mean_unadjusted": raw_mean.tolist()}
     mb, mc = b.reshape(-1, 3).mean(0), c.reshape(-1, 3).mean(0)
     se_c = seed_means.std(0, ddof=1) / math.sqrt(k)
     bound = np.array([abs(f["bias_abs"]) + 3.0 * f["bias_se"] for f in sb["fit"]])
