@@ -545,4 +545,15 @@ impl SparseGrid<[f32; 3]> {
         }
         max
     }
+
+    /// [`Self::component_abs_max`] over the values stored in the inclusive index box
+    /// `lo..=hi` (leaf voxels, active or not, and tiles meeting it; the background where the
+    /// box leaves the tree): no lookup of [`Self::sample_vector_finite`] whose corners all
+    /// lie in the box returns a component larger in magnitude. Work: the tree's nodes
+    /// meeting the box and the box's voxels inside leaves (motion blur's per-block majorant
+    /// dilation, issue 14).
+    pub fn component_abs_max_in(&self, lo: IVec3, hi: IVec3) -> [f32; 3] {
+        self.component_ranges(lo, hi)
+            .map(|r| if r.is_empty() { 0.0 } else { r.min.abs().max(r.max.abs()) })
+    }
 }
