@@ -17,6 +17,7 @@ pub mod integrators;
 pub mod light_tree;
 pub mod lights;
 pub mod majorant;
+pub mod majorant_cache;
 pub mod medium;
 pub mod phase;
 pub mod principled;
@@ -39,6 +40,7 @@ pub use envmap::{EnvMap, Environment};
 pub use filter::{FilterKind, PixelFilter};
 pub use integrators::{Integrator, PathSample, RayMarch, ThreadContext, VolPath};
 pub use lights::{Light, SphereLight};
+pub use majorant_cache::MajorantCache;
 pub use medium::{Emission, GridMedium, MediumParams, PrincipledParams, Velocity};
 pub use render::{RenderOutput, RenderSettings, render, render_until};
 // Render controls (issue 15): AOVs, adaptive sampling, progressive output.

@@ -31,8 +31,9 @@ pub struct MajorantGrid {
     origin: I64Vec3,
     cell: i64,
     dims: [i32; 3],
-    /// Per cell, x slowest: (majorant, minorant).
-    cells: Vec<[f32; 2]>,
+    /// Per cell, x slowest: (majorant, minorant). Shared (`Arc`) by the clones of the
+    /// grid: instanced media with equal inputs hold one copy (`crate::majorant_cache`).
+    cells: std::sync::Arc<[[f32; 2]]>,
 }
 
 /// Relative pad of a minorant against the f32 rounding of a trilinear lookup (a few ulps
@@ -189,12 +190,23 @@ impl MajorantGrid {
                 }
             }
         }
-        MajorantGrid { origin, cell, dims, cells }
+        MajorantGrid {
+            origin,
+            cell,
+            dims,
+            cells: cells.into(),
+        }
     }
 
-    /// Heap bytes of the cell array (at most `MAX_CELLS` cells of 8 bytes: 16 MiB).
+    /// Heap bytes of the cell array (at most `MAX_CELLS` cells of 8 bytes: 16 MiB), which
+    /// clones of this grid share.
     pub fn memory_bytes(&self) -> usize {
-        self.cells.capacity() * std::mem::size_of::<[f32; 2]>()
+        self.cells.len() * std::mem::size_of::<[f32; 2]>()
+    }
+
+    /// Whether `self` and `other` hold the same cell array (one shared copy).
+    pub fn shares_cells(&self, other: &MajorantGrid) -> bool {
+        std::sync::Arc::ptr_eq(&self.cells, &other.cells)
     }
 
     /// Cell edge length in voxels.

@@ -25,6 +25,7 @@ use glam::{DMat3, DMat4, DVec3, I64Vec3, Mat3, Vec3};
 
 use crate::Ray;
 use crate::majorant::{Dda, MajorantGrid, box_range, extinction};
+use crate::majorant_cache::{MajorantCache, MajorantKey};
 use crate::phase::{HenyeyGreenstein, Phase};
 use crate::principled::{Blackbody, CLOSURE_WEIGHT_CUTOFF, absorption_factor, extinction_factor};
 
@@ -264,7 +265,28 @@ impl GridMedium {
         emission: Option<Emission>,
         velocity: Option<Velocity>,
     ) -> Option<Self> {
-        Self::assemble(density, object_to_world, params, emission.map(EmissionSource::Grid), velocity)
+        Self::with_motion_shared(density, object_to_world, params, emission, velocity, &mut MajorantCache::new())
+    }
+
+    /// [`GridMedium::with_motion`] taking its majorant grid from `cache` when a medium
+    /// before it was built from the same inputs (instancing, [`crate::majorant_cache`]):
+    /// the same medium bit for bit, its majorant cells shared.
+    pub fn with_motion_shared(
+        density: Arc<FloatGrid>,
+        object_to_world: DMat4,
+        params: &MediumParams,
+        emission: Option<Emission>,
+        velocity: Option<Velocity>,
+        cache: &mut MajorantCache,
+    ) -> Option<Self> {
+        Self::assemble(
+            density,
+            object_to_world,
+            params,
+            emission.map(EmissionSource::Grid),
+            velocity,
+            cache,
+        )
     }
 
     /// The medium of [`GridMedium::with_motion`] with any emission source.
@@ -274,6 +296,7 @@ impl GridMedium {
         params: &MediumParams,
         emission: Option<EmissionSource>,
         velocity: Option<Velocity>,
+        cache: &mut MajorantCache,
     ) -> Option<Self> {
         let (amin, amax) = density.active_index_bbox()?;
         let index_to_world = object_to_world * density.index_to_world();
@@ -358,7 +381,16 @@ impl GridMedium {
             Some((slo, shi)) => ((lo - dilation).max(lo.min(slo)), (hi + dilation).min(hi.max(shi))),
             None => (lo - dilation, hi + dilation),
         };
-        let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, dilation, floor, &needs_floor);
+        // Instancing: media built from the same inputs share one majorant grid.
+        let mut key = MajorantKey::new(&density, density_scale, lo, hi, dilation, floor);
+        let mut keep = vec![&density];
+        if let Some(em) = emission.as_ref().filter(|_| floor > 0.0) {
+            em.floor_key(&mut key);
+            keep.push(&em.grid);
+        }
+        let majorant = cache.get_or_build(key, &keep, || {
+            MajorantGrid::build_dilated(&density, density_scale, lo, hi, dilation, floor, &needs_floor)
+        });
         Some(GridMedium {
             density,
             world_to_index,
@@ -383,6 +415,18 @@ impl GridMedium {
     /// [`GridMedium::new`]); the model is in the module docs and [`crate::principled`].
     /// Returns `None` for a grid with no active voxels.
     pub fn principled(density: Arc<FloatGrid>, object_to_world: DMat4, p: &PrincipledParams, velocity: Option<Velocity>) -> Option<Self> {
+        Self::principled_shared(density, object_to_world, p, velocity, &mut MajorantCache::new())
+    }
+
+    /// [`GridMedium::principled`] taking its majorant grid from `cache` as
+    /// [`GridMedium::with_motion_shared`] does.
+    pub fn principled_shared(
+        density: Arc<FloatGrid>,
+        object_to_world: DMat4,
+        p: &PrincipledParams,
+        velocity: Option<Velocity>,
+        cache: &mut MajorantCache,
+    ) -> Option<Self> {
         let absorb = absorption_factor(p.absorption_color);
         let color = p.color.max(Vec3::ZERO);
         let phase = Phase::Hg(HenyeyGreenstein {
@@ -473,7 +517,7 @@ impl GridMedium {
                 },
             }
         });
-        let mut medium = Self::assemble(density, object_to_world, &params, emission, velocity)?;
+        let mut medium = Self::assemble(density, object_to_world, &params, emission, velocity, cache)?;
         if let (Some((grid, index_to_world)), Some(model)) = (&p.color_grid, color_model) {
             medium = medium.with_color_field(Arc::clone(grid), *index_to_world, model);
             if let ColorModel::Principled {
@@ -746,6 +790,29 @@ impl GridMedium {
 }
 
 impl EmissionField {
+    /// Adds to `key` what the majorant floor's test (`needs_floor` in
+    /// [`GridMedium::assemble`]) reads of this field: the grid, the density-to-emission map
+    /// and, for the principled model, [`EmissionField::bound`]'s inputs (a v1 emission's
+    /// test asks only where the grid is non-zero, not its radiance).
+    fn floor_key(&self, key: &mut MajorantKey) {
+        key.floor_input_grid(&self.grid);
+        key.floor_input_map(&self.density_to_emission);
+        match self.kind {
+            EmissionKind::Grid { .. } => key.floor_input_f32(&[0.0]),
+            EmissionKind::Principled {
+                constant,
+                blackbody,
+                temperature,
+                with_grid,
+            } => {
+                let with_grid = if with_grid { 1.0 } else { 0.0 };
+                key.floor_input_f32(&[1.0, constant.x, constant.y, constant.z, temperature, with_grid]);
+                let bb = blackbody.map_or([0.0; 5], |b| [1.0, b.intensity, b.tint.x, b.tint.y, b.tint.z]);
+                key.floor_input_f32(&bb);
+            }
+        }
+    }
+
     /// Per channel, an upper bound of `|Le|` over the density-index-space box `lo..=hi`
     /// (the grid's values over the box's image, background included where it leaves the
     /// tree).

@@ -7,8 +7,15 @@
 //! a hard link are one file), and each distinct (file, grid) is decoded once; volumes
 //! that use it share the decoded grid (`Arc`). A scene of 1,000 volumes referencing one
 //! file holds one copy of its grid. [`BuiltScene::grids`] counts the decodes and bytes.
-//! (Each volume still builds its own majorant grid; sharing it between volumes with equal
-//! grid and `density_scale` is future work.)
+//!
+//! **Instancing** (issue 17). Volumes whose majorant grids would be built from the same
+//! inputs share one too ([`brume_render::MajorantCache`]): the same density grid (same
+//! file and grid), the same scalar extinction scale (`density_scale` × the largest channel
+//! of `extinction_color`; a principled shader's `density` × its extinction bound), and,
+//! for an emitting or motion-blurred volume, the same emission floor, bounds and dilation
+//! (see the render crate's `majorant_cache` for the exact key). Transforms, albedo, phase
+//! and colour grids are not in it. Each distinct majorant grid is built once and counted
+//! once ([`GridLoadStats::majorants_built`], [`GridLoadStats::majorant_bytes`]).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -17,8 +24,8 @@ use std::sync::Arc;
 use brume_render::phase::{Draine, HenyeyGreenstein, Phase};
 use brume_render::surfaces::Surfaces;
 use brume_render::{
-    Camera, CameraParams, Emission, EnvMap, FilterKind, GridMedium, Light, MediumParams, MotionBlur, PixelFilter, PrincipledParams,
-    Projection, RenderSettings, Scene, SphereLight, ThinLens, Velocity,
+    Camera, CameraParams, Emission, EnvMap, FilterKind, GridMedium, Light, MajorantCache, MediumParams, MotionBlur, PixelFilter,
+    PrincipledParams, Projection, RenderSettings, Scene, SphereLight, ThinLens, Velocity,
 };
 use brume_vdb::{FloatGrid, GridClass, VdbError, VdbFile, Vec3Grid};
 use glam::{DVec3, Vec3};
@@ -143,6 +150,10 @@ pub struct GridLoadStats {
     pub grid_bytes: usize,
     /// Bytes of their leaf voxel values, each grid once.
     pub leaf_voxel_bytes: usize,
+    /// Distinct majorant grids built (instanced volumes share one; issue 17).
+    pub majorants_built: usize,
+    /// Memory of the distinct majorant grids' cells (majorant and minorant), each once.
+    pub majorant_bytes: usize,
 }
 
 /// Loads every grid `desc` references and assembles the render scene.
@@ -266,7 +277,11 @@ pub fn build_scene_reusing(desc: &SceneDesc, previous: Option<FrameReuse>) -> Re
         output: desc.film.output.clone(),
         warnings,
         inputs,
-        grids: grids.stats,
+        grids: GridLoadStats {
+            majorants_built: grids.majorants.built(),
+            majorant_bytes: grids.majorants.bytes(),
+            ..grids.stats
+        },
         surfaces_reused,
         mesh_part,
     })
@@ -404,6 +419,8 @@ struct GridCache<'s> {
     /// (file index, grid index, role) already warned about.
     warned: BTreeSet<(usize, usize, u8)>,
     stats: GridLoadStats,
+    /// The majorant grids built so far, shared by volumes with equal inputs (issue 17).
+    majorants: MajorantCache,
 }
 
 impl<'s> GridCache<'s> {
@@ -417,6 +434,7 @@ impl<'s> GridCache<'s> {
             vec3_grids: BTreeMap::new(),
             warned: BTreeSet::new(),
             stats: GridLoadStats::default(),
+            majorants: MajorantCache::new(),
         }
     }
 
@@ -610,7 +628,7 @@ fn build_medium(
         extinction_color: Vec3::from(vol.extinction_color),
     };
     let velocity = velocity(scene, vol, grids, file, object_to_world, shutter, warnings)?;
-    let medium = GridMedium::with_motion(density, object_to_world, &params, emission, velocity);
+    let medium = GridMedium::with_motion_shared(density, object_to_world, &params, emission, velocity, &mut grids.majorants);
     if let Some(m) = medium.as_ref() {
         motion_warnings(vol, m, warnings);
     }
@@ -677,7 +695,7 @@ fn build_principled(
     };
     // Motion blur advects the principled medium's every grid as it does a v1 medium's.
     let velocity = velocity(scene, vol, grids, file, object_to_world, shutter, warnings)?;
-    let medium = GridMedium::principled(density, object_to_world, &params, velocity);
+    let medium = GridMedium::principled_shared(density, object_to_world, &params, velocity, &mut grids.majorants);
     if let Some(m) = medium.as_ref() {
         motion_warnings(vol, m, warnings);
     }
