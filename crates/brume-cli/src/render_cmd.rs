@@ -461,6 +461,15 @@ pub(crate) fn render_frame(
             "surfaces_reused": built.surfaces_reused,
         });
         let mut json = json;
+        // Instancing (issue 17): the distinct grids and majorant grids; volumes sharing one
+        // count it once (as `grid_bytes` does).
+        if let Some(map) = json.as_object_mut() {
+            let g = &built.grids;
+            map.insert("grids_decoded".into(), serde_json::json!(g.grids_decoded));
+            map.insert("majorants_built".into(), serde_json::json!(g.majorants_built));
+            map.insert("majorant_bytes".into(), serde_json::json!(g.majorant_bytes));
+            map.insert("volumes".into(), serde_json::json!(built.scene.media.len()));
+        }
         if let (Some((min, mean, max, total)), Some(map)) = (spp_line, json.as_object_mut()) {
             map.insert(
                 "adaptive_spp".into(),
