@@ -19,6 +19,7 @@ mod gltf_fuzz;
 mod gltf_load;
 mod golden;
 mod index_range;
+mod instancing;
 mod light_tree;
 mod lights_v2;
 mod majorant;
