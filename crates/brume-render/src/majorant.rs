@@ -31,8 +31,9 @@ pub struct MajorantGrid {
     origin: I64Vec3,
     cell: i64,
     dims: [i32; 3],
-    /// Per cell, x slowest: (majorant, minorant).
-    cells: Vec<[f32; 2]>,
+    /// Per cell, x slowest: (majorant, minorant). Shared (`Arc`) by the clones of the
+    /// grid: instanced media with equal inputs hold one copy (`crate::majorant_cache`).
+    cells: std::sync::Arc<[[f32; 2]]>,
     /// Per cell, the `cell_factor` its majorant was scaled by ([`MajorantGrid::build_dilated`]),
     /// which the refined levels apply too; empty without one (factor 1).
     factors: Vec<f32>,
@@ -224,15 +225,21 @@ impl MajorantGrid {
             origin,
             cell,
             dims,
-            cells,
+            cells: cells.into(),
             factors,
             density_scale,
         }
     }
 
-    /// Heap bytes of the cell array (at most `MAX_CELLS` cells of 8 bytes, 12 with factors).
+    /// Heap bytes of the cell array (at most `MAX_CELLS` cells of 8 bytes, 12 with factors),
+    /// which clones of this grid share.
     pub fn memory_bytes(&self) -> usize {
-        self.cells.capacity() * std::mem::size_of::<[f32; 2]>() + self.factors.capacity() * std::mem::size_of::<f32>()
+        self.cells.len() * std::mem::size_of::<[f32; 2]>() + self.factors.len() * std::mem::size_of::<f32>()
+    }
+
+    /// Whether `self` and `other` hold the same cell array (one shared copy).
+    pub fn shares_cells(&self, other: &MajorantGrid) -> bool {
+        std::sync::Arc::ptr_eq(&self.cells, &other.cells)
     }
 
     /// Cell edge length in voxels.

@@ -26,6 +26,7 @@ use glam::{DMat3, DMat4, DVec3, I64Vec3, Mat3, Vec3};
 
 use crate::Ray;
 use crate::majorant::{Dda, MajorantGrid, box_range, extinction, f32_slack};
+use crate::majorant_cache::{MajorantCache, MajorantKey};
 use crate::phase::{HenyeyGreenstein, Phase};
 use crate::principled::{Blackbody, CLOSURE_WEIGHT_CUTOFF, absorption_factor, extinction_factor};
 
@@ -270,7 +271,29 @@ impl GridMedium {
         emission: Option<Emission>,
         velocity: Option<Velocity>,
     ) -> Option<Self> {
-        Self::assemble(density, object_to_world, params, emission.map(EmissionSource::Grid), velocity, None)
+        Self::with_motion_shared(density, object_to_world, params, emission, velocity, &mut MajorantCache::new())
+    }
+
+    /// [`GridMedium::with_motion`] taking its majorant grid from `cache` when a medium
+    /// before it was built from the same inputs (instancing, [`crate::majorant_cache`]):
+    /// the same medium bit for bit, its majorant cells shared.
+    pub fn with_motion_shared(
+        density: Arc<FloatGrid>,
+        object_to_world: DMat4,
+        params: &MediumParams,
+        emission: Option<Emission>,
+        velocity: Option<Velocity>,
+        cache: &mut MajorantCache,
+    ) -> Option<Self> {
+        Self::assemble(
+            density,
+            object_to_world,
+            params,
+            emission.map(EmissionSource::Grid),
+            velocity,
+            None,
+            cache,
+        )
     }
 
     /// The medium of [`GridMedium::with_motion`] with any emission source.
@@ -281,6 +304,7 @@ impl GridMedium {
         emission: Option<EmissionSource>,
         velocity: Option<Velocity>,
         cell_factor: Option<&dyn Fn(&DMat4, I64Vec3, I64Vec3) -> f32>,
+        cache: &mut MajorantCache,
     ) -> Option<Self> {
         let (amin, amax) = density.active_index_bbox()?;
         let index_to_world = object_to_world * density.index_to_world();
@@ -369,7 +393,20 @@ impl GridMedium {
         let cell_factor = cell_factor.as_ref().map(|f| f as &dyn Fn(I64Vec3, I64Vec3) -> f32);
         // Each cell is dilated by the displacement its own velocities allow (issue 14).
         let cell_dilation = |c_lo: I64Vec3, c_hi: I64Vec3| velocity.as_ref().map_or(I64Vec3::ZERO, |v| v.cell_dilation(c_lo, c_hi));
-        let majorant = MajorantGrid::build_dilated(&density, density_scale, lo, hi, &cell_dilation, floor, &needs_floor, cell_factor);
+        let build = || MajorantGrid::build_dilated(&density, density_scale, lo, hi, &cell_dilation, floor, &needs_floor, cell_factor);
+        // Instancing: media built from the same inputs share one majorant grid. (Not where
+        // the cells also depend on a velocity or colour grid, which the key does not hold.)
+        let majorant = if velocity.is_some() || cell_factor.is_some() {
+            build()
+        } else {
+            let mut key = MajorantKey::new(&density, density_scale, lo, hi, dilation, floor);
+            let mut keep = vec![&density];
+            if let Some(em) = emission.as_ref().filter(|_| floor > 0.0) {
+                em.floor_key(&mut key);
+                keep.push(&em.grid);
+            }
+            cache.get_or_build(key, &keep, build)
+        };
         Some(GridMedium {
             density,
             world_to_index,
@@ -394,6 +431,18 @@ impl GridMedium {
     /// [`GridMedium::new`]); the model is in the module docs and [`crate::principled`].
     /// Returns `None` for a grid with no active voxels.
     pub fn principled(density: Arc<FloatGrid>, object_to_world: DMat4, p: &PrincipledParams, velocity: Option<Velocity>) -> Option<Self> {
+        Self::principled_shared(density, object_to_world, p, velocity, &mut MajorantCache::new())
+    }
+
+    /// [`GridMedium::principled`] taking its majorant grid from `cache` as
+    /// [`GridMedium::with_motion_shared`] does.
+    pub fn principled_shared(
+        density: Arc<FloatGrid>,
+        object_to_world: DMat4,
+        p: &PrincipledParams,
+        velocity: Option<Velocity>,
+        cache: &mut MajorantCache,
+    ) -> Option<Self> {
         let absorb = absorption_factor(p.absorption_color);
         let color = p.color.max(Vec3::ZERO);
         let phase = Phase::Hg(HenyeyGreenstein {
@@ -518,7 +567,7 @@ impl GridMedium {
         };
         let varying = matches!(color_model, Some(ColorModel::Principled { grey: false, inv_k_max, .. }) if inv_k_max > 0.0);
         let cell_ratio = varying.then_some(&cell_ratio as &dyn Fn(&DMat4, I64Vec3, I64Vec3) -> f32);
-        let mut medium = Self::assemble(density, object_to_world, &params, emission, velocity, cell_ratio)?;
+        let mut medium = Self::assemble(density, object_to_world, &params, emission, velocity, cell_ratio, cache)?;
         if let (Some((grid, index_to_world)), Some(model)) = (&p.color_grid, color_model) {
             medium = medium.with_color_field(Arc::clone(grid), *index_to_world, model);
             if let ColorModel::Principled {
@@ -791,6 +840,29 @@ impl GridMedium {
 }
 
 impl EmissionField {
+    /// Adds to `key` what the majorant floor's test (`needs_floor` in
+    /// [`GridMedium::assemble`]) reads of this field: the grid, the density-to-emission map
+    /// and, for the principled model, [`EmissionField::bound`]'s inputs (a v1 emission's
+    /// test asks only where the grid is non-zero, not its radiance).
+    fn floor_key(&self, key: &mut MajorantKey) {
+        key.floor_input_grid(&self.grid);
+        key.floor_input_map(&self.density_to_emission);
+        match self.kind {
+            EmissionKind::Grid { .. } => key.floor_input_f32(&[0.0]),
+            EmissionKind::Principled {
+                constant,
+                blackbody,
+                temperature,
+                with_grid,
+            } => {
+                let with_grid = if with_grid { 1.0 } else { 0.0 };
+                key.floor_input_f32(&[1.0, constant.x, constant.y, constant.z, temperature, with_grid]);
+                let bb = blackbody.map_or([0.0; 5], |b| [1.0, b.intensity, b.tint.x, b.tint.y, b.tint.z]);
+                key.floor_input_f32(&bb);
+            }
+        }
+    }
+
     /// Per channel, an upper bound of `|Le|` over the density-index-space box `lo..=hi`
     /// (the grid's values over the box's image, background included where it leaves the
     /// tree).
