@@ -109,6 +109,25 @@ def principled_as_v1(vol: dict, index: int, warn) -> dict:
     return out
 
 
+def read_float_grid(scene: bs.Scene, path: Path, name: str, index: int):
+    """The float grid `name` of the VDB at `path` (volume `index`) through pyopenvdb, or None
+    when it has no active voxels (warned); a missing grid, another value type or a frustum
+    transform is a SceneError naming the file and the grid."""
+    vdb = read_openvdb()
+    try:
+        grid = vdb.read(str(path), name)
+    except Exception as e:  # OpenVDB raises its own types (KeyError, RuntimeError, ...)
+        raise bs.SceneError(f"{path}: grid '{name}': {e}") from e
+    if grid.valueTypeName != "float":
+        raise bs.SceneError(f"{path}: grid '{name}' holds {grid.valueTypeName}, expected float")
+    if grid.empty() or grid.activeVoxelCount() == 0:
+        scene.warn(f"volume {index} ({path.name}): grid '{name}' has no active voxels: skipped")
+        return None
+    if not grid.transform.isLinear:
+        raise bs.SceneError(f"{path}: grid '{name}' has a non-linear (frustum) transform")
+    return grid
+
+
 class DenseVolume:
     """A VDB density grid's active box as a dense array, padded by one background voxel."""
 
@@ -118,20 +137,11 @@ class DenseVolume:
         self.path = scene.resolve(vol["file"])
         report = bs.validate_vdb(self.path, scene)
         name = bs.density_grid_name(vol, report)
-        vdb = read_openvdb()
-        try:
-            grid = vdb.read(str(self.path), name)
-        except Exception as e:  # OpenVDB raises its own types (KeyError, RuntimeError, ...)
-            raise bs.SceneError(f"{self.path}: grid '{name}': {e}") from e
-        if grid.valueTypeName != "float":
-            raise bs.SceneError(f"{self.path}: grid '{name}' holds {grid.valueTypeName}, expected float")
         self.index = index
-        self.empty = grid.empty() or grid.activeVoxelCount() == 0
+        grid = read_float_grid(scene, self.path, name, index)
+        self.empty = grid is None
         if self.empty:
-            scene.warn(f"volume {index} ({self.path.name}): grid '{name}' has no active voxels: skipped")
             return
-        if not grid.transform.isLinear:
-            raise bs.SceneError(f"{self.path}: grid '{name}' has a non-linear (frustum) transform")
         lo, hi = grid.evalActiveVoxelBoundingBox()
         self.i0 = np.array(lo) - 1                       # padded start
         self.shape = np.array(hi) - np.array(lo) + 3     # padded size per axis

@@ -91,19 +91,10 @@ class PbrtVolume:
         self.path = scene.resolve(vol["file"])
         report = bs.validate_vdb(self.path, scene)
         name = bs.density_grid_name(vol, report)
-        vdb = b2m.read_openvdb()
-        try:
-            grid = vdb.read(str(self.path), name)
-        except Exception as e:  # OpenVDB raises its own types
-            raise bs.SceneError(f"{self.path}: grid '{name}': {e}") from e
-        if grid.valueTypeName != "float":
-            raise bs.SceneError(f"{self.path}: grid '{name}' holds {grid.valueTypeName}, expected float")
-        self.empty = grid.empty() or grid.activeVoxelCount() == 0
+        grid = b2m.read_float_grid(scene, self.path, name, index)
+        self.empty = grid is None
         if self.empty:
-            scene.warn(f"volume {index} ({self.path.name}): grid '{name}' has no active voxels: skipped")
             return
-        if not grid.transform.isLinear:
-            raise bs.SceneError(f"{self.path}: grid '{name}' has a non-linear (frustum) transform")
         if grid.background != 0.0:
             raise bs.SceneError(f"{self.path}: grid '{name}' has background {grid.background}: pbrt-v4's "
                                 "nanovdb medium is bounded by the active voxels (0 outside); not exported")
@@ -123,7 +114,7 @@ class PbrtVolume:
         self.nvdb = Path(f"{out_stem}.vol{index}.nvdb")
         with tempfile.TemporaryDirectory(prefix="brume2pbrt-") as tmp:
             padded = Path(tmp) / "padded.vdb"
-            vdb.write(str(padded), grids=[grid])
+            b2m.read_openvdb().write(str(padded), grids=[grid])
             conv = shutil.which("nanovdb_convert")
             if conv is None:
                 raise bs.SceneError("nanovdb_convert not found: install Debian's libnanovdb-tools "
