@@ -572,6 +572,40 @@ fn color_grid_majorant_is_bounded_per_cell_and_unbiased() {
         eprintln!("{name}: majorant {low} where the colour is 0, {high} where it is 1; largest sigma_t / majorant {worst:.4}");
         assert!(high >= 100.0 && low <= 0.2 * high, "{name}: {low} vs {high}");
     }
+    // Hostile: a colour grid of 1 mm voxels with two voxels 4,000 voxels apart, so each
+    // cell's box covers ~10^8 colour voxels of its stored region: the scan budget runs out
+    // and the cells take the grid-wide bound (still conservative, the build bounded).
+    let hostile = dir.join("step_hostile.vdb");
+    let density_voxels: Vec<_> = (0..20)
+        .flat_map(|x| (0..20).flat_map(move |y| (0..20).map(move |z| ([x, y, z], 1.0f32))))
+        .collect();
+    write_multi_grid_vdb(
+        &hostile,
+        &[
+            GridSpec {
+                name: "density".into(),
+                values: GridValues::Float(density_voxels),
+                voxel_size: 0.05,
+                translation: [-0.475, 0.025, -0.475],
+            },
+            GridSpec {
+                name: "color".into(),
+                values: GridValues::Vec3(vec![([-500, -500, -500], [0.0; 3]), ([3500, 3500, 3500], [1.0; 3])]),
+                voxel_size: 0.001,
+                translation: [0.0, 0.0, 0.0],
+            },
+        ],
+    );
+    let built = build_toml("principled_step_hostile", &scene_toml(&hostile, w, h, spp, "", &shader));
+    let medium = &built.scene.media[0];
+    let (low, high) = (
+        medium.majorant().sigma_at(DVec3::new(3.0, 10.0, 10.0)),
+        medium.majorant().sigma_at(DVec3::new(16.0, 10.0, 10.0)),
+    );
+    assert!(
+        low >= 100.0 && high >= 100.0,
+        "budget exhausted: the grid-wide bound ({low}, {high})"
+    );
     // Unbiased: the emission seen directly, against the closed form (same voxel sizes; the
     // colour is 0 below index x = 9, 1 from 10, a linear ramp between).
     let built = build_toml("principled_step_same", &scene_toml(&same, w, h, spp, "", &shader));

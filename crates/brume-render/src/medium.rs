@@ -30,6 +30,10 @@ use crate::majorant_cache::{MajorantCache, MajorantKey};
 use crate::phase::{HenyeyGreenstein, Phase};
 use crate::principled::{Blackbody, CLOSURE_WEIGHT_CUTOFF, absorption_factor, extinction_factor};
 
+/// Colour voxels the per-cell colour bounds of one medium may scan in total (about a second);
+/// beyond it cells take the grid-wide bound.
+const COLOR_QUERY_BUDGET: f64 = (1u64 << 28) as f64;
+
 /// Optical parameters of a grid medium.
 #[derive(Clone, Debug)]
 pub struct MediumParams {
@@ -535,6 +539,12 @@ impl GridMedium {
         });
         // With a colour grid, each majorant cell bounds `k / K` over the colour values its
         // lookups can reach (`k` grows with the colour in every channel), not over the grid.
+        // The queries scan the colour voxels of each cell's box (clipped to the colour
+        // grid's stored region): past a total of COLOR_QUERY_BUDGET voxels (a colour grid
+        // far finer than the density, or a hostile transform) the remaining cells take
+        // the grid-wide bound, factor 1, so the build stays bounded.
+        let stored = p.color_grid.as_ref().and_then(|(grid, _)| grid.stored_index_bbox());
+        let budget = std::cell::Cell::new(COLOR_QUERY_BUDGET);
         let cell_ratio = |density_to_world: &DMat4, c_lo: I64Vec3, c_hi: I64Vec3| -> f32 {
             let (
                 Some((grid, color_to_world)),
@@ -560,6 +570,18 @@ impl GridMedium {
             // Saturating casts: a far corner maps to the i32 range's end.
             let lo = (qlo - pad).floor().as_ivec3();
             let hi = ((qhi + pad).floor() + 1.0).as_ivec3();
+            let cost = match stored {
+                Some((slo, shi)) => {
+                    let (a, b) = (lo.max(slo).as_i64vec3(), hi.min(shi).as_i64vec3());
+                    (b - a + I64Vec3::ONE).max(I64Vec3::ZERO).as_dvec3().element_product()
+                }
+                None => 0.0,
+            };
+            if cost > budget.get() {
+                budget.set(0.0);
+                return 1.0;
+            }
+            budget.set(budget.get() - cost);
             let ranges = grid.component_ranges(lo, hi);
             let c_max = Vec3::from_array(ranges.map(|r| if r.is_empty() { 0.0 } else { r.max.max(0.0) }));
             let k = extinction_factor(color * c_max, absorb).max_element() * (1.0 + 1e-5);
