@@ -829,21 +829,26 @@ impl Checker<'_> {
     /// A `matrix` key: 16 finite numbers, row-major, for column vectors; last row
     /// (0, 0, 0, 1); upper 3x3 invertible (well away from singular) with a finite inverse.
     fn matrix(&self, values: &[f64], key: &str) -> Result<[f64; 16]> {
-        let found = show_list(values);
+        // Formatted only for an error (a scene may hold thousands of matrices).
+        let found = || show_list(values);
         let rows: [f64; 16] = values.try_into().map_err(|_| {
             self.invalid(
                 key,
-                found.clone(),
+                found(),
                 &format!("16 numbers (a 4x4 matrix, row-major, for column vectors), not {}", values.len()),
             )
         })?;
         if !rows.iter().all(|v| v.abs() <= MAX_COORDINATE) {
-            return Err(self.invalid(key, found, "16 finite numbers of magnitude at most 1e150 (a 4x4 matrix, row-major)"));
+            return Err(self.invalid(
+                key,
+                found(),
+                "16 finite numbers of magnitude at most 1e150 (a 4x4 matrix, row-major)",
+            ));
         }
         if rows[12..] != [0.0, 0.0, 0.0, 1.0] {
             return Err(self.invalid(
                 key,
-                found,
+                found(),
                 "an affine matrix: its last row (the 13th to 16th numbers) must be 0, 0, 0, 1 (row-major, column vectors)",
             ));
         }
@@ -856,7 +861,7 @@ impl Checker<'_> {
         if !(columns > 0.0 && ratio >= 1e-12 && inverse_finite) {
             return Err(self.invalid(
                 key,
-                found,
+                found(),
                 "an invertible upper 3x3 (this one is singular or nearly so: |det| / product of column lengths below 1e-12, or an inverse that overflows)",
             ));
         }
