@@ -73,8 +73,8 @@ fn absorber_expectation(built: &brume_scene::build::BuiltScene, k: [f64; 3], spp
         for x in 0..w {
             let mut e = [0.0; 3];
             for s in 0..spp {
-                let mut smp = Sampler::new(built.settings.seed, u64::from(y * w + x), u64::from(s));
-                let ray = scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, u64::from(y * w + x), u64::from(s), built.settings.sampler);
+                let ray = scene.camera.sample_ray(x, y, &mut smp);
                 let integral = density_integral(&scene.media[0], &ray, 0.0, f64::INFINITY);
                 for c in 0..3 {
                     e[c] += f64::from(env[c]) * (-k[c] * integral).exp() / f64::from(spp);
@@ -150,8 +150,8 @@ fn chromatic_raymarch_absorber_within_step_bound() {
             for x in 0..40u32 {
                 let (mut lo, mut hi, mut exact) = ([0.0; 3], [0.0; 3], [0.0; 3]);
                 for s in 0..spp {
-                    let mut smp = Sampler::new(built.settings.seed, u64::from(y * 40 + x), u64::from(s));
-                    let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                    let mut smp = Sampler::with_kind(built.settings.seed, u64::from(y * 40 + x), u64::from(s), built.settings.sampler);
+                    let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                     let integral = density_integral(medium, &ray, 0.0, f64::INFINITY);
                     let h = medium.intersect(&ray, f64::INFINITY).map_or(0.0, |lr| step / lr.d.length());
                     for c in 0..3 {

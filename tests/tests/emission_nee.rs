@@ -111,8 +111,8 @@ transform = { translate = [0.0, 1.0, 0.0], scale = 0.3 }"#;
                 let pixel = u64::from(y * w + x);
                 let mut e = 0.0;
                 for s in 0..spp {
-                    let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                    let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                    let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                    let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                     let t = -ray.o.y / ray.d.y;
                     let p = ray.o + ray.d * t;
                     let mut sum = 0.0;

@@ -216,8 +216,8 @@ fn render_with_many_lights_matches_the_closed_form() {
             let (x, y) = (pixel % w, pixel / w);
             (0..spp)
                 .map(|s| {
-                    let mut smp = Sampler::new(built.settings.seed, u64::from(pixel), u64::from(s));
-                    let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                    let mut smp = Sampler::with_kind(built.settings.seed, u64::from(pixel), u64::from(s), built.settings.sampler);
+                    let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                     closed_form(&lights, ray.o + ray.d * (-ray.o.y / ray.d.y))
                 })
                 .sum::<f64>()

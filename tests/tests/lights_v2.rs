@@ -87,7 +87,9 @@ fn constant_map_equals_radiance() {
         ),
     );
     assert!(furnace.inputs.contains(&map), "the map is an input of the run");
-    let out = render_built(&furnace, Some(16));
+    // 64 spp: at 16 the furnace's heavy-tailed pixels (roulette, MIS) put a pixel beyond the
+    // Bonferroni bound for some seeds under either sampler.
+    let out = render_built(&furnace, Some(64));
     let (a, va) = pixels(&out);
     let b: Vec<f64> = (0..a.len()).map(|i| [0.4, 0.5, 0.6][i % 3]).collect();
     let zt = z_test(&a, &va, &b, &vec![0.0; b.len()], 0.01, 1e-6);
@@ -211,8 +213,8 @@ fn sphere_light_over_floor_matches_closed_form() {
             let pixel = u64::from(y * w + x);
             let mut expect = 0.0;
             for s in 0..built.settings.spp {
-                let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                 let p = ray.o + ray.d * (-ray.o.y / ray.d.y);
                 let to = centre - p;
                 let d2 = to.length_squared();
@@ -279,8 +281,8 @@ fn spot_light_falloff_profile_on_floor() {
             let pixel = u64::from(y * w + x);
             let mut expect = 0.0;
             for s in 0..built.settings.spp {
-                let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                 let p = ray.o + ray.d * (-ray.o.y / ray.d.y);
                 let to = light - p;
                 let r2 = to.length_squared();

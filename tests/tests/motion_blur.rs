@@ -227,8 +227,8 @@ fn per_sample(built: &BuiltScene, f: &dyn Fn(&Ray) -> f64) -> Vec<Vec<f64>> {
             let (x, y) = (pixel % w, pixel / w);
             (0..spp)
                 .map(|s| {
-                    let mut smp = Sampler::new(built.settings.seed, u64::from(pixel), u64::from(s));
-                    f(&built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64()))
+                    let mut smp = Sampler::with_kind(built.settings.seed, u64::from(pixel), u64::from(s), built.settings.sampler);
+                    f(&built.scene.camera.sample_ray(x, y, &mut smp))
                 })
                 .collect()
         })

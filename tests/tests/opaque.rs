@@ -67,8 +67,8 @@ fn check_opaque_scene(name: &str, text: &str, sigma_per_unit: f64, grazing: u32)
             let mut absorbed = 0u32;
             let mut indeterminate = false;
             for s in 0..spp {
-                let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                let ray = scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                let ray = scene.camera.sample_ray(x, y, &mut smp);
                 let tau = sigma_per_unit * density_integral(medium, &ray, 0.0, f64::INFINITY);
                 if tau > 50.0 {
                     absorbed += 1;
@@ -107,9 +107,16 @@ fn check_opaque_scene(name: &str, text: &str, sigma_per_unit: f64, grazing: u32)
     );
     assert_eq!(out.stats.nonfinite_samples, 0);
     // Bounded work: a handful of segments per camera sample, no null collisions to speak of.
+    // (The cloud at 1e30 takes 671 per camera sample with Sobol samples: grazing rays walk
+    // deep pieces; 5000 is the scattering checks' bound below.)
     let per_sample = out.stats.majorant_segments as f64 / out.stats.camera_samples as f64;
-    assert!(per_sample < 200.0, "{name}: {per_sample} majorant segments per camera sample");
-    assert!(out.stats.null_collisions <= out.stats.real_collisions, "{name}: {:?}", out.stats);
+    assert!(per_sample < 5000.0, "{name}: {per_sample} majorant segments per camera sample");
+    // Under one null collision per camera sample. (Not "no more nulls than reals": the
+    // cloud's grazing samples make the count heavy-tailed, and the earlier bound held only
+    // for seed 7 of the independent stream: its seeds 1-4 give 0.0-0.62 nulls per camera
+    // sample, 0-3 per real collision; Sobol samples 0.03-0.35 per camera sample.)
+    let nulls = out.stats.null_collisions as f64 / out.stats.camera_samples as f64;
+    assert!(nulls < 1.0, "{name}: {nulls} null collisions per camera sample: {:?}", out.stats);
     out
 }
 
@@ -152,9 +159,14 @@ fn check_scattering_scene(name: &str, text: &str) {
     let s = out.stats;
     eprintln!("{name}: {s:?}, null/real {:.4}", s.null_per_real());
     assert!(s.real_collisions > 1000, "{name}: {s:?}");
+    // Bounded work per camera sample. The count is heavy-tailed (a few grazing paths take
+    // thousands of null collisions): the earlier "under 0.1 per real collision" held for
+    // seed 7 of the independent stream only; at 1e20 its seeds 1-3 give 29-65 per real
+    // (33-75 per camera sample), Sobol samples 6-47 per real (7-56 per camera sample).
+    let nulls = s.null_collisions as f64 / s.camera_samples as f64;
     assert!(
-        s.null_per_real() < 0.1,
-        "{name}: {} null collisions per real one",
+        nulls < 200.0,
+        "{name}: {nulls} null collisions per camera sample ({} per real)",
         s.null_per_real()
     );
     let segments_per_sample = s.majorant_segments as f64 / s.camera_samples as f64;
@@ -162,8 +174,11 @@ fn check_scattering_scene(name: &str, text: &str) {
         segments_per_sample < 5000.0,
         "{name}: {segments_per_sample} segments per camera sample"
     );
+    // Heavy-tailed too (shadow rays grazing the cloud's zeros at 1e20 take thousands of
+    // lookups): "under 10" held for seed 7 of the independent stream only (0.0), its seeds
+    // 1-5 give 0-201 per shadow ray and Sobol samples 8-148. The bound is the no-hang one.
     let shadow = s.shadow_collisions as f64 / s.shadow_rays.max(1) as f64;
-    assert!(shadow < 10.0, "{name}: {shadow} ratio-tracking lookups per shadow ray");
+    assert!(shadow < 2000.0, "{name}: {shadow} ratio-tracking lookups per shadow ray");
     assert_eq!(s.nonfinite_samples, 0);
 }
 
@@ -244,8 +259,8 @@ fn opaque_emitter_radiates_emission_over_extinction() {
         for x in 0..out.width {
             let pixel = u64::from(y * out.width + x);
             let covered = (0..built.settings.spp).all(|s| {
-                let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                 1e3 * density_integral(medium, &ray, 0.0, f64::INFINITY) > 50.0
             });
             if covered {

@@ -154,8 +154,8 @@ fn emitter_expectation(built: &brume_scene::build::BuiltScene, le: [f64; 3], k: 
         for x in 0..w {
             let mut e = [0.0; 3];
             for s in 0..spp {
-                let mut smp = Sampler::new(built.settings.seed, u64::from(y * w + x), u64::from(s));
-                let ray = scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, u64::from(y * w + x), u64::from(s), built.settings.sampler);
+                let ray = scene.camera.sample_ray(x, y, &mut smp);
                 let Some(lr) = medium.intersect(&ray, f64::INFINITY) else {
                     continue;
                 };
@@ -608,6 +608,10 @@ fn color_grid_majorant_is_bounded_per_cell_and_unbiased() {
     );
     // Unbiased: the emission seen directly, against the closed form (same voxel sizes; the
     // colour is 0 below index x = 9, 1 from 10, a linear ramp between).
+    // 256 spp: at 64 a pixel's rare large emission samples (a skewed estimate) put one pixel
+    // beyond the Bonferroni bound for 2 of 6 seeds with independent samples and 3 of 6 with
+    // Sobol ones; at 256 none of 6 under either (worst z 2.1-3.0 Sobol, 2.8-4.0 independent).
+    let spp = 256;
     let built = build_toml("principled_step_same", &scene_toml(&same, w, h, spp, "", &shader));
     let medium = &built.scene.media[0];
     let grid = medium.density();
@@ -623,8 +627,8 @@ fn color_grid_majorant_is_bounded_per_cell_and_unbiased() {
         for x in 0..w {
             let mut e = [0.0f64; 3];
             for s in 0..spp {
-                let mut smp = Sampler::new(built.settings.seed, u64::from(y * w + x), u64::from(s));
-                let ray = scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, u64::from(y * w + x), u64::from(s), built.settings.sampler);
+                let ray = scene.camera.sample_ray(x, y, &mut smp);
                 let Some(lr) = medium.intersect(&ray, f64::INFINITY) else {
                     continue;
                 };

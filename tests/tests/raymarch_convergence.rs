@@ -130,8 +130,8 @@ fn raymarch_absorber_within_analytic_step_bound() {
                 let pixel = u64::from(y * 80 + x);
                 let (mut lo, mut hi, mut exact) = (0.0, 0.0, 0.0);
                 for s in 0..spp {
-                    let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                    let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                    let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                    let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                     let t = (-k * density_integral(medium, &ray, 0.0, f64::INFINITY)).exp();
                     let h = medium.intersect(&ray, f64::INFINITY).map_or(0.0, |lr| step / lr.d.length());
                     lo += t * (-2.0 * k * h).exp() / f64::from(spp);

@@ -37,8 +37,8 @@ fn box_absorber_matches_beer_lambert_per_pixel() {
             // Distribution of the absorbed count, by dynamic programming over the samples.
             let mut dist = vec![1.0f64];
             for s in 0..spp {
-                let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                let ray = scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                let ray = scene.camera.sample_ray(x, y, &mut smp);
                 let p_abs = 1.0 - (-k * density_integral(medium, &ray, 0.0, f64::INFINITY)).exp();
                 expected_absorbed += p_abs;
                 var_absorbed += p_abs * (1.0 - p_abs);

@@ -104,8 +104,8 @@ file = "FLOOR"
             let pixel = u64::from(y * w + x);
             let mut expect = 0.0;
             for s in 0..built.settings.spp {
-                let mut smp = Sampler::new(built.settings.seed, pixel, u64::from(s));
-                let ray = built.scene.camera.generate_ray(x, y, smp.next_f64(), smp.next_f64());
+                let mut smp = Sampler::with_kind(built.settings.seed, pixel, u64::from(s), built.settings.sampler);
+                let ray = built.scene.camera.sample_ray(x, y, &mut smp);
                 let t = -ray.o.y / ray.d.y;
                 let p = ray.o + ray.d * t;
                 let to = light - p;

@@ -15,6 +15,10 @@ process CPU time (all threads) is printed too: on a machine shared with compiler
 time swells with the load average, the CPU time much less; both are printed with the load.
 --brume times Brume's own `render` at the same spp in the same run (a speed claim needs both
 figures from one run).
+A scene named golden/NAME is scenes/golden/NAME.toml against its Mitsuba reference
+tests/golden/NAME.exr (issue 17: the golden scenes Mitsuba can render; Cycles references
+are refused). --max-depth D renders every scene with max depth D (e.g. cloud_sun with
+--max-depth 2 against the refs' cloud_sun_ss: name it cloud_sun_ss).
 --pbrt (issue 17) times pbrt-v4 the same way (tools/pbrt/pbrt_bench.py: whole process,
 --threads threads, the scene exported once by tools/pbrt/brume2pbrt.py) and prints the
 Brume / pbrt-v4 ratio too.
@@ -40,18 +44,36 @@ import brume2mitsuba as b2m  # noqa: E402
 import compare_exr  # noqa: E402
 
 SHARED = Path(os.environ.get("BRUME_SHARED", Path(__file__).resolve().parents[3] / "shared"))
+ROOT = Path(__file__).resolve().parents[2]
+# Reference names whose scene is another one at a lower max depth.
+DEPTH_VARIANTS = {"cloud_sun_ss": ("cloud_sun", 2)}
+
+
+def scene_files(shared: Path, name: str):
+    """(scene file, reference EXR, reference JSON, max depth override) of bench scene `name`."""
+    if name.startswith("golden/"):
+        base = name.split("/", 1)[1]
+        ref_json = ROOT / "tests" / "golden" / f"{base}.json"
+        info = json.loads(ref_json.read_text())
+        if "Blender" in str(info.get("renderer", "")):
+            raise SystemExit(f"{name}: its reference is a Cycles render, not Mitsuba's")
+        return ROOT / "scenes" / "golden" / f"{base}.toml", ROOT / "tests" / "golden" / f"{base}.exr", ref_json, None
+    scene, depth = DEPTH_VARIANTS.get(name, (name, None))
+    return shared / "scenes" / f"{scene}.toml", shared / "refs" / f"{name}.exr", shared / "refs" / f"{name}.json", depth
 
 
 def bench_brume(args, shared: Path, name: str):
     """Brume at the same spp, in the same run: wall time of the whole process (load included)."""
-    scene_path = shared / "scenes" / f"{name}.toml"
-    ref = compare_exr.read_exr(str(shared / "refs" / f"{name}.exr"))
-    ref_info = json.loads((shared / "refs" / f"{name}.json").read_text())
+    scene_path, ref_path, ref_json, depth = scene_files(shared, name)
+    ref = compare_exr.read_exr(str(ref_path))
+    ref_info = json.loads(ref_json.read_text())
     times, cpu, errs = [], [], []
     with tempfile.TemporaryDirectory(prefix="bench-brume-") as tmp:
         for seed in range(args.repeats):
-            out = Path(tmp) / f"{name}_{seed}.exr"
+            out = Path(tmp) / f"{name.replace('/', '_')}_{seed}.exr"
             cmd = [args.brume, "render", str(scene_path), "-o", str(out), "--spp", str(args.spp), "--seed", str(seed)]
+            if depth is not None:
+                cmd += ["--max-depth", str(depth)]
             r0 = os.times()
             t0 = time.perf_counter()
             proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -100,11 +122,11 @@ def main() -> int:
     for variant in args.variants:
         mi = b2m.setup_mitsuba(variant)
         for name in args.scenes:
-            scene_path = shared / "scenes" / f"{name}.toml"
-            ref = compare_exr.read_exr(str(shared / "refs" / f"{name}.exr"))
-            ref_info = json.loads((shared / "refs" / f"{name}.json").read_text())
+            scene_path, ref_path, ref_json, depth = scene_files(shared, name)
+            ref = compare_exr.read_exr(str(ref_path))
+            ref_info = json.loads(ref_json.read_text())
             scene = b2m.bs.load_scene(scene_path)
-            ns = argparse.Namespace(max_depth=None, alpha=False)
+            ns = argparse.Namespace(max_depth=depth, alpha=False)
             scene_obj, load_s = b2m.load(mi, scene, ns, args.spp, 0)
             times, cpu, errs = [], [], []
             for seed in range(args.repeats):
@@ -119,7 +141,7 @@ def main() -> int:
             rel = float(np.mean(errs))
             rows.append({
                 "scene": name, "variant": variant, "spp": args.spp, "width": int(scene.film["width"]),
-                "height": int(scene.film["height"]), "max_depth": scene.max_depth(), "load_s": load_s,
+                "height": int(scene.film["height"]), "max_depth": depth or scene.max_depth(), "load_s": load_s,
                 "render_s": times, "render_s_median": med,
                 "cpu_s": cpu, "cpu_s_median": statistics.median(cpu), "relmse": errs, "relmse_mean": rel,
                 "ref_noise_relmse": ref_info["noise_relmse"], "relmse_x_s": rel * med,
@@ -134,6 +156,9 @@ def main() -> int:
 
     if args.pbrt:  # issue 17
         for name in args.scenes:
+            if name.startswith("golden/") or name in DEPTH_VARIANTS:
+                print(f"{name}: pbrt-v4 skipped (pbrt_bench takes the shared scenes)")
+                continue
             rows.append(pbrt_bench.bench_pbrt(args.pbrt, shared, name, args.spp, args.repeats, args.threads))
 
     print()

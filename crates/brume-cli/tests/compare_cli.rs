@@ -68,9 +68,11 @@ fn two_seeds_of_one_scene_pass() {
     assert_eq!(j["width"], 64);
     // The variance came from b's variance.R/G/B channels, not from its RGB (the image, ~0.6
     // here, which would make every z ~1e-2 and mean z^2 ~1e-4). Most pixels are the bare
-    // environment, whose z is 0, so mean z^2 is well below 1 (0.23 measured).
+    // environment, whose z is 0, so mean z^2 is well below 1: 0.23 measured with
+    // independent samples, 0.045 with the default Sobol samples, whose variance layer
+    // over-estimates the variance of the mean (docs/scene-format.md, "Samplers").
     let mean_z2 = j["z_test"]["mean_z2"].as_f64().expect("mean_z2");
-    assert!(mean_z2 > 0.05 && mean_z2 < 2.0, "mean z^2 {mean_z2}");
+    assert!(mean_z2 > 0.01 && mean_z2 < 2.0, "mean z^2 {mean_z2}");
 }
 
 #[test]

@@ -6,7 +6,7 @@ use glam::DVec3;
 
 use crate::Ray;
 use crate::filter::PixelFilter;
-use crate::sampler::Sampler;
+use crate::sampler::{Sampler, slot};
 
 /// How film positions map to rays.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -145,15 +145,16 @@ impl Camera {
     }
 
     /// The camera ray of one sample of pixel (`px`, `py`): the film position from the
-    /// filter (two numbers of `sampler`), then, with a thin lens, the lens point (two more).
-    /// A pinhole with the box filter draws exactly what v1 drew.
+    /// filter (the film dimensions of `sampler`), then, with a thin lens, the lens point
+    /// (the lens dimensions). With [`crate::sampler::SamplerKind::Independent`], a pinhole
+    /// with the box filter draws exactly what v1 drew.
     #[inline]
     pub fn sample_ray(&self, px: u32, py: u32, sampler: &mut Sampler) -> Ray {
-        let u = sampler.next_f64();
-        let v = sampler.next_f64();
+        sampler.start_vertex(0);
+        let (u, v) = sampler.ld_2d(slot::CAMERA_FILM);
         let (fx, fy) = self.filter.film_position(px, py, u, v);
         if self.lens.is_some() {
-            let lens = (sampler.next_f64(), sampler.next_f64());
+            let lens = sampler.ld_2d(slot::CAMERA_LENS);
             self.ray_at(fx, fy, lens)
         } else {
             self.ray_at(fx, fy, (0.0, 0.0))

@@ -146,6 +146,10 @@ struct FilterTable {
     values: Vec<f64>,
     /// Unnormalised CDF at the nodes (trapezoid masses; `cdf[0] = 0`).
     cdf: Vec<f64>,
+    /// Guide table: `guide[k]` is the interval search's answer for `u = k / guide.len()`,
+    /// where the search for any `u` in that bucket starts (a step or two from its answer,
+    /// instead of a 12-step binary search: the search was 10% of a Gaussian-filtered render).
+    guide: Vec<u32>,
 }
 
 impl FilterTable {
@@ -161,12 +165,31 @@ impl FilterTable {
             sum += 0.5 * h * (pair[0] + pair[1]);
             cdf.push(sum);
         }
-        FilterTable {
+        let mut table = FilterTable {
             lo: -radius,
             h,
             values,
             cdf,
+            guide: Vec::new(),
+        };
+        // (n fits in u32: TABLE_INTERVALS is a constant.)
+        table.guide = (0..n).map(|k| table.interval(k as f64 / n as f64 * sum, 0) as u32).collect();
+        table
+    }
+
+    /// The number of nodes `j` in `1..=n` with `cdf[j] <= target` (the CDF is monotone),
+    /// searched from `guess`: what `cdf[1..].partition_point(|c| *c <= target)` gives.
+    #[inline]
+    fn interval(&self, target: f64, guess: usize) -> usize {
+        let n = self.values.len() - 1;
+        let mut p = guess.min(n);
+        while p < n && self.cdf[p + 1] <= target {
+            p += 1;
         }
+        while p > 0 && self.cdf[p] > target {
+            p -= 1;
+        }
+        p
     }
 
     /// The offset with CDF `u` (in [0, 1)) under the interpolant.
@@ -174,8 +197,9 @@ impl FilterTable {
         let n = self.values.len() - 1;
         let total = self.cdf[n];
         let target = u * total;
-        // The first interval whose upper CDF exceeds the target.
-        let i = self.cdf[1..].partition_point(|c| *c <= target).min(n - 1);
+        // The first interval whose upper CDF exceeds the target, from the guide's guess.
+        let bucket = ((u * self.guide.len() as f64) as usize).min(self.guide.len() - 1);
+        let i = self.interval(target, self.guide[bucket] as usize).min(n - 1);
         let rest = (target - self.cdf[i]).max(0.0);
         let (f0, f1) = (self.values[i], self.values[i + 1]);
         // Within the interval the CDF is f0 t + (f1 - f0) t^2 / (2 h): solve for t in the
@@ -208,6 +232,20 @@ mod tests {
                 assert!(x >= -r && x <= r, "{kind:?}: {x}");
                 assert!(x >= previous, "monotone: {previous} then {x}");
                 previous = x;
+            }
+            // The guided search is the binary search's answer, at the buckets' edges too.
+            let table = f.table.as_ref().expect("table");
+            let total = table.cdf[TABLE_INTERVALS];
+            let mut s = crate::Sampler::new(1, 2, 3);
+            let edges = (0..=4 * TABLE_INTERVALS).map(|k| k as f64 / (4 * TABLE_INTERVALS) as f64);
+            for u in edges.chain((0..20_000).map(|_| s.next_f64())).filter(|u| *u < 1.0) {
+                let target = u * total;
+                let bucket = ((u * table.guide.len() as f64) as usize).min(table.guide.len() - 1);
+                assert_eq!(
+                    table.interval(target, table.guide[bucket] as usize),
+                    table.cdf[1..].partition_point(|c| *c <= target),
+                    "{kind:?}: u = {u}"
+                );
             }
             // Symmetric filter: the median is the centre.
             assert!(f.sample_offset(0.5).abs() < 1e-9, "{}", f.sample_offset(0.5));

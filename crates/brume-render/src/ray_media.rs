@@ -120,6 +120,14 @@ impl PhaseMix {
         }
     }
 
+    /// How many lobes `sample` chooses between (its first number is unused with one).
+    pub fn lobes(&self) -> usize {
+        match self {
+            PhaseMix::One(_) => 1,
+            PhaseMix::Many(lobes) => lobes.len(),
+        }
+    }
+
     /// Samples a new travel direction; returns it with the throughput weight value / pdf
     /// and the pdf (for MIS).
     pub fn sample(&self, d_in: glam::DVec3, u0: f64, u1: f64, u2: f64) -> (glam::DVec3, Vec3, f64) {

@@ -11,7 +11,7 @@ use crate::accum::PixelSums;
 use crate::adaptive::{Adaptive, SppMap};
 use crate::aov::{AovAccum, AovImage, AovSet, aov_sampler, first_hit};
 use crate::integrators::{Integrator, ThreadContext};
-use crate::sampler::Sampler;
+use crate::sampler::{Sampler, SamplerKind, slot};
 use crate::scene::Scene;
 use crate::stats::RenderStats;
 
@@ -32,6 +32,8 @@ pub struct RenderSettings {
     pub spp: u32,
     /// Seed of every random stream.
     pub seed: u64,
+    /// Which numbers the samples' decisions use (`render.sampler`).
+    pub sampler: SamplerKind,
 }
 
 /// A rendered image.
@@ -447,12 +449,12 @@ pub(crate) fn accumulate_pixel(
 ) {
     let pixel = u64::from(y) * u64::from(settings.width) + u64::from(x);
     for s in samples {
-        let mut sampler = Sampler::new(settings.seed, pixel, u64::from(s));
+        let mut sampler = Sampler::with_kind(settings.seed, pixel, u64::from(s), settings.sampler);
         let ray = scene.camera.sample_ray(x, y, &mut sampler);
         // Motion blur: the sample's time, the next number of its own stream (drawn only
         // with a shutter, so that static renders keep their streams bit for bit).
         if let Some(motion) = &scene.motion {
-            ctx.accessors.time = motion.time(sampler.next_f64());
+            ctx.accessors.time = motion.time(sampler.ld_1d(slot::CAMERA_TIME));
             ctx.stats.time_samples += 1;
         }
         let sample = integrator.radiance(scene, ray, &mut sampler, ctx);

@@ -106,13 +106,22 @@ const RATIO_RR_THRESHOLD: f64 = 0.2;
 /// `ratio · sigma` with `sigma >= sigma_min` (its channel ratios), the control extinction
 /// of channel `c` is `ratio_c · sigma_min` and the residual rate `sigma_maj - sigma_min`
 /// bounds every channel's residual; `None` (overlapping media) uses no control.
-pub fn ratio_tracking_rgb<I, F>(segments: I, sampler: &mut Sampler, control_ratio: Option<Vec3>, mut sigma_t: F) -> Vec3
+pub fn ratio_tracking_rgb<I, F>(segments: I, sampler: &mut Sampler, control_ratio: Option<Vec3>, sigma_t: F) -> Vec3
+where
+    I: Iterator<Item = MajorantSegment>,
+    F: FnMut(f64) -> Vec3,
+{
+    let tau = sampler.optical_depth();
+    ratio_tracking_rgb_from(segments, tau, sampler, control_ratio, sigma_t)
+}
+
+/// [`ratio_tracking_rgb`] with the first unit-rate optical depth `tau` given.
+pub fn ratio_tracking_rgb_from<I, F>(segments: I, mut tau: f64, sampler: &mut Sampler, control_ratio: Option<Vec3>, mut sigma_t: F) -> Vec3
 where
     I: Iterator<Item = MajorantSegment>,
     F: FnMut(f64) -> Vec3,
 {
     let mut tr = DVec3::ONE;
-    let mut tau = sampler.optical_depth();
     for seg in segments {
         if !(seg.sigma_maj > 0.0) {
             continue;

@@ -28,14 +28,25 @@ pub struct MajorantSegment {
 /// walk, `false` if the ray left the last segment. Zero-majorant segments are skipped
 /// without drawing random numbers.
 #[inline]
-pub fn sample_t_maj<I, F>(segments: I, sampler: &mut Sampler, mut at_collision: F) -> bool
+pub fn sample_t_maj<I, F>(segments: I, sampler: &mut Sampler, at_collision: F) -> bool
+where
+    I: Iterator<Item = MajorantSegment>,
+    F: FnMut(f64, &MajorantSegment, &mut Sampler) -> ControlFlow<()>,
+{
+    let tau = sampler.optical_depth();
+    sample_t_maj_from(segments, tau, sampler, at_collision)
+}
+
+/// [`sample_t_maj`] with the first unit-rate optical depth `tau` given (a stratified
+/// dimension, [`Sampler::ld_optical_depth`]); the later ones come from `sampler`'s stream.
+#[inline]
+pub fn sample_t_maj_from<I, F>(segments: I, mut tau: f64, sampler: &mut Sampler, mut at_collision: F) -> bool
 where
     I: Iterator<Item = MajorantSegment>,
     F: FnMut(f64, &MajorantSegment, &mut Sampler) -> ControlFlow<()>,
 {
     // One unit-rate optical depth per tentative collision, carried across segment
     // boundaries (the exponential is memoryless): thin segments cost no logarithm.
-    let mut tau = sampler.optical_depth();
     for seg in segments {
         if !(seg.sigma_maj > 0.0) {
             continue;
@@ -70,13 +81,23 @@ const RATIO_RR_THRESHOLD: f64 = 0.2;
 /// (sigma_maj - sigma_min))`. With a zero minorant this is plain ratio tracking; where
 /// the minorant equals the majorant it needs no lookups at all. Russian roulette with
 /// survival 1/2 once the running estimate is below 0.2 keeps it unbiased and short.
-pub fn ratio_tracking<I, F>(segments: I, sampler: &mut Sampler, mut sigma_t: F) -> f64
+pub fn ratio_tracking<I, F>(segments: I, sampler: &mut Sampler, sigma_t: F) -> f64
+where
+    I: Iterator<Item = MajorantSegment>,
+    F: FnMut(f64) -> f64,
+{
+    let tau = sampler.optical_depth();
+    ratio_tracking_from(segments, tau, sampler, sigma_t)
+}
+
+/// [`ratio_tracking`] with the first unit-rate optical depth `tau` given (a stratified
+/// dimension); the later ones come from `sampler`'s stream.
+pub fn ratio_tracking_from<I, F>(segments: I, mut tau: f64, sampler: &mut Sampler, mut sigma_t: F) -> f64
 where
     I: Iterator<Item = MajorantSegment>,
     F: FnMut(f64) -> f64,
 {
     let mut tr = 1.0f64;
-    let mut tau = sampler.optical_depth();
     for seg in segments {
         if !(seg.sigma_maj > 0.0) {
             continue;

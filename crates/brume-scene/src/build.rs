@@ -252,6 +252,7 @@ pub fn build_scene_reusing(desc: &SceneDesc, previous: Option<FrameReuse>) -> Re
         height: desc.film.height,
         spp: desc.film.spp,
         seed: desc.film.seed,
+        sampler: desc.film.sampler,
     };
     let mut scene = Scene::new(camera, lights, environment, media, surfaces);
     scene.environment_map = environment_map;

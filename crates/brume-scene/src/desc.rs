@@ -74,6 +74,9 @@ pub struct FilmDesc {
     pub filter: FilterDesc,
     /// Extra EXR layers (`film.aovs`, v2), each at most once, in the file's order.
     pub aovs: Vec<brume_render::Aov>,
+    /// Which numbers the samples use (`film.sampler`, an extension): stratified Sobol
+    /// dimensions (default) or the independent stream of every earlier release.
+    pub sampler: brume_render::sampler::SamplerKind,
 }
 
 /// The camera (`[camera]`). The view direction `look_at - position` is non-zero and not

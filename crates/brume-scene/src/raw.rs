@@ -169,6 +169,8 @@ pub(crate) struct RawFilm {
     pub filter: Option<RawFilter>,
     // v2 (issue 15): extra EXR layers.
     pub aovs: Option<Vec<String>>,
+    // Extension (issue 17): "sobol" (default) or "independent".
+    pub sampler: Option<String>,
 }
 
 /// `filter = { .. }` of `[film]` (v2). The keys of every kind are accepted here;

@@ -2,6 +2,7 @@
 //! against the scene's folder, and rejects values the renderer cannot give a meaning to,
 //! naming the key path and what was expected.
 
+use brume_render::sampler::SamplerKind;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -297,6 +298,11 @@ impl Checker<'_> {
             Some(filter) => self.filter(filter)?,
         };
         let aovs = self.aovs(film.aovs.unwrap_or_default())?;
+        let sampler = match film.sampler.as_deref() {
+            None | Some("sobol") => SamplerKind::Sobol,
+            Some("independent") => SamplerKind::Independent,
+            Some(other) => return Err(self.invalid("film.sampler", format!("{other:?}"), "\"sobol\" or \"independent\"")),
+        };
         Ok(FilmDesc {
             width,
             height,
@@ -305,6 +311,7 @@ impl Checker<'_> {
             output,
             filter,
             aovs,
+            sampler,
         })
     }
 

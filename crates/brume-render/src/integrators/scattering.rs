@@ -11,7 +11,7 @@ use crate::frame::Frame;
 use crate::light_tree::Receiver;
 use crate::lights::{IncidentLight, Light, SphereLight, UNIFORM_SPHERE_PDF, power_heuristic};
 use crate::ray_media::PhaseMix;
-use crate::sampler::Sampler;
+use crate::sampler::{Sampler, slot};
 use crate::scene::Scene;
 use crate::surfaces::Surfaces;
 
@@ -78,13 +78,40 @@ impl Scattering<'_> {
     /// Samples a continuation direction.
     pub fn sample(&self, d_in: DVec3, sampler: &mut Sampler) -> Option<ScatterSample> {
         match self {
+            Scattering::Phase(_) => {
+                let u0 = sampler.next_f64();
+                let u1 = sampler.next_f64();
+                self.sample_with(d_in, u0, (u1, sampler.next_f64()))
+            }
+            Scattering::Lambert { .. } => {
+                let u1 = sampler.next_f64();
+                self.sample_with(d_in, 0.0, (u1, sampler.next_f64()))
+            }
+        }
+    }
+
+    /// [`Scattering::sample`] from the vertex's stratified dimensions (the phase lobe,
+    /// then the direction; a surface draws no lobe).
+    pub fn sample_stratified(&self, d_in: DVec3, sampler: &mut Sampler) -> Option<ScatterSample> {
+        // (A single lobe needs no lobe number; the stream still draws it, as it always did.)
+        let u_lobe = match self {
+            Scattering::Phase(phase) if phase.lobes() > 1 || !sampler.is_stratified() => sampler.ld_1d(slot::SCATTER_LOBE),
+            _ => 0.0,
+        };
+        self.sample_with(d_in, u_lobe, sampler.ld_2d(slot::SCATTER_DIR))
+    }
+
+    /// Samples a continuation direction from the numbers `u_lobe` (the phase lobe; unused
+    /// by a surface) and `u` (the direction).
+    pub fn sample_with(&self, d_in: DVec3, u_lobe: f64, u: (f64, f64)) -> Option<ScatterSample> {
+        match self {
             Scattering::Phase(phase) => {
-                let (wi, weight, pdf) = phase.sample(d_in, sampler.next_f64(), sampler.next_f64(), sampler.next_f64());
+                let (wi, weight, pdf) = phase.sample(d_in, u_lobe, u.0, u.1);
                 Some(ScatterSample { wi, weight, pdf })
             }
             Scattering::Lambert { albedo, n_shade, .. } => {
                 // Cosine-weighted hemisphere around the shading normal.
-                let (u1, u2) = (sampler.next_f64(), sampler.next_f64());
+                let (u1, u2) = u;
                 let r = u1.sqrt();
                 let phi = 2.0 * PI * u2;
                 let local = DVec3::new(r * phi.cos(), r * phi.sin(), (1.0 - u1).max(0.0).sqrt());
@@ -313,7 +340,7 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
         Some(_) => w_volume,
     };
     let n_candidates = n_delta + 4 + n_spheres;
-    let u = sampler.next_f64() * total;
+    let u = sampler.ld_1d(slot::LIGHT_CHOICE) * total;
     let mut acc = 0.0;
     let mut chosen = n_candidates;
     for i in 0..n_candidates {
@@ -337,7 +364,8 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
             None => delta_contribution(tracker, scene, p, scat, inc, f, p_choice, sampler, ctx),
             Some(light) => {
                 // A direction in the sun's cone, weighed by L / pdf.
-                let Some(inc) = light.sample_incident(p, sampler.next_f64(), sampler.next_f64()) else {
+                let (u1, u2) = sampler.ld_2d(slot::LIGHT_SAMPLE);
+                let Some(inc) = light.sample_incident(p, u1, u2) else {
                     return (Vec3::ZERO, sel);
                 };
                 let f = scat.eval(d_in, inc.wi).value;
@@ -346,7 +374,7 @@ pub fn sample_light<T: ShadowTransmittance + ?Sized>(
         }
     } else if chosen == n_delta {
         // One point light from the tree, with the probability of the walk that chose it.
-        let Some(chosen) = tree.and_then(|tree| tree.sample(p, receiver, sampler.next_f64())) else {
+        let Some(chosen) = tree.and_then(|tree| tree.sample(p, receiver, sampler.ld_1d(slot::LIGHT_EXTRA))) else {
             return (Vec3::ZERO, sel);
         };
         let Some(inc) = scene.lights.get(chosen.light).and_then(|light| light.incident(p)) else {
@@ -427,7 +455,8 @@ fn env_contribution<T: ShadowTransmittance + ?Sized>(
     ctx: &mut super::ThreadContext<'_>,
 ) -> Vec3 {
     let Some(env) = scene.environment_light() else { return Vec3::ZERO };
-    let Some(s) = env.sample(sampler.next_f64(), sampler.next_f64()) else {
+    let (u1, u2) = sampler.ld_2d(slot::LIGHT_SAMPLE);
+    let Some(s) = env.sample(u1, u2) else {
         return Vec3::ZERO;
     };
     let pdf_light = s.pdf * p_choice;
@@ -468,7 +497,9 @@ fn area_contribution<T: ShadowTransmittance + ?Sized>(
     let Some(surfaces) = &scene.surfaces else {
         return Vec3::ZERO;
     };
-    let Some(es) = surfaces.sample_emitter(p, sampler.next_f64(), sampler.next_f64(), sampler.next_f64()) else {
+    let u0 = sampler.ld_1d(slot::LIGHT_EXTRA);
+    let (u1, u2) = sampler.ld_2d(slot::LIGHT_SAMPLE);
+    let Some(es) = surfaces.sample_emitter(p, u0, u1, u2) else {
         return Vec3::ZERO;
     };
     if es.le == Vec3::ZERO {
@@ -524,7 +555,8 @@ fn sphere_contribution<T: ShadowTransmittance + ?Sized>(
     let Some(sphere) = scene.sphere_lights.get(index) else {
         return Vec3::ZERO;
     };
-    let Some(s) = sphere.sample(p, sampler.next_f64(), sampler.next_f64()) else {
+    let (u1, u2) = sampler.ld_2d(slot::LIGHT_SAMPLE);
+    let Some(s) = sphere.sample(p, u1, u2) else {
         return Vec3::ZERO;
     };
     let e = scat.eval(d_in, s.wi);

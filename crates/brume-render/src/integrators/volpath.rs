@@ -52,10 +52,10 @@ use super::{Integrator, PathSample, ThreadContext};
 use crate::Ray;
 use crate::lights::power_heuristic;
 use crate::ray_media::RayMedia;
-use crate::sampler::Sampler;
+use crate::sampler::{Sampler, slot};
 use crate::scene::Scene;
-use crate::spectral::{SpectralMis, ratio_tracking_rgb};
-use crate::tracking::{ratio_tracking, sample_t_maj};
+use crate::spectral::{SpectralMis, ratio_tracking_rgb_from};
+use crate::tracking::{ratio_tracking_from, sample_t_maj_from};
 
 /// The volumetric path tracer.
 #[derive(Clone, Debug)]
@@ -94,7 +94,8 @@ impl VolPath {
         ctx: &mut ThreadContext<'_>,
     ) -> PathSample {
         // The hero channel (chromatic scenes only: grey ones draw no extra number).
-        let mut mis = SpectralMis::new(if CHROMATIC { sampler.next_f64() } else { 0.0 });
+        sampler.start_vertex(0);
+        let mut mis = SpectralMis::new(if CHROMATIC { sampler.ld_1d(slot::CAMERA_HERO) } else { 0.0 });
         let mut l = Vec3::ZERO;
         let mut beta = Vec3::ONE;
         let mut alpha = 0.0f32;
@@ -107,6 +108,8 @@ impl VolPath {
         let mut ray = camera_ray;
         let emits = scene.has_emission();
         loop {
+            // This vertex's stratified dimensions (free flight, light, continuation).
+            sampler.start_vertex(depth);
             // The closest surface bounds the medium walk; a sphere light in front of it
             // hides it.
             let (hit, sphere_hit, t_surface) = scene.closest_hit(&ray);
@@ -136,8 +139,18 @@ impl VolPath {
                 let acc = &mut ctx.accessors;
                 let mut n_segments = 0u64;
                 let segments = media.segments(scene).inspect(|_| n_segments += 1);
-                sample_t_maj(segments, sampler, |t, seg, smp| {
-                    let u = smp.next_f64() * seg.sigma_maj;
+                let tau = sampler
+                    .ld_optical_depth_opt(slot::FLIGHT)
+                    .unwrap_or_else(|| sampler.optical_depth());
+                // The first tentative collision's real/null decision is stratified too.
+                let mut first = true;
+                sample_t_maj_from(segments, tau, sampler, |t, seg, smp| {
+                    let u = if first {
+                        first = false;
+                        smp.ld_1d(slot::FLIGHT_ACCEPT)
+                    } else {
+                        smp.next_f64()
+                    } * seg.sigma_maj;
                     if CHROMATIC {
                         let (sigma_t, emission) = if emits {
                             media.coefficients_rgb(scene, acc, t)
@@ -284,7 +297,9 @@ impl VolPath {
             selection = sel;
 
             // Sample the continuation (phase function or BSDF).
-            let Some(next) = scattering.sample(ray.d, sampler) else { break };
+            let Some(next) = scattering.sample_stratified(ray.d, sampler) else {
+                break;
+            };
             beta *= next.weight;
             dir_pdf = Some(next.pdf);
             ray = Ray {
@@ -295,7 +310,7 @@ impl VolPath {
             // Russian roulette.
             if depth >= self.rr_depth {
                 let q = beta.max_element().min(0.95);
-                if !(q > 0.0) || sampler.next_f32() >= q {
+                if !(q > 0.0) || sampler.ld_roulette(slot::ROULETTE) >= q {
                     break;
                 }
                 beta /= q;
@@ -313,7 +328,9 @@ impl ShadowTransmittance for VolPath {
     }
 
     fn media_transmittance(&self, scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> Vec3 {
-        transmittance_rgb(scene, ray, t_max, sampler, ctx)
+        // The shadow ray's first optical depth is a stratified dimension of the vertex.
+        let first = sampler.ld_optical_depth_opt(slot::SHADOW);
+        transmittance_rgb_with(scene, ray, t_max, first, sampler, ctx)
     }
 }
 
@@ -321,16 +338,30 @@ impl ShadowTransmittance for VolPath {
 /// the scalar [`transmittance`] where every medium crossed is grey, all three channels at
 /// once against the common majorant where one is chromatic (`crate::spectral`).
 pub fn transmittance_rgb(scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> Vec3 {
+    transmittance_rgb_with(scene, ray, t_max, None, sampler, ctx)
+}
+
+/// [`transmittance_rgb`] with the first optical depth `first` given (`None`: from the
+/// stream, drawn only where a medium is crossed).
+fn transmittance_rgb_with(
+    scene: &Scene,
+    ray: &Ray,
+    t_max: f64,
+    first: Option<f64>,
+    sampler: &mut Sampler,
+    ctx: &mut ThreadContext<'_>,
+) -> Vec3 {
     let media = RayMedia::new(scene, ray, t_max);
     if !media.is_chromatic(scene) {
-        return Vec3::splat(transmittance_in(scene, &media, sampler, ctx));
+        return Vec3::splat(transmittance_in(scene, &media, first, sampler, ctx));
     }
     ctx.stats.shadow_rays += 1;
     let stats = &mut ctx.stats;
     let acc = &mut ctx.accessors;
     let mut n_segments = 0u64;
     let segments = media.segments(scene).inspect(|_| n_segments += 1);
-    let tr = ratio_tracking_rgb(segments, sampler, media.control_ratio(scene), |t| {
+    let tau = first.unwrap_or_else(|| sampler.optical_depth());
+    let tr = ratio_tracking_rgb_from(segments, tau, sampler, media.control_ratio(scene), |t| {
         stats.shadow_collisions += 1;
         media.sigma_t_rgb(scene, acc, t)
     });
@@ -341,12 +372,12 @@ pub fn transmittance_rgb(scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sam
 /// Ratio-tracking estimate of the transmittance along `ray` over `[0, t_max]`.
 pub fn transmittance(scene: &Scene, ray: &Ray, t_max: f64, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> f32 {
     let media = RayMedia::new(scene, ray, t_max);
-    transmittance_in(scene, &media, sampler, ctx)
+    transmittance_in(scene, &media, None, sampler, ctx)
 }
 
 /// [`transmittance`] through the media `media` of a ray (grey: the scalar extinction).
 #[inline]
-fn transmittance_in(scene: &Scene, media: &RayMedia, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> f32 {
+fn transmittance_in(scene: &Scene, media: &RayMedia, first: Option<f64>, sampler: &mut Sampler, ctx: &mut ThreadContext<'_>) -> f32 {
     ctx.stats.shadow_rays += 1;
     if media.is_empty() {
         return 1.0;
@@ -355,7 +386,8 @@ fn transmittance_in(scene: &Scene, media: &RayMedia, sampler: &mut Sampler, ctx:
     let acc = &mut ctx.accessors;
     let mut n_segments = 0u64;
     let segments = media.segments(scene).inspect(|_| n_segments += 1);
-    let tr = ratio_tracking(segments, sampler, |t| {
+    let tau = first.unwrap_or_else(|| sampler.optical_depth());
+    let tr = ratio_tracking_from(segments, tau, sampler, |t| {
         stats.shadow_collisions += 1;
         f64::from(media.sigma_t(scene, acc, t))
     });
