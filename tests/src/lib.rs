@@ -140,6 +140,8 @@ pub struct Reference {
     pub var: Vec<[f32; 3]>,
     /// Width and height.
     pub size: (usize, usize),
+    /// Samples per pixel of the reference (`spp_total` of `PREFIX.json`), if it says.
+    pub spp: Option<u64>,
 }
 
 /// Reads `PREFIX.exr` and `PREFIX.var.exr` (e.g. `tests/golden/NAME`), panicking with the
@@ -154,7 +156,12 @@ pub fn read_reference(prefix: &Path) -> Reference {
     let (mean, size) = read(".exr");
     let (var, var_size) = read(".var.exr");
     assert_eq!(size, var_size, "{}: mean and variance sizes differ", prefix.display());
-    Reference { mean, var, size }
+    let json = PathBuf::from(format!("{}.json", prefix.display()));
+    let spp = std::fs::read_to_string(&json)
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .and_then(|info| info.get("spp_total").and_then(|n| n.as_u64()));
+    Reference { mean, var, size, spp }
 }
 
 /// The outcome of [`compare_with_reference`].
@@ -180,6 +187,16 @@ pub fn compare_with_reference(name: &str, out: &RenderOutput, r: &Reference) -> 
         "{name}: render and reference sizes differ"
     );
     let robust = brume_compare::robust_variance(&out.variance, out.width as usize, out.height as usize);
+    // A floor under the render's variance: the reference's per-sample variance at the
+    // render's spp. A pixel whose rare bright samples (a lens- or filter-blurred edge) none
+    // of the render's samples met has a variance estimate of 0 even with its neighbours,
+    // and a correct render then fails by the reference's own tiny noise (thinlens_gauss:
+    // pixel (10, 25) is the bare environment in 256 and in 4,096 Brume samples, 1.1e-4
+    // above it in the reference's 16,384). Only ever more lenient, and by what the
+    // reference measured.
+    let pixels = (out.width as u64 * out.height as u64).max(1);
+    let render_spp = (out.stats.camera_samples / pixels).max(1);
+    let floor_scale = r.spp.map_or(0.0, |ref_spp| ref_spp as f64 / render_spp as f64);
     let n = out.rgba.len() * 3;
     let (mut a, mut va, mut b, mut vb) = (
         Vec::with_capacity(n),
@@ -190,7 +207,7 @@ pub fn compare_with_reference(name: &str, out: &RenderOutput, r: &Reference) -> 
     for i in 0..out.rgba.len() {
         for c in 0..3 {
             a.push(f64::from(out.rgba[i][c]));
-            va.push(f64::from(robust[i][c]));
+            va.push(f64::from(robust[i][c]).max(f64::from(r.var[i][c]) * floor_scale));
             b.push(f64::from(r.mean[i][c]));
             vb.push(f64::from(r.var[i][c]));
         }

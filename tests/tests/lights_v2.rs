@@ -640,7 +640,10 @@ fn raymarch_constant_map_equals_radiance() {
     );
     let render_rm = |built: &brume_scene::build::BuiltScene| {
         let mut settings = built.settings;
-        settings.spp = 8;
+        // 32 spp: at 8, the sphere light's and the sun cone's rare samples put a pixel beyond
+        // the Bonferroni bound depending on the streams (the map's bilinear sampling changed
+        // them: z 5.6 at 8 spp, worst 3.3 and image-mean z 0.17 at 32).
+        settings.spp = 32;
         brume_render::render(
             &built.scene,
             &brume_render::RayMarch { step: 4.0, max_depth: 2 },

@@ -6,22 +6,28 @@
 //! radiance is bilinear between pixel centres: column `k` at `u = (k + ½) / W` (wrapping
 //! around), row `j` at `v = (j + ½) / H` (clamped at the poles).
 //!
-//! **Importance sampling** (pbrt-v4's `PiecewiseConstant2D` over the image): a
-//! piecewise-constant density over the pixel cells in `(u, v)`, proportional to
-//! `f(j, k) · sin θ_j`, where `f` is the mean over the pixel's footprint of the bilinear
-//! reconstruction's channel sum (the 3 × 3 neighbourhood weighted by `(1/8, 3/4, 1/8)`
-//! in each axis, rows clamped and columns wrapped as the lookup does) and `θ_j` the polar
-//! angle of row `j`'s centre. Because `f` is the exact footprint mean of a non-negative
-//! reconstruction, it is positive wherever the reconstruction is positive somewhere in the
-//! cell: every direction with radiance has a positive density (no bias). A marginal CDF over
-//! the rows and one conditional CDF per row are stored as `f32` (`H · (W + 1) + H + 1`
-//! floats: a third of the RGB map's own size).
+//! **Importance sampling** (issue 17: piecewise bilinear, as Mitsuba's hierarchical warp
+//! is): the radiance is bilinear on the *patches* between pixel centres — patch `(j, k)`
+//! spans columns `k` to `k + 1` (wrapping) and rows `j − 1` to `j`, with half-height strips
+//! at the poles (rows 0 and `H − 1` clamped: linear in `u` only), `H + 1` patch rows. A
+//! patch is chosen with probability proportional to the mean of its corners' channel sums
+//! times its `(u, v)` area times `sin θ` at its centre (a marginal CDF over the patch rows
+//! and one conditional CDF per row, `f32`), and the point inside it from the bilinear
+//! interpolant of the channel sums itself (the two fractions of the CDF cells drawn, by
+//! inverting a linear marginal and a linear conditional). So the density follows the
+//! reconstruction exactly: a one-pixel sun is sampled as its bilinear tent, and radiance
+//! over density varies only with colour and `sin θ` inside a patch. (The earlier piecewise-
+//! constant density over pixel cells let it vary 4× inside the sun's cell and from 0 to 5×
+//! in its neighbours: 1.8× the variance of Mitsuba's single scattering on cloud_hdri_small.)
+//! The interpolant is positive wherever the radiance is, so every direction with radiance
+//! has a positive density (no bias). `(H + 1)(W + 1) + H + 2` floats are stored: about a
+//! third of the RGB map's own size.
 //!
 //! **Invariant (exact pdf):** the density [`EnvMap::pdf`] returns is the one
-//! [`EnvMap::sample`] draws from: both read the probability of a cell from the same stored
-//! CDF entries (`(c[k + 1] − c[k]) · (m[j + 1] − m[j])`, differences of the `f32` values in
-//! `f64`), and the solid-angle density is that over the cell's `(u, v)` area divided by
-//! `2π² sin θ` at the direction itself. Cells of zero probability are never chosen.
+//! [`EnvMap::sample`] draws from: both read the probability of a patch from the same stored
+//! CDF entries (differences of the `f32` values in `f64`) and the same corner sums, and the
+//! solid-angle density is that over the `(u, v)` square divided by `2π² sin θ` at the
+//! direction itself. Patches of zero probability are never chosen.
 
 // `!(a > b)` is deliberate: it is true for NaN, which must be rejected.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -41,10 +47,13 @@ pub struct EnvMap {
     texels: Vec<[f32; 3]>,
     /// `cos` and `sin` of the rotation about +Y (map to world).
     rotation: (f64, f64),
-    /// Per row, the `W + 1` values of its conditional CDF (`0` first, `1` last).
+    /// Per patch row (`H + 1` of them), the `W + 1` values of its conditional CDF (`0`
+    /// first, `1` last).
     conditional: Vec<f32>,
-    /// The `H + 1` values of the marginal CDF over the rows.
+    /// The `H + 2` values of the marginal CDF over the patch rows.
     marginal: Vec<f32>,
+    /// Channel sums of the texels (the patches' corner values), row-major.
+    sums: Vec<f32>,
     /// The mean over the sphere of the radiance's channel sum (the selection weight).
     mean_radiance: f64,
 }
@@ -72,35 +81,24 @@ impl EnvMap {
             .into_iter()
             .map(|t| t.map(|c| if c.is_finite() && c > 0.0 { (c * scale).min(f32::MAX) } else { 0.0 }))
             .collect();
-        let sum = |t: &[f32; 3]| f64::from(t[0]) + f64::from(t[1]) + f64::from(t[2]);
+        let sums: Vec<f32> = texels
+            .iter()
+            .map(|t| (f64::from(t[0]) + f64::from(t[1]) + f64::from(t[2])) as f32)
+            .collect();
         let (w, h) = (width, height);
-        // Footprint means of the bilinear reconstruction: first along rows (wrapping), then
-        // along columns (clamped).
-        let mut along_u = vec![0.0f64; w * h];
-        for j in 0..h {
-            let row = &texels[j * w..(j + 1) * w];
-            for k in 0..w {
-                let left = &row[(k + w - 1) % w];
-                let right = &row[(k + 1) % w];
-                along_u[j * w + k] = 0.125 * sum(left) + 0.75 * sum(&row[k]) + 0.125 * sum(right);
-            }
-        }
-        let mut conditional = Vec::with_capacity(h * (w + 1));
-        let mut row_weights = Vec::with_capacity(h);
+        let mut conditional = Vec::with_capacity((h + 1) * (w + 1));
+        let mut row_weights = Vec::with_capacity(h + 1);
         let mut mean_radiance = 0.0;
-        for j in 0..h {
-            let up = &along_u[j.saturating_sub(1) * w..][..w];
-            let here = &along_u[j * w..][..w];
-            let down = &along_u[(j + 1).min(h - 1) * w..][..w];
-            let theta = PI * (j as f64 + 0.5) / h as f64;
-            let sin_theta = theta.sin();
-            let f: Vec<f64> = (0..w)
-                .map(|k| (0.125 * up[k] + 0.75 * here[k] + 0.125 * down[k]) * sin_theta)
-                .collect();
+        for j in 0..=h {
+            let (top, bottom) = patch_rows(j, h);
+            let (v0, v1) = patch_v(j, h);
+            let sin_theta = (PI * 0.5 * (v0 + v1)).sin();
+            let area = (v1 - v0) / w as f64;
+            let f: Vec<f64> = (0..w).map(|k| patch_mean(&sums, w, top, bottom, k) * area * sin_theta).collect();
             let total: f64 = f.iter().sum();
             row_weights.push(total);
-            // Solid angle of a cell: (2π / W) (π / H) sin θ, over 4π.
-            mean_radiance += total * (2.0 * PI / w as f64) * (PI / h as f64) / (4.0 * PI);
+            // The (u, v) area element is 2π² sin θ of solid angle, over 4π.
+            mean_radiance += total * 2.0 * PI * PI / (4.0 * PI);
             conditional.extend(cdf(&f));
         }
         let marginal = cdf(&row_weights);
@@ -115,6 +113,7 @@ impl EnvMap {
             rotation: (angle.cos(), angle.sin()),
             conditional,
             marginal,
+            sums,
             mean_radiance,
         })
     }
@@ -126,7 +125,7 @@ impl EnvMap {
 
     /// Bytes held by the sampling distribution (for the memory bound: at most twice the map's).
     pub fn distribution_bytes(&self) -> usize {
-        (self.conditional.len() + self.marginal.len()) * std::mem::size_of::<f32>()
+        (self.conditional.len() + self.marginal.len() + self.sums.len()) * std::mem::size_of::<f32>()
     }
 
     /// Bytes held by the map's pixels.
@@ -193,12 +192,53 @@ impl EnvMap {
         self.lookup(u, v)
     }
 
-    /// Probability of pixel cell `(j, k)` (from the stored CDFs).
-    fn cell_probability(&self, j: usize, k: usize) -> f64 {
+    /// Probability of patch `(j, k)` (from the stored CDFs).
+    fn patch_probability(&self, j: usize, k: usize) -> f64 {
         let row = &self.conditional[j * (self.width + 1)..][..self.width + 1];
         let p_row = f64::from(self.marginal[j + 1]) - f64::from(self.marginal[j]);
         let p_col = f64::from(row[k + 1]) - f64::from(row[k]);
         p_row * p_col
+    }
+
+    /// The corner sums of patch `(j, k)`: (top left, top right, bottom left, bottom right).
+    fn corners(&self, j: usize, k: usize) -> [f64; 4] {
+        let (top, bottom) = patch_rows(j, self.height);
+        let w = self.width;
+        let k1 = (k + 1) % w;
+        let at = |r: usize, c: usize| f64::from(self.sums[r * w + c]);
+        [at(top, k), at(top, k1), at(bottom, k), at(bottom, k1)]
+    }
+
+    /// The `(u, v)` density at fraction `(s, t)` of patch `(j, k)`.
+    fn density_in_patch(&self, j: usize, k: usize, s: f64, t: f64) -> f64 {
+        let [a, b, c, d] = self.corners(j, k);
+        let mean = 0.25 * (a + b + c + d);
+        if !(mean > 0.0) {
+            return 0.0;
+        }
+        let f = (1.0 - t) * ((1.0 - s) * a + s * b) + t * ((1.0 - s) * c + s * d);
+        let (v0, v1) = patch_v(j, self.height);
+        // Probability over the patch's (u, v) area, times the interpolant over its mean.
+        self.patch_probability(j, k) * (f / mean) * self.width as f64 / (v1 - v0)
+    }
+
+    /// The patch of `(u, v)` and the fractions in it.
+    fn patch_of(&self, u: f64, v: f64) -> (usize, usize, f64, f64) {
+        let (w, h) = (self.width, self.height);
+        let x = u * w as f64 - 0.5;
+        let x0 = x.floor();
+        let k = (x0 as i64).rem_euclid(w as i64) as usize;
+        let s = (x - x0).clamp(0.0, 1.0);
+        let y = v * h as f64 - 0.5;
+        let (j, t) = if y < 0.0 {
+            (0, (v * h as f64 * 2.0).clamp(0.0, 1.0))
+        } else if y >= (h - 1) as f64 {
+            (h, ((y - (h - 1) as f64) * 2.0).clamp(0.0, 1.0))
+        } else {
+            let y0 = y.floor();
+            (y0 as usize + 1, y - y0)
+        };
+        (j, k, s, t)
     }
 
     /// Solid-angle density of [`Self::sample`] drawing unit world direction `d`.
@@ -209,9 +249,8 @@ impl EnvMap {
             return 0.0;
         }
         let (u, v) = Self::uv(m);
-        let k = ((u * self.width as f64) as usize).min(self.width - 1);
-        let j = ((v * self.height as f64) as usize).min(self.height - 1);
-        self.cell_probability(j, k) * (self.width * self.height) as f64 / (2.0 * PI * PI * sin_theta)
+        let (j, k, s, t) = self.patch_of(u, v);
+        self.density_in_patch(j, k, s, t) / (2.0 * PI * PI * sin_theta)
     }
 
     /// Draws a direction from `(u1, u2)` in `[0, 1)²`; `None` where the map is black or the
@@ -220,15 +259,23 @@ impl EnvMap {
         let (j, fv) = sample_cdf(&self.marginal, u1)?;
         let row = &self.conditional[j * (self.width + 1)..][..self.width + 1];
         let (k, fu) = sample_cdf(row, u2)?;
-        let u = (k as f64 + fu) / self.width as f64;
-        let v = (j as f64 + fv) / self.height as f64;
+        // Inside the patch: t from the linear marginal, then s from the linear conditional.
+        let [a, b, c, d] = self.corners(j, k);
+        let t = sample_linear(a + b, c + d, fv);
+        let s = sample_linear((1.0 - t) * a + t * c, (1.0 - t) * b + t * d, fu);
+        let (v0, v1) = patch_v(j, self.height);
+        let mut u = (k as f64 + 0.5 + s) / self.width as f64;
+        if u >= 1.0 {
+            u -= 1.0;
+        }
+        let v = v0 + (v1 - v0) * t;
         let (theta, phi) = (PI * v, 2.0 * PI * u);
         let sin_theta = theta.sin();
         if !(sin_theta > 0.0) {
             return None;
         }
         let m = DVec3::new(sin_theta * phi.sin(), theta.cos(), -sin_theta * phi.cos());
-        let pdf = self.cell_probability(j, k) * (self.width * self.height) as f64 / (2.0 * PI * PI * sin_theta);
+        let pdf = self.density_in_patch(j, k, s, t) / (2.0 * PI * PI * sin_theta);
         if !(pdf > 0.0 && pdf.is_finite()) {
             return None;
         }
@@ -238,6 +285,41 @@ impl EnvMap {
             pdf,
         })
     }
+}
+
+/// The texel rows at the top and bottom of patch row `j` of a map `h` rows high (the polar
+/// strips repeat their row).
+fn patch_rows(j: usize, h: usize) -> (usize, usize) {
+    (j.saturating_sub(1).min(h - 1), j.min(h - 1))
+}
+
+/// The `v` range of patch row `j`: half a row at each pole, whole rows between centres.
+fn patch_v(j: usize, h: usize) -> (f64, f64) {
+    let hf = h as f64;
+    let lo = if j == 0 { 0.0 } else { (j as f64 - 0.5) / hf };
+    let hi = if j == h { 1.0 } else { (j as f64 + 0.5) / hf };
+    (lo, hi)
+}
+
+/// The mean of the corner sums of patch `(top row, k)`–`(bottom row, k + 1)`.
+fn patch_mean(sums: &[f32], w: usize, top: usize, bottom: usize, k: usize) -> f64 {
+    let k1 = (k + 1) % w;
+    let at = |r: usize, c: usize| f64::from(sums[r * w + c]);
+    0.25 * (at(top, k) + at(top, k1) + at(bottom, k) + at(bottom, k1))
+}
+
+/// The point in `[0, 1)` with CDF `u` under the density proportional to `(1 − x) p + x q`
+/// (`p, q >= 0`, not both zero), in the cancellation-free form.
+fn sample_linear(p: f64, q: f64, u: f64) -> f64 {
+    if !(p + q > 0.0) {
+        return u;
+    }
+    // CDF(x) (p + q) / 2 = p x + (q − p) x² / 2 = r.
+    let r = u * 0.5 * (p + q);
+    let disc = (p * p + 2.0 * (q - p) * r).max(0.0);
+    let den = p + disc.sqrt();
+    let x = if den > 0.0 { 2.0 * r / den } else { u };
+    x.clamp(0.0, 1.0 - f64::EPSILON / 2.0)
 }
 
 /// The normalised CDF of non-negative weights `f` (`f.len() + 1` values, `0` first and `1`
@@ -386,6 +468,77 @@ mod tests {
             assert!((pdf - s.pdf).abs() <= 1e-6 * s.pdf, "{pdf} vs {}", s.pdf);
             assert!((map.eval(s.wi) - s.radiance).abs().max_element() <= 1e-3 * s.radiance.max_element().max(1.0));
         }
+    }
+
+    /// The samples are distributed as `pdf` says: the Monte Carlo estimate of the radiance's
+    /// integral over the sphere, E[L(d) / pdf(d)], matches a quadrature of it (to 4 standard
+    /// errors), for the test map and for one with a one-pixel sun.
+    #[test]
+    fn samples_estimate_the_radiance_integral() {
+        let sun_map = {
+            let (w, h) = (32, 16);
+            let texels = (0..w * h)
+                .map(|i| if i == 5 * w + 9 { [4000.0; 3] } else { [0.2, 0.3, 0.4] })
+                .collect();
+            EnvMap::new(w, h, texels, 1.0, 0.0).expect("map")
+        };
+        for map in [test_map(), sun_map] {
+            let (nt, np) = (800, 1600);
+            let mut quad = 0.0;
+            for a in 0..nt {
+                let theta = PI * (a as f64 + 0.5) / nt as f64;
+                for b in 0..np {
+                    let phi = 2.0 * PI * (b as f64 + 0.5) / np as f64;
+                    let d = DVec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
+                    quad += f64::from(map.eval(d).element_sum()) * theta.sin() * (PI / nt as f64) * (2.0 * PI / np as f64);
+                }
+            }
+            let mut rng = crate::sampler::Sampler::new(4, 5, 6);
+            let n = 200_000;
+            let (mut sum, mut sum2) = (0.0, 0.0);
+            for _ in 0..n {
+                let x = map
+                    .sample(rng.next_f64(), rng.next_f64())
+                    .map_or(0.0, |s| f64::from(s.radiance.element_sum()) / s.pdf);
+                sum += x;
+                sum2 += x * x;
+            }
+            let mean = sum / n as f64;
+            let se = ((sum2 / n as f64 - mean * mean) / n as f64).sqrt();
+            assert!(
+                (mean - quad).abs() < 4.0 * se + 1e-4 * quad,
+                "estimate {mean} ± {se} against {quad}"
+            );
+        }
+    }
+
+    /// The density follows the bilinear reconstruction: for a grey map with a one-pixel sun,
+    /// radiance over density varies near the sun only as sin θ does across a patch (here
+    /// 0.93–1.06 of the patch centre's: under 1.2× in all). Piecewise-constant cells let it
+    /// vary from 0 to 5×.
+    #[test]
+    fn a_one_pixel_sun_is_sampled_as_its_bilinear_tent() {
+        let (w, h) = (32, 16);
+        let texels = (0..w * h).map(|i| if i == 5 * w + 9 { [4000.0; 3] } else { [0.001; 3] }).collect();
+        let map = EnvMap::new(w, h, texels, 1.0, 0.0).expect("map");
+        let mut rng = crate::sampler::Sampler::new(7, 8, 9);
+        let (mut lo, mut hi, mut n) = (f64::INFINITY, 0.0f64, 0);
+        for _ in 0..20_000 {
+            let Some(s) = map.sample(rng.next_f64(), rng.next_f64()) else {
+                continue;
+            };
+            let (u, v) = EnvMap::uv(map.to_map(s.wi));
+            let (k, j) = (u * w as f64, v * h as f64);
+            // Within a pixel of the sun's centre (9.5, 5.5), where the sun dominates.
+            if (k - 9.5).abs() < 0.9 && (j - 5.5).abs() < 0.9 {
+                let r = f64::from(s.radiance.element_sum()) / s.pdf;
+                lo = lo.min(r);
+                hi = hi.max(r);
+                n += 1;
+            }
+        }
+        assert!(n > 10_000, "{n} samples near the sun");
+        assert!(hi / lo < 1.2, "radiance / pdf varies {lo} .. {hi} near the sun");
     }
 
     #[test]
