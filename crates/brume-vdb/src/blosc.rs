@@ -20,7 +20,17 @@ const HEADER_LEN: usize = 16;
 
 /// Decodes one blosc1 frame. `max_len` bounds the decompressed size the header may announce
 /// (checked before allocating). The error is a sentence for [`crate::VdbError`].
+#[cfg(test)]
 pub(crate) fn decompress(frame: &[u8], max_len: usize) -> Result<Vec<u8>, String> {
+    let (mut out, mut scratch) = (Vec::new(), Vec::new());
+    decompress_into(frame, max_len, &mut out, &mut scratch)?;
+    Ok(out)
+}
+
+/// As [`decompress`], into `out` (resized to the decompressed length), with `scratch` for
+/// the blocks: buffers that are reused keep their allocation.
+pub(crate) fn decompress_into(frame: &[u8], max_len: usize, out: &mut Vec<u8>, scratch: &mut Vec<u8>) -> Result<(), String> {
+    out.clear();
     let header = frame
         .get(..HEADER_LEN)
         .ok_or_else(|| format!("blosc frame of {} bytes is shorter than its 16-byte header", frame.len()))?;
@@ -42,10 +52,11 @@ pub(crate) fn decompress(frame: &[u8], max_len: usize) -> Result<Vec<u8>, String
     }
     let frame = &frame[..cbytes.max(HEADER_LEN)];
     if flags & FLAG_MEMCPYED != 0 {
-        return frame
+        let stored = frame
             .get(HEADER_LEN..HEADER_LEN + nbytes)
-            .map(<[u8]>::to_vec)
-            .ok_or_else(|| format!("stored blosc frame holds fewer than its {nbytes} bytes"));
+            .ok_or_else(|| format!("stored blosc frame holds fewer than its {nbytes} bytes"))?;
+        out.extend_from_slice(stored);
+        return Ok(());
     }
     if flags & FLAG_BITSHUFFLE != 0 {
         return Err("bit-shuffled blosc data is not supported".to_owned());
@@ -55,7 +66,7 @@ pub(crate) fn decompress(frame: &[u8], max_len: usize) -> Result<Vec<u8>, String
         return Err(format!("unsupported blosc codec {} (only LZ4 is supported)", codec_name(codec)));
     }
     if nbytes == 0 {
-        return Ok(Vec::new());
+        return Ok(());
     }
     if blocksize == 0 {
         return Err("blosc frame has a zero block size".to_owned());
@@ -65,8 +76,9 @@ pub(crate) fn decompress(frame: &[u8], max_len: usize) -> Result<Vec<u8>, String
     if starts_end > frame.len() {
         return Err(format!("blosc frame too short for its {n_blocks} block offsets"));
     }
-    let mut out = vec![0u8; nbytes];
-    let mut scratch = vec![0u8; blocksize.min(nbytes)];
+    out.resize(nbytes, 0);
+    scratch.clear();
+    scratch.resize(blocksize.min(nbytes), 0);
     for block_idx in 0..n_blocks {
         let block_start = block_idx * blocksize;
         let block_len = blocksize.min(nbytes - block_start);
@@ -86,7 +98,7 @@ pub(crate) fn decompress(frame: &[u8], max_len: usize) -> Result<Vec<u8>, String
             target.copy_from_slice(dest);
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Decodes the `n_splits` streams of one block starting at `offset` into `dest`.

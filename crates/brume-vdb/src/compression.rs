@@ -148,7 +148,19 @@ impl<T: GridValue> Frame<'_, T> {
     /// in order from the stored values, inactive ones an inactive value when compacted);
     /// slots without a stored value keep what `out` held.
     pub(crate) fn expand(&self, ctx: &Ctx<'_>, codec: &Codec, value_mask: &NodeMask, out: &mut [T]) -> Result<(), VdbError> {
-        let decoded;
+        self.expand_with(ctx, codec, value_mask, out, &mut Scratch::default())
+    }
+
+    /// As [`Frame::expand`], decompressing into `scratch` (reused between arrays, so that
+    /// a batch of leaves allocates its buffers once).
+    pub(crate) fn expand_with(
+        &self,
+        ctx: &Ctx<'_>,
+        codec: &Codec,
+        value_mask: &NodeMask,
+        out: &mut [T],
+        scratch: &mut Scratch,
+    ) -> Result<(), VdbError> {
         let bytes: &[u8] = match &self.data {
             Data::Plain(bytes) => bytes,
             Data::Compressed {
@@ -157,8 +169,8 @@ impl<T: GridValue> Frame<'_, T> {
                 n_bytes,
                 size_at,
             } => {
-                decoded = decompress(ctx, *blosc, chunk, *n_bytes, *size_at)?;
-                &decoded
+                decompress(ctx, *blosc, chunk, *n_bytes, *size_at, scratch)?;
+                &scratch.decoded
             }
         };
         let elem = stored_size::<T>(codec.stored);
@@ -285,37 +297,47 @@ fn read_data<'c>(cur: &'c mut Cursor<'_>, compression: Compression, n_bytes: usi
     })
 }
 
-/// Decompresses a blosc or zlib chunk to exactly `n_bytes` bytes.
-fn decompress(ctx: &Ctx<'_>, blosc: bool, chunk: &[u8], n_bytes: usize, size_at: usize) -> Result<Vec<u8>, VdbError> {
+/// Buffers for decompressing value arrays, kept between arrays.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    /// The last array's decompressed bytes.
+    decoded: Vec<u8>,
+    /// A blosc block before it is unshuffled.
+    block: Vec<u8>,
+}
+
+/// Decompresses a blosc or zlib chunk to exactly `n_bytes` bytes, into `scratch.decoded`.
+fn decompress(ctx: &Ctx<'_>, blosc: bool, chunk: &[u8], n_bytes: usize, size_at: usize, scratch: &mut Scratch) -> Result<(), VdbError> {
     let kind = if blosc { "blosc" } else { "zip" };
-    let decoded = if blosc {
+    let decoded = &mut scratch.decoded;
+    if blosc {
         // OpenVDB pads very small inputs before compressing: accept a little more.
-        blosc::decompress(chunk, n_bytes + 256).map_err(|e| ctx.corrupt(size_at, e))?
+        blosc::decompress_into(chunk, n_bytes + 256, decoded, &mut scratch.block).map_err(|e| ctx.corrupt(size_at, e))?;
     } else {
-        inflate(chunk, n_bytes).map_err(|e| ctx.corrupt(size_at, e))?
-    };
+        inflate(chunk, n_bytes, decoded).map_err(|e| ctx.corrupt(size_at, e))?;
+    }
     if decoded.len() < n_bytes {
         return Err(ctx.corrupt(
             size_at,
             format!("{kind} chunk decompressed to {} bytes, expected {n_bytes}", decoded.len()),
         ));
     }
-    let mut decoded = decoded;
     decoded.truncate(n_bytes);
-    Ok(decoded)
+    Ok(())
 }
 
-/// Inflates a zlib stream, reading at most `n_bytes + 1` bytes of output.
-fn inflate(chunk: &[u8], n_bytes: usize) -> Result<Vec<u8>, String> {
-    let mut out = Vec::with_capacity(n_bytes);
+/// Inflates a zlib stream into `out`, reading at most `n_bytes + 1` bytes of output.
+fn inflate(chunk: &[u8], n_bytes: usize, out: &mut Vec<u8>) -> Result<(), String> {
+    out.clear();
+    out.reserve(n_bytes);
     flate2::read::ZlibDecoder::new(chunk)
         .take(n_bytes as u64 + 1)
-        .read_to_end(&mut out)
+        .read_to_end(out)
         .map_err(|e| format!("zlib: {e}"))?;
     if out.len() != n_bytes {
         return Err(format!("zlib chunk decompressed to {} bytes, expected {n_bytes}", out.len()));
     }
-    Ok(out)
+    Ok(())
 }
 
 #[cfg(test)]

@@ -7,13 +7,13 @@
 //! the value mask again and the compressed 8³ values.
 
 use std::collections::HashMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use glam::{DMat4, IVec3};
 
-use rayon::prelude::*;
-
-use crate::compression::{Codec, Frame, read_compressed_values, read_frame, read_full};
-use crate::cursor::Cursor;
+use crate::compression::{Codec, Frame, Scratch, read_compressed_values, read_frame, read_full};
+use crate::cursor::{Ctx, Cursor};
 use crate::error::VdbError;
 use crate::grid::{
     GridClass, LEAF_DIM, LEAF_VOXELS, LOWER_DIM, LOWER_SLOTS, Ranges, RootEntry, RootSlot, RowTables, SparseGrid, Stats, TILE_BIT,
@@ -237,11 +237,14 @@ impl<T: GridValue> Builder<T> {
 
     /// Reads every leaf's buffer: its value mask and its 512 values.
     ///
-    /// The buffers are read in batches: the framing of each leaf (its mask, metadata and
-    /// the bytes of its chunk) in file order, then the batch's leaves are decompressed and
-    /// expanded in parallel on the rayon pool, straight into their place in the values,
-    /// while the next batch is read. The grid, its statistics and the first error (in file
-    /// order) are those of a sequential read on any number of threads.
+    /// The calling thread reads the buffers in batches (the framing of each leaf, its mask,
+    /// metadata and the bytes of its chunk, in file order) and hands each batch to the rayon
+    /// pool, which decompresses and expands it straight into its place in the values, masks
+    /// and ranges while the next batches are read; when [`MAX_IN_FLIGHT`] batches wait, the
+    /// reader decodes the batch it just read itself, which bounds the memory of the batches
+    /// and keeps every thread busy. There is no barrier between batches: the statistics
+    /// are folded once every batch is done. The grid, its statistics and the first error
+    /// (in file order) are those of a sequential read on any number of threads.
     fn read_buffers(&mut self, cur: &mut Cursor<'_>) -> Result<(Vec<T>, Vec<[u64; 8]>), VdbError> {
         let n_leaves = self.leaf_origins.len();
         // Each leaf buffer takes at least its mask and the metadata byte.
@@ -251,44 +254,80 @@ impl<T: GridValue> Builder<T> {
                 .truncated(cur.pos(), &format!("buffers of {n_leaves} leaves"), n_leaves * 65, cur.remaining()));
         }
         let (codec, background) = (self.codec, self.background);
-        let mut values: Vec<T> = Vec::with_capacity(n_leaves * LEAF_VOXELS);
-        let mut masks = Vec::with_capacity(n_leaves);
-        let mut batch = read_leaf_batch(cur, &codec, background, n_leaves);
-        loop {
-            let LeafBatch { leaves, error } = batch;
-            let start = values.len();
-            values.resize(start + leaves.len() * LEAF_VOXELS, background);
-            let out = &mut values[start..];
-            let origins = self.leaf_origins.get(masks.len()..masks.len() + leaves.len()).unwrap_or(&[]);
-            let more = error.is_none() && masks.len() + leaves.len() < n_leaves;
-            let ctx = cur.ctx;
-            let (summaries, next) = rayon::join(
-                || {
-                    out.par_chunks_mut(LEAF_VOXELS)
-                        .zip(leaves.par_iter())
-                        .zip(origins.par_iter())
-                        .map(|((out, leaf), &origin)| {
-                            leaf.frame.expand(&ctx, &codec, &leaf.mask, out)?;
-                            Ok(LeafSummary::of(origin, &leaf.mask, out))
-                        })
-                        .collect::<Vec<Result<LeafSummary, VdbError>>>()
-                },
-                || more.then(|| read_leaf_batch(cur, &codec, background, n_leaves - masks.len() - leaves.len())),
-            );
-            for (leaf, summary) in leaves.iter().zip(summaries) {
-                self.add_leaf_summary(summary?);
-                let mut words = [0u64; 8];
-                words.copy_from_slice(leaf.mask.words());
-                masks.push(words);
+        // Allocated whole (a zero background is a zeroed allocation, whose pages the decode
+        // tasks touch first), then split between the batches.
+        let mut values: Vec<T> = vec![background; n_leaves * LEAF_VOXELS];
+        let mut masks = vec![[0u64; 8]; n_leaves];
+        let mut ranges = vec![ValueRange::EMPTY; n_leaves];
+        let outcomes: Mutex<Vec<(usize, BatchOutcome)>> = Mutex::new(Vec::new());
+        let in_flight = AtomicUsize::new(0);
+        let failed = AtomicBool::new(false);
+        let mut read_error = None;
+        let ctx = cur.ctx;
+        let origins = self.leaf_origins.as_slice();
+        rayon::scope(|scope| {
+            let (outcomes, in_flight, failed) = (&outcomes, &in_flight, &failed);
+            let (mut values, mut masks, mut ranges, mut origins) = (&mut values[..], &mut masks[..], &mut ranges[..], origins);
+            let mut index = 0;
+            while !origins.is_empty() && !failed.load(Ordering::Relaxed) {
+                let LeafBatch { leaves, error } = read_leaf_batch(cur, &codec, background, origins.len());
+                let n = leaves.len().min(origins.len());
+                let job;
+                (job, values, masks, ranges, origins) = {
+                    let (v, values) = std::mem::take(&mut values).split_at_mut(n * LEAF_VOXELS);
+                    let (m, masks) = std::mem::take(&mut masks).split_at_mut(n);
+                    let (r, ranges) = std::mem::take(&mut ranges).split_at_mut(n);
+                    let (o, origins) = origins.split_at(n);
+                    let job = BatchJob {
+                        leaves,
+                        values: v,
+                        masks: m,
+                        ranges: r,
+                        origins: o,
+                    };
+                    (job, values, masks, ranges, origins)
+                };
+                let run = move || {
+                    let outcome = job.run(&ctx, &codec);
+                    if outcome.error.is_some() {
+                        failed.store(true, Ordering::Relaxed);
+                    }
+                    outcomes
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner)
+                        .push((index, outcome));
+                };
+                if in_flight.load(Ordering::Acquire) >= MAX_IN_FLIGHT {
+                    run();
+                } else {
+                    in_flight.fetch_add(1, Ordering::AcqRel);
+                    scope.spawn(move |_| {
+                        run();
+                        in_flight.fetch_sub(1, Ordering::AcqRel);
+                    });
+                }
+                index += 1;
+                if let Some(error) = error {
+                    read_error = Some(error);
+                    break;
+                }
             }
-            if let Some(error) = error {
+        });
+        let mut outcomes = outcomes.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner);
+        outcomes.sort_by_key(|&(index, _)| index);
+        // Batches are read in file order, so the first failed batch holds the first error
+        // of the leaves, and a read error comes after the leaves read before it.
+        for (_, outcome) in outcomes {
+            if let Some(error) = outcome.error {
                 return Err(error);
             }
-            match next {
-                Some(next) => batch = next,
-                None => return Ok((values, masks)),
-            }
+            self.add_batch_summary(&outcome.summary);
         }
+        if let Some(error) = read_error {
+            return Err(error);
+        }
+        self.leaf_ranges = ranges;
+        Ok((values, masks))
     }
 
     /// Stores a tile value, sharing it with the previous one when bitwise equal.
@@ -325,23 +364,25 @@ impl<T: GridValue> Builder<T> {
         }
     }
 
-    /// Adds a leaf's counts, bounds and value range (leaves in file order).
-    fn add_leaf_summary(&mut self, leaf: LeafSummary) {
-        if let Some((lo, hi)) = leaf.active_bbox {
-            self.stats.active_voxel_count += leaf.active as u64;
+    /// Adds a batch's counts and bounds.
+    fn add_batch_summary(&mut self, summary: &BatchSummary) {
+        if let Some((lo, hi)) = summary.active_bbox {
             self.stats.extend_bbox(lo, hi);
         }
-        self.stats.nonfinite_count += leaf.nonfinite as u64;
-        self.stats.negative_count += leaf.negative as u64;
-        self.leaf_ranges.push(leaf.range);
+        self.stats.active_voxel_count += summary.active;
+        self.stats.nonfinite_count += summary.nonfinite;
+        self.stats.negative_count += summary.negative;
     }
 }
 
 /// Compressed bytes of leaf buffers read per batch (the batches in flight are the only
-/// memory the parallel decode adds: two of them, next to a grid of many megabytes).
-const BATCH_BYTES: usize = 1 << 19;
+/// memory the parallel decode adds: at most [`MAX_IN_FLIGHT`] + 1 of them, next to a grid
+/// of many megabytes).
+const BATCH_BYTES: usize = 1 << 18;
 /// Leaves per batch at most (uncompressed files).
-const BATCH_LEAVES: usize = 2048;
+const BATCH_LEAVES: usize = 1024;
+/// Batches handed to the pool and not yet decoded, at most; past it the reader decodes.
+const MAX_IN_FLIGHT: usize = 3;
 
 /// One leaf buffer as read from the file, not yet expanded.
 struct LeafFrame<T> {
@@ -354,6 +395,59 @@ struct LeafFrame<T> {
 struct LeafBatch<T> {
     leaves: Vec<LeafFrame<T>>,
     error: Option<VdbError>,
+}
+
+/// A batch of leaf buffers and the parts of the grid's arrays they expand into.
+struct BatchJob<'a, T> {
+    leaves: Vec<LeafFrame<T>>,
+    values: &'a mut [T],
+    masks: &'a mut [[u64; 8]],
+    ranges: &'a mut [ValueRange],
+    origins: &'a [IVec3],
+}
+
+/// What a decoded batch adds to the grid: its statistics, or the first error of its leaves.
+struct BatchOutcome {
+    summary: BatchSummary,
+    error: Option<VdbError>,
+}
+
+/// A batch's counts and bounds.
+#[derive(Default)]
+struct BatchSummary {
+    active: u64,
+    /// Inclusive bounds of the active voxels (none when there are none).
+    active_bbox: Option<(IVec3, IVec3)>,
+    nonfinite: u64,
+    negative: u64,
+}
+
+impl<T: GridValue> BatchJob<'_, T> {
+    /// Expands every leaf of the batch in file order, stopping at the first error.
+    fn run(self, ctx: &Ctx<'_>, codec: &Codec) -> BatchOutcome {
+        let mut summary = BatchSummary::default();
+        let mut scratch = Scratch::default();
+        let leaves = self.leaves.iter().zip(self.values.chunks_exact_mut(LEAF_VOXELS));
+        let slots = self.masks.iter_mut().zip(self.ranges.iter_mut()).zip(self.origins);
+        for ((leaf, out), ((mask, range), &origin)) in leaves.zip(slots) {
+            if let Err(error) = leaf.frame.expand_with(ctx, codec, &leaf.mask, out, &mut scratch) {
+                return BatchOutcome {
+                    summary,
+                    error: Some(error),
+                };
+            }
+            mask.copy_from_slice(leaf.mask.words());
+            summary.active += leaf.mask.count_on() as u64;
+            if let Some((lo, hi)) = mask_bbox(mask) {
+                let (lo, hi) = (origin + lo, origin + hi);
+                summary.active_bbox = Some(summary.active_bbox.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))));
+            }
+            summary.nonfinite += out.iter().filter(|v| !v.is_finite_value()).count() as u64;
+            summary.negative += out.iter().filter(|v| v.is_negative_value()).count() as u64;
+            *range = T::leaf_range(out);
+        }
+        BatchOutcome { summary, error: None }
+    }
 }
 
 /// Reads up to `left` leaf buffers' framing and bytes, about [`BATCH_BYTES`] of them.
@@ -376,37 +470,18 @@ fn read_leaf_batch<T: GridValue>(cur: &mut Cursor<'_>, codec: &Codec, background
     LeafBatch { leaves, error: None }
 }
 
-/// What a leaf adds to the grid's statistics and ranges.
-struct LeafSummary {
-    active: usize,
-    /// Inclusive bounds of its active voxels (none when it has none).
-    active_bbox: Option<(IVec3, IVec3)>,
-    nonfinite: usize,
-    negative: usize,
-    range: ValueRange,
-}
-
-impl LeafSummary {
-    fn of<T: GridValue>(origin: IVec3, mask: &NodeMask, values: &[T]) -> Self {
-        let active = mask.count_on();
-        let active_bbox = (active > 0).then(|| {
-            let mut lo = IVec3::splat(LEAF_DIM);
-            let mut hi = IVec3::splat(-1);
-            for n in mask.iter_on() {
-                let local = slot_local(n, 3);
-                lo = lo.min(local);
-                hi = hi.max(local);
-            }
-            (origin + lo, origin + hi)
-        });
-        LeafSummary {
-            active,
-            active_bbox,
-            nonfinite: values.iter().filter(|v| !v.is_finite_value()).count(),
-            negative: values.iter().filter(|v| v.is_negative_value()).count(),
-            range: T::leaf_range(values),
-        }
-    }
+/// Local inclusive bounds of the voxels on in a leaf mask (word `x`, byte `y`, bit `z`);
+/// none when none is on.
+fn mask_bbox(words: &[u64; 8]) -> Option<(IVec3, IVec3)> {
+    let x_lo = words.iter().position(|&w| w != 0)?;
+    let x_hi = words.iter().rposition(|&w| w != 0)?;
+    let rows = words.iter().fold(0u64, |acc, &w| acc | w);
+    // Byte `y` of `rows` is on where some row `y` has a voxel; OR-ing its bytes gives `z`.
+    let y_bits = (0..8).filter(|y| (rows >> (8 * y)) & 0xff != 0).fold(0u8, |acc, y| acc | (1 << y));
+    let z_bits = rows.to_le_bytes().iter().fold(0u8, |acc, &b| acc | b);
+    let span = |bits: u8| (bits.trailing_zeros() as i32, 7 - bits.leading_zeros() as i32);
+    let ((y_lo, y_hi), (z_lo, z_hi)) = (span(y_bits), span(z_bits));
+    Some((IVec3::new(x_lo as i32, y_lo, z_lo), IVec3::new(x_hi as i32, y_hi, z_hi)))
 }
 
 /// Rejects node origins that are not multiples of the node's span.
@@ -423,4 +498,46 @@ fn checked_index(cur: &Cursor<'_>, len: usize, what: &str) -> Result<u32, VdbErr
         .ok()
         .filter(|&idx| idx < TILE_BIT)
         .ok_or_else(|| cur.ctx.corrupt(cur.pos(), format!("too many {what}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bounds from the mask's words equal those of its voxels one by one.
+    #[test]
+    fn mask_bbox_equals_the_voxels_bounds() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut checked = 0;
+        for case in 0..2000 {
+            let mut words = [0u64; 8];
+            // Sparse masks (a few voxels), dense ones, and single voxels at the corners.
+            let voxels = [1, 3, 40, 512][case % 4];
+            for _ in 0..voxels {
+                let n = (next() % 512) as usize;
+                words[n >> 6] |= 1 << (n & 63);
+            }
+            if case < 8 {
+                words = [0; 8];
+                let n = [0, 7, 56, 63, 448, 455, 504, 511][case];
+                words[n >> 6] |= 1 << (n & 63);
+            }
+            let mask = NodeMask::from_words(words.to_vec());
+            let mut expected: Option<(IVec3, IVec3)> = None;
+            for n in mask.iter_on() {
+                let l = slot_local(n, 3);
+                expected = Some(expected.map_or((l, l), |(lo, hi)| (lo.min(l), hi.max(l))));
+            }
+            assert_eq!(mask_bbox(&words), expected, "{words:x?}");
+            checked += 1;
+        }
+        assert_eq!(mask_bbox(&[0; 8]), None);
+        assert_eq!(checked, 2000);
+    }
 }
