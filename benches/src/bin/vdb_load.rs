@@ -37,6 +37,9 @@ struct Args {
     no_digest: bool,
 }
 
+/// The inverse of FNV-1a's 64-bit prime modulo 2^64.
+const FNV_PRIME_INVERSE: u64 = 0xce96_5057_aff6_957b;
+
 fn status_kb(key: &str) -> Option<u64> {
     let text = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = text.lines().find(|l| l.starts_with(key))?;
@@ -58,6 +61,9 @@ fn main() -> Result<()> {
     }
     let Some(g) = grid else { return Ok(()) };
     times.sort_by(f64::total_cmp);
+    // `digest` covers the grid's `memory_bytes` (capacities included); `content` covers
+    // everything else (voxels, block ranges, counts), for comparing builds whose buffers
+    // are sized differently.
     let digest = if args.no_digest {
         String::from("-")
     } else {
@@ -70,15 +76,13 @@ fn main() -> Result<()> {
         for b in g.blocks() {
             eat((u64::from(b.range.min.to_bits()) << 32) | u64::from(b.range.max.to_bits()));
         }
-        for v in [
-            g.active_voxel_count(),
-            g.nonfinite_count(),
-            g.negative_count(),
-            g.memory_bytes() as u64,
-        ] {
+        for v in [g.active_voxel_count(), g.nonfinite_count(), g.negative_count()] {
             eat(v);
         }
-        format!("{h:016x}")
+        eat(g.memory_bytes() as u64);
+        // FNV's step is invertible: undo the last one for the content digest.
+        let content = h.wrapping_mul(FNV_PRIME_INVERSE) ^ g.memory_bytes() as u64;
+        format!("{h:016x} (content {content:016x})")
     };
     println!(
         "{}: grid {:?}, {} threads: load best {:.1} ms, median {:.1} ms ({} loads); {} active voxels, {} leaves, leaf voxel bytes {}, grid bytes {}; digest {digest}; VmHWM {} kB, RssAnon {} kB",
