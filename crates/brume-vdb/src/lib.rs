@@ -34,11 +34,17 @@
 //! plus the window and one chunk. A file that shrinks after it was opened is an error.
 //!
 //! # Parallel decoding
-//! Leaf buffers are read in batches of ~512 kB of file (their framing and bytes, in file
-//! order) and decompressed and expanded on the rayon pool of the caller, straight into the
-//! grid's value array, while the next batch is read; the peak grows by two batches. The
-//! grid, its statistics and the first error of a damaged file do not depend on the number
-//! of threads (`tests/tests/vdb_stream.rs`).
+//! The calling thread reads the leaf buffers in batches of ~256 kB of file (their framing
+//! and bytes, in file order) and spawns each batch onto the rayon pool of the caller, which
+//! decompresses and expands it straight into its part of the grid's value, mask and range
+//! arrays (allocated whole before the first batch) and sums its statistics; there is no
+//! barrier between batches. When three batches wait for a thread, the reader decodes the
+//! batch it just read itself, so at most four batches are held (~1 MB) and the reader's
+//! thread works whenever it is ahead. What stays serial is the topology before the
+//! buffers and the fold of the batches' statistics after them (~0.4% of a one-thread load
+//! of a 21M-voxel file; benches/README.md, "VDB ingestion"). The grid, its statistics and
+//! the first error of a damaged file (in file order) do not depend on the number of
+//! threads (`tests/tests/vdb_stream.rs`).
 
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
