@@ -51,6 +51,17 @@ fn main() -> anyhow::Result<()> {
         bvh = Some(built);
     }
     let bvh = bvh.context("built")?;
+    // The build goal is on two threads: time that too (same tree: the build is
+    // deterministic on any thread count).
+    let pool2 = rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
+    let mut build2_s = Vec::new();
+    for _ in 0..repeats.clamp(1, 3) {
+        let input = triangles.clone();
+        let start = Instant::now();
+        let built = pool2.install(|| TriangleBvh::build(input));
+        build2_s.push(start.elapsed().as_secs_f64());
+        drop(built);
+    }
     let (closest, shadow) = random_rays(n_rays);
     let closest: Vec<(DVec3, DVec3)> = closest.iter().map(|&(o, d)| (round_f32(o), round_f32(d))).collect();
     let shadow: Vec<(DVec3, DVec3)> = shadow.iter().map(|&(o, d)| (round_f32(o), round_f32(d))).collect();
@@ -88,6 +99,11 @@ fn main() -> anyhow::Result<()> {
         "build      median {:.3} s (1 thread, {} runs)",
         median(build_s.clone()),
         build_s.len()
+    );
+    println!(
+        "build      median {:.3} s (2 threads, {} runs)",
+        median(build2_s.clone()),
+        build2_s.len()
     );
     for (name, times, work) in [("closest", &closest_s, closest_work), ("occluded", &occluded_s, occluded_work)] {
         println!(

@@ -33,10 +33,11 @@ pub struct Hit {
 #[derive(Clone, Debug)]
 pub struct TriangleBvh {
     bvh: CwBvh,
-    /// Triangles in the hierarchy's leaf order (`bvh.primitive_indices` applied).
-    triangles: Vec<[Vec3; 3]>,
-    /// For each entry of `triangles`, its index in the caller's `Vec`.
-    ids: Vec<u32>,
+    /// Triangles in the hierarchy's leaf order (`bvh.primitive_indices` applied), each
+    /// with its index in the caller's `Vec` beside its vertices: a hit reads its id from
+    /// the cache lines the test just loaded (a separate id array cost one more cache miss
+    /// per hit on a large mesh).
+    triangles: Vec<LeafTriangle>,
     /// The caller's triangles by id, degenerate ones included, for [`Self::triangle`].
     len: usize,
     /// Id -> position in `triangles`, `u32::MAX` for skipped triangles.
@@ -63,18 +64,18 @@ impl TriangleBvh {
         let (bvh, stats) = crate::build::build(&boxes);
         // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
         let mut ordered = Vec::with_capacity(bvh.primitive_indices.len());
-        let mut ids = Vec::with_capacity(bvh.primitive_indices.len());
         let mut position_of_id = vec![u32::MAX; len];
         for (position, &index) in bvh.primitive_indices.iter().enumerate() {
             let id = kept_ids[index as usize];
-            ordered.push(triangles[id as usize]);
-            ids.push(id);
+            ordered.push(LeafTriangle {
+                vertices: triangles[id as usize],
+                id,
+            });
             position_of_id[id as usize] = position as u32;
         }
         Self {
             bvh,
             triangles: ordered,
-            ids,
             len,
             position_of_id,
             stats,
@@ -104,7 +105,7 @@ impl TriangleBvh {
     /// The vertices of triangle `prim`, if it is in the hierarchy (not skipped at build).
     pub fn triangle(&self, prim: u32) -> Option<[Vec3; 3]> {
         let position = *self.position_of_id.get(prim as usize)?;
-        self.triangles.get(position as usize).copied()
+        self.triangles.get(position as usize).map(|triangle| triangle.vertices)
     }
 
     /// The hit point from the hit's barycentrics, in f64. Its distance from the
@@ -150,7 +151,7 @@ impl TriangleBvh {
             return None;
         }
         let mut node_ray = NodeRay::new(o, d, t_min, t_max);
-        let mut best: Option<(f64, usize, f64, f64)> = None;
+        let mut best: Option<(f64, u32, f64, f64)> = None;
         let mut best_t = t_max;
         let mut state = self.bvh.new_traversal(node_ray.direction);
         let mut node;
@@ -165,14 +166,15 @@ impl TriangleBvh {
             {
                 count.triangle();
                 let position = state.primitive_id as usize;
-                if let Some((t, b1, b2)) = ray.intersect(&self.triangles[position], t_min, best_t) {
+                let triangle = &self.triangles[position];
+                if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, best_t) {
                     count.hit();
                     let closer = match best {
                         None => true,
-                        Some((best_t, best_position, _, _)) => t < best_t || (t == best_t && self.ids[position] < self.ids[best_position]),
+                        Some((best_t, best_id, _, _)) => t < best_t || (t == best_t && triangle.id < best_id),
                     };
                     if closer {
-                        best = Some((t, position, b1, b2));
+                        best = Some((t, triangle.id, b1, b2));
                         // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
                         best_t = t.next_up_f64();
                         node_ray.shorten(t);
@@ -180,9 +182,9 @@ impl TriangleBvh {
                 }
             }
         );
-        best.map(|(t, position, b1, b2)| Hit {
+        best.map(|(t, prim, b1, b2)| Hit {
             t,
-            prim: self.ids[position],
+            prim,
             b1: b1 as f32,
             b2: b2 as f32,
         })
@@ -209,7 +211,7 @@ impl TriangleBvh {
                 },
                 {
                     count.triangle();
-                    if ray.intersect(&self.triangles[state.primitive_id as usize], t_min, t_max).is_some() {
+                    if ray.intersect(&self.triangles[state.primitive_id as usize].vertices, t_min, t_max).is_some() {
                         count.hit();
                         break 'traversal true;
                     }
@@ -224,10 +226,10 @@ impl TriangleBvh {
     pub fn intersect_brute_force(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
         let ray = WatertightRay::new(o, d)?;
         let mut best: Option<Hit> = None;
-        for (position, triangle) in self.triangles.iter().enumerate() {
+        for triangle in &self.triangles {
             let t_limit = best.map_or(t_max, |hit| hit.t.next_up_f64());
-            if let Some((t, b1, b2)) = ray.intersect(triangle, t_min, t_limit) {
-                let prim = self.ids[position];
+            if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, t_limit) {
+                let prim = triangle.id;
                 if best.is_none_or(|hit| t < hit.t || (t == hit.t && prim < hit.prim)) {
                     best = Some(Hit {
                         t,
@@ -240,6 +242,13 @@ impl TriangleBvh {
         }
         best
     }
+}
+
+/// A triangle as the leaves store it: its vertices and its id (40 bytes).
+#[derive(Clone, Copy, Debug)]
+struct LeafTriangle {
+    vertices: [Vec3; 3],
+    id: u32,
 }
 
 /// Work counters of one query ([`TriangleBvh::intersect_with_stats`],
