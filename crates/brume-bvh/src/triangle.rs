@@ -6,7 +6,10 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use glam::{DVec3, UVec2, Vec3};
-use obvhs::{aabb::Aabb, cwbvh::CwBvh};
+use obvhs::{
+    aabb::Aabb,
+    cwbvh::{CwBvh, node::CwBvhNode},
+};
 
 use crate::build::{BuildStats, triangle_box};
 use crate::traversal::{NodeRay, intersect_node};
@@ -161,7 +164,9 @@ impl TriangleBvh {
             state,
             {
                 count.node();
-                intersect_node(node, &node_ray, state.oct_inv4)
+                let mask = intersect_node(node, &node_ray, state.oct_inv4);
+                self.warm(node, mask, state.oct_inv4);
+                mask
             },
             {
                 count.triangle();
@@ -207,17 +212,57 @@ impl TriangleBvh {
                 state,
                 {
                     count.node();
-                    intersect_node(node, &node_ray, state.oct_inv4)
+                    let mask = intersect_node(node, &node_ray, state.oct_inv4);
+                    self.warm(node, mask, state.oct_inv4);
+                    mask
                 },
                 {
                     count.triangle();
-                    if ray.intersect(&self.triangles[state.primitive_id as usize].vertices, t_min, t_max).is_some() {
+                    if ray
+                        .intersect(&self.triangles[state.primitive_id as usize].vertices, t_min, t_max)
+                        .is_some()
+                    {
                         count.hit();
                         break 'traversal true;
                     }
                 }
             );
             false
+        }
+    }
+
+    /// Starts the memory reads of what the traversal will visit after `node`: the child
+    /// nodes and the leaf triangles that the node test `mask` reported. On a large mesh
+    /// traversal waits on memory, not on arithmetic (a node or a triangle is a cache miss
+    /// per visit: 40% and 68% of the samples of the node test and of the leaf test sit on
+    /// their first load); reading one byte of every cache line now lets those misses
+    /// overlap instead of coming one after the other. The values are discarded (`black_box`
+    /// keeps the loads), so no answer depends on this.
+    #[inline(always)]
+    fn warm(&self, node: &CwBvhNode, mask: u32, oct_inv4: u32) {
+        // Hit interior children: bit `24 + b` of the mask is child slot `b ^ octant`, at
+        // `child_base_idx` + the number of interior children in lower slots (obvhs's
+        // `traverse!` computes the same).
+        let mut children = mask >> 24;
+        while children != 0 {
+            let slot = children.trailing_zeros() ^ (oct_inv4 & 7);
+            children &= children - 1;
+            let before = (u32::from(node.imask) & ((1u32 << slot) - 1)).count_ones();
+            if let Some(child) = self.bvh.nodes.get(node.child_base_idx.wrapping_add(before) as usize) {
+                // An 80-byte node always spans two cache lines.
+                std::hint::black_box(child.imask);
+                std::hint::black_box(child.child_max_z[7]);
+            }
+        }
+        // Hit leaf triangles: bit `k` is the triangle at `primitive_base_idx + k`.
+        let mut triangles = mask & 0x00ff_ffff;
+        while triangles != 0 {
+            let k = triangles.trailing_zeros();
+            triangles &= triangles - 1;
+            if let Some(triangle) = self.triangles.get(node.primitive_base_idx.wrapping_add(k) as usize) {
+                std::hint::black_box(triangle.vertices[0].x);
+                std::hint::black_box(triangle.id);
+            }
         }
     }
 
