@@ -117,12 +117,40 @@ fn min_or_second(a: f32, b: f32) -> f32 {
 
 /// obvhs's child hit mask for `node`: a bit for every child box the ray may cross within
 /// its range. Conservative: every child the exact ray touches is reported.
-///
-/// Written lane-wise over the eight children (arrays, no early exits) so that it compiles
-/// to 8-wide vector code: u8 -> f32 conversions, products, sums, `maxps`/`minps`, one
-/// compare and per-lane shifts for the mask.
 #[inline(always)]
 pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> u32 {
+    let (t_in, t_out) = child_intervals(node, ray);
+    let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
+    let (child_bits, bit_index) = (child_bits8.to_le_bytes(), bit_index8.to_le_bytes());
+    let mut lanes = [0u32; 8];
+    for child in 0..8 {
+        let bits = u32::from(child_bits[child]) << (u32::from(bit_index[child]) & 31);
+        lanes[child] = if t_in[child] <= t_out[child] { bits } else { 0 };
+    }
+    lanes.iter().fold(0, |mask, &lane| mask | lane)
+}
+
+/// The children of `node` the ray may cross, by slot (bit `s` for child slot `s`; empty
+/// slots never), and each child's entry distance (a lower bound of the exact one, never
+/// below the ray's `t_min`). Conservative like [`intersect_node`], from the same intervals.
+#[inline(always)]
+pub(crate) fn intersect_node_slots(node: &CwBvhNode, ray: &NodeRay) -> (u32, [f32; 8]) {
+    let (t_in, t_out) = child_intervals(node, ray);
+    let mut lanes = [0u32; 8];
+    for child in 0..8 {
+        let occupied = node.child_meta[child] != 0;
+        lanes[child] = if occupied && t_in[child] <= t_out[child] { 1 << child } else { 0 };
+    }
+    (lanes.iter().fold(0, |mask, &lane| mask | lane), t_in)
+}
+
+/// Entry and exit distances of the ray through each of the eight child boxes of `node`,
+/// widened by their rounding error and clipped to the ray's range (`t_in > t_out`: missed).
+///
+/// Written lane-wise over the eight children (arrays, no early exits) so that it compiles
+/// to 8-wide vector code: u8 -> f32 conversions, products, sums, `maxps`/`minps`.
+#[inline(always)]
+fn child_intervals(node: &CwBvhNode, ray: &NodeRay) -> ([f32; 8], [f32; 8]) {
     let extent = node.compute_extent();
     let corner = Vec3A::from(node.p);
     // Per axis: t = q * scale + offset, with the offset widened by the error bound
@@ -138,13 +166,12 @@ pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> 
     let (in_y, out_y) = pick(ray.negative[1], &node.child_min_y, &node.child_max_y);
     let (in_z, out_z) = pick(ray.negative[2], &node.child_min_z, &node.child_max_z);
 
-    let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
-    let (child_bits, bit_index) = (child_bits8.to_le_bytes(), bit_index8.to_le_bytes());
-    let mut lanes = [0u32; 8];
+    let mut t_in = [0f32; 8];
+    let mut t_out = [0f32; 8];
     for child in 0..8 {
         // An overflowing slab (0 * inf, inf - inf) is NaN: the chains end in the ray's own
         // range, so NaN slabs drop out and the interval only grows.
-        let t_in = max_or_second(
+        t_in[child] = max_or_second(
             max_or_second(
                 max_or_second(
                     f32::from(in_x[child]) * scale.x + offset_in.x,
@@ -154,7 +181,7 @@ pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> 
             ),
             ray.t_min,
         );
-        let t_out = min_or_second(
+        t_out[child] = min_or_second(
             min_or_second(
                 min_or_second(
                     f32::from(out_x[child]) * scale.x + offset_out.x,
@@ -164,10 +191,8 @@ pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> 
             ),
             ray.t_max,
         );
-        let bits = u32::from(child_bits[child]) << (u32::from(bit_index[child]) & 31);
-        lanes[child] = if t_in <= t_out { bits } else { 0 };
     }
-    lanes.iter().fold(0, |mask, &lane| mask | lane)
+    (t_in, t_out)
 }
 
 #[cfg(test)]
@@ -246,6 +271,7 @@ mod tests {
             let oct_inv4 = bvh.new_traversal(node_ray.direction).oct_inv4;
             for node in &bvh.nodes {
                 let mask = intersect_node(node, &node_ray, oct_inv4);
+                let (slots, _) = intersect_node_slots(node, &node_ray);
                 let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
                 let (p, e) = (node.p.as_dvec3(), node.compute_extent().as_dvec3());
                 for child in 0..8 {
@@ -256,6 +282,9 @@ mod tests {
                     let lo = p + e * DVec3::new(q(&node.child_min_x), q(&node.child_min_y), q(&node.child_min_z));
                     let hi = p + e * DVec3::new(q(&node.child_max_x), q(&node.child_max_y), q(&node.child_max_z));
                     checked += 1;
+                    // The closest-hit traversal's slot mask reports the same children.
+                    let bits = (((child_bits8 >> (8 * child)) & 0xff) as u32) << ((bit_index8 >> (8 * child)) & 0xff);
+                    assert_eq!((slots >> child) & 1, u32::from(mask & bits != 0), "ray {ray} child {child}");
                     if crosses(lo, hi, o, d, t_min, t_max) {
                         crossed_children += 1;
                         let bits = (((child_bits8 >> (8 * child)) & 0xff) as u32) << ((bit_index8 >> (8 * child)) & 0xff);
@@ -265,6 +294,16 @@ mod tests {
                             "ray {ray}: o {o} d {d} [{t_min}, {t_max}] child {child} of {node:?}"
                         );
                     }
+                }
+            }
+        }
+        for node in &bvh.nodes {
+            for child in 0..8 {
+                if node.child_meta[child] == 0 {
+                    assert_eq!(
+                        intersect_node_slots(node, &NodeRay::new(DVec3::ZERO, DVec3::ONE, 0.0, f64::INFINITY)).0 >> child & 1,
+                        0
+                    );
                 }
             }
         }

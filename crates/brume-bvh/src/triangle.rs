@@ -12,7 +12,7 @@ use obvhs::{
 };
 
 use crate::build::{BuildStats, triangle_box};
-use crate::traversal::{NodeRay, intersect_node};
+use crate::traversal::{NodeRay, intersect_node, intersect_node_slots};
 
 /// Coordinates at or beyond this magnitude (metres) are rejected with the non-finite ones:
 /// beyond any scene scale, and they would overflow the f32 node arithmetic.
@@ -156,37 +156,85 @@ impl TriangleBvh {
         let mut node_ray = NodeRay::new(o, d, t_min, t_max);
         let mut best: Option<(f64, u32, f64, f64)> = None;
         let mut best_t = t_max;
-        let mut state = self.bvh.new_traversal(node_ray.direction);
-        let mut node;
-        obvhs::traverse!(
-            self.bvh,
-            node,
-            state,
-            {
-                count.node();
-                let mask = intersect_node(node, &node_ray, state.oct_inv4);
-                self.warm(node, mask, state.oct_inv4);
-                mask
-            },
-            {
-                count.triangle();
-                let position = state.primitive_id as usize;
-                let triangle = &self.triangles[position];
-                if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, best_t) {
-                    count.hit();
-                    let closer = match best {
-                        None => true,
-                        Some((best_t, best_id, _, _)) => t < best_t || (t == best_t && triangle.id < best_id),
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() {
+            return None;
+        }
+        // Our own traversal rather than obvhs's `traverse!` (octant order, node groups on
+        // the stack): hit interior children are visited nearest entry first, and a stacked
+        // child whose entry lies beyond the closest hit found since is dropped without
+        // fetching it. Entries are lower bounds of the exact ones (the conservative node
+        // test), so a dropped child holds no closer hit.
+        let mut stack = [(0u32, 0f32); STACK];
+        let mut depth = 0usize;
+        let mut current = 0u32;
+        'traversal: loop {
+            let node = &nodes[current as usize];
+            count.node();
+            let (hits, t_in) = intersect_node_slots(node, &node_ray);
+            let interior = hits & u32::from(node.imask);
+            let leaves = hits & !u32::from(node.imask);
+            self.warm_slots(node, interior, leaves);
+            let mut leaf_slots = leaves;
+            while leaf_slots != 0 {
+                let slot = leaf_slots.trailing_zeros() as usize;
+                leaf_slots &= leaf_slots - 1;
+                let (first, n) = leaf_range(node, slot);
+                for position in first..first + n {
+                    count.triangle();
+                    let Some(triangle) = self.triangles.get(position as usize) else {
+                        continue;
                     };
-                    if closer {
-                        best = Some((t, triangle.id, b1, b2));
-                        // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
-                        best_t = t.next_up_f64();
-                        node_ray.shorten(t);
+                    if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, best_t) {
+                        count.hit();
+                        let closer = match best {
+                            None => true,
+                            Some((best_t, best_id, _, _)) => t < best_t || (t == best_t && triangle.id < best_id),
+                        };
+                        if closer {
+                            best = Some((t, triangle.id, b1, b2));
+                            // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
+                            best_t = t.next_up_f64();
+                            node_ray.shorten(t);
+                        }
                     }
                 }
             }
-        );
+            // Interior children farthest first onto the stack, so the nearest is on top.
+            let mut children = [(0u32, 0f32); 8];
+            let mut n = 0;
+            let mut slots = interior;
+            while slots != 0 {
+                let slot = slots.trailing_zeros() as usize;
+                slots &= slots - 1;
+                let entry = (child_index(node, slot), t_in[slot]);
+                // Insertion by decreasing entry distance (ties: slot order).
+                let mut k = n;
+                while k > 0 && children[k - 1].1 < entry.1 {
+                    children[k] = children[k - 1];
+                    k -= 1;
+                }
+                children[k] = entry;
+                n += 1;
+            }
+            for &child in &children[..n] {
+                // At most 7 entries per level above plus 8: the depth bound of the build
+                // (`MAX_WIDE_DEPTH`) keeps this within `STACK`.
+                stack[depth] = child;
+                depth += 1;
+            }
+            loop {
+                if depth == 0 {
+                    break 'traversal;
+                }
+                depth -= 1;
+                let (index, entry) = stack[depth];
+                if entry <= node_ray.t_max {
+                    current = index;
+                    continue 'traversal;
+                }
+            }
+        }
         best.map(|(t, prim, b1, b2)| Hit {
             t,
             prim,
@@ -266,6 +314,32 @@ impl TriangleBvh {
         }
     }
 
+    /// [`Self::warm`] for the slot masks of the closest-hit traversal.
+    #[inline(always)]
+    fn warm_slots(&self, node: &CwBvhNode, interior: u32, leaves: u32) {
+        let mut slots = interior;
+        while slots != 0 {
+            let slot = slots.trailing_zeros() as usize;
+            slots &= slots - 1;
+            if let Some(child) = self.bvh.nodes.get(child_index(node, slot) as usize) {
+                std::hint::black_box(child.imask);
+                std::hint::black_box(child.child_max_z[7]);
+            }
+        }
+        let mut slots = leaves;
+        while slots != 0 {
+            let slot = slots.trailing_zeros() as usize;
+            slots &= slots - 1;
+            let (first, n) = leaf_range(node, slot);
+            for position in [first, first + n - 1] {
+                if let Some(triangle) = self.triangles.get(position as usize) {
+                    std::hint::black_box(triangle.vertices[0].x);
+                    std::hint::black_box(triangle.id);
+                }
+            }
+        }
+    }
+
     /// The closest hit by testing every triangle, for tests: what [`Self::intersect`] must
     /// return.
     pub fn intersect_brute_force(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
@@ -287,6 +361,30 @@ impl TriangleBvh {
         }
         best
     }
+}
+
+/// Entries of the closest-hit traversal stack: at most 7 per level of a wide tree of
+/// depth `MAX_WIDE_DEPTH` (31) plus the 8 children of the deepest node.
+const STACK: usize = 8 * (crate::build::MAX_WIDE_DEPTH as usize + 1);
+
+/// The node index of interior child `slot` of `node`: obvhs stores interior children
+/// contiguously from `child_base_idx`, in slot order.
+#[inline(always)]
+fn child_index(node: &CwBvhNode, slot: usize) -> u32 {
+    let before = (u32::from(node.imask) & ((1u32 << slot) - 1)).count_ones();
+    node.child_base_idx.wrapping_add(before)
+}
+
+/// The triangles of leaf child `slot` of `node`: first position and count (the low 5 bits
+/// of its meta byte are the offset from `primitive_base_idx`, the high 3 the count in
+/// unary).
+#[inline(always)]
+fn leaf_range(node: &CwBvhNode, slot: usize) -> (u32, u32) {
+    let meta = node.child_meta[slot];
+    (
+        node.primitive_base_idx.wrapping_add(u32::from(meta & 0x1f)),
+        u32::from(meta >> 5).count_ones(),
+    )
 }
 
 /// A triangle as the leaves store it: its vertices and its id (40 bytes).
