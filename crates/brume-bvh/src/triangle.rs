@@ -6,10 +6,13 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use glam::{DVec3, UVec2, Vec3};
-use obvhs::{aabb::Aabb, cwbvh::CwBvh};
+use obvhs::{
+    aabb::Aabb,
+    cwbvh::{CwBvh, node::CwBvhNode},
+};
 
 use crate::build::{BuildStats, triangle_box};
-use crate::traversal::{NodeRay, intersect_node};
+use crate::traversal::{NodeRay, intersect_node, intersect_node_slots};
 
 /// Coordinates at or beyond this magnitude (metres) are rejected with the non-finite ones:
 /// beyond any scene scale, and they would overflow the f32 node arithmetic.
@@ -33,10 +36,11 @@ pub struct Hit {
 #[derive(Clone, Debug)]
 pub struct TriangleBvh {
     bvh: CwBvh,
-    /// Triangles in the hierarchy's leaf order (`bvh.primitive_indices` applied).
-    triangles: Vec<[Vec3; 3]>,
-    /// For each entry of `triangles`, its index in the caller's `Vec`.
-    ids: Vec<u32>,
+    /// Triangles in the hierarchy's leaf order (`bvh.primitive_indices` applied), each
+    /// with its index in the caller's `Vec` beside its vertices: a hit reads its id from
+    /// the cache lines the test just loaded (a separate id array cost one more cache miss
+    /// per hit on a large mesh).
+    triangles: Vec<LeafTriangle>,
     /// The caller's triangles by id, degenerate ones included, for [`Self::triangle`].
     len: usize,
     /// Id -> position in `triangles`, `u32::MAX` for skipped triangles.
@@ -63,18 +67,18 @@ impl TriangleBvh {
         let (bvh, stats) = crate::build::build(&boxes);
         // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
         let mut ordered = Vec::with_capacity(bvh.primitive_indices.len());
-        let mut ids = Vec::with_capacity(bvh.primitive_indices.len());
         let mut position_of_id = vec![u32::MAX; len];
         for (position, &index) in bvh.primitive_indices.iter().enumerate() {
             let id = kept_ids[index as usize];
-            ordered.push(triangles[id as usize]);
-            ids.push(id);
+            ordered.push(LeafTriangle {
+                vertices: triangles[id as usize],
+                id,
+            });
             position_of_id[id as usize] = position as u32;
         }
         Self {
             bvh,
             triangles: ordered,
-            ids,
             len,
             position_of_id,
             stats,
@@ -104,7 +108,7 @@ impl TriangleBvh {
     /// The vertices of triangle `prim`, if it is in the hierarchy (not skipped at build).
     pub fn triangle(&self, prim: u32) -> Option<[Vec3; 3]> {
         let position = *self.position_of_id.get(prim as usize)?;
-        self.triangles.get(position as usize).copied()
+        self.triangles.get(position as usize).map(|triangle| triangle.vertices)
     }
 
     /// The hit point from the hit's barycentrics, in f64. Its distance from the
@@ -150,39 +154,90 @@ impl TriangleBvh {
             return None;
         }
         let mut node_ray = NodeRay::new(o, d, t_min, t_max);
-        let mut best: Option<(f64, usize, f64, f64)> = None;
+        let mut best: Option<(f64, u32, f64, f64)> = None;
         let mut best_t = t_max;
-        let mut state = self.bvh.new_traversal(node_ray.direction);
-        let mut node;
-        obvhs::traverse!(
-            self.bvh,
-            node,
-            state,
-            {
-                count.node();
-                intersect_node(node, &node_ray, state.oct_inv4)
-            },
-            {
-                count.triangle();
-                let position = state.primitive_id as usize;
-                if let Some((t, b1, b2)) = ray.intersect(&self.triangles[position], t_min, best_t) {
-                    count.hit();
-                    let closer = match best {
-                        None => true,
-                        Some((best_t, best_position, _, _)) => t < best_t || (t == best_t && self.ids[position] < self.ids[best_position]),
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() {
+            return None;
+        }
+        // Our own traversal rather than obvhs's `traverse!` (octant order, node groups on
+        // the stack): hit interior children are visited nearest entry first, and a stacked
+        // child whose entry lies beyond the closest hit found since is dropped without
+        // fetching it. Entries are lower bounds of the exact ones (the conservative node
+        // test), so a dropped child holds no closer hit.
+        let mut stack = [(0u32, 0f32); STACK];
+        let mut depth = 0usize;
+        let mut current = 0u32;
+        'traversal: loop {
+            let node = &nodes[current as usize];
+            count.node();
+            let (hits, t_in) = intersect_node_slots(node, &node_ray);
+            let interior = hits & u32::from(node.imask);
+            let leaves = hits & !u32::from(node.imask);
+            self.warm_slots(node, interior, leaves);
+            let mut leaf_slots = leaves;
+            while leaf_slots != 0 {
+                let slot = leaf_slots.trailing_zeros() as usize;
+                leaf_slots &= leaf_slots - 1;
+                let (first, n) = leaf_range(node, slot);
+                for position in first..first + n {
+                    count.triangle();
+                    let Some(triangle) = self.triangles.get(position as usize) else {
+                        continue;
                     };
-                    if closer {
-                        best = Some((t, position, b1, b2));
-                        // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
-                        best_t = t.next_up_f64();
-                        node_ray.shorten(t);
+                    if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, best_t) {
+                        count.hit();
+                        let closer = match best {
+                            None => true,
+                            Some((best_t, best_id, _, _)) => t < best_t || (t == best_t && triangle.id < best_id),
+                        };
+                        if closer {
+                            best = Some((t, triangle.id, b1, b2));
+                            // Keep `t` itself admissible: an equal-t hit with a lower id may follow.
+                            best_t = t.next_up_f64();
+                            node_ray.shorten(t);
+                        }
                     }
                 }
             }
-        );
-        best.map(|(t, position, b1, b2)| Hit {
+            // Interior children farthest first onto the stack, so the nearest is on top.
+            let mut children = [(0u32, 0f32); 8];
+            let mut n = 0;
+            let mut slots = interior;
+            while slots != 0 {
+                let slot = slots.trailing_zeros() as usize;
+                slots &= slots - 1;
+                let entry = (child_index(node, slot), t_in[slot]);
+                // Insertion by decreasing entry distance (ties: slot order).
+                let mut k = n;
+                while k > 0 && children[k - 1].1 < entry.1 {
+                    children[k] = children[k - 1];
+                    k -= 1;
+                }
+                children[k] = entry;
+                n += 1;
+            }
+            for &child in &children[..n] {
+                // At most 7 entries per level above plus 8: the depth bound of the build
+                // (`MAX_WIDE_DEPTH`) keeps this within `STACK`.
+                stack[depth] = child;
+                depth += 1;
+            }
+            loop {
+                if depth == 0 {
+                    break 'traversal;
+                }
+                depth -= 1;
+                let (index, entry) = stack[depth];
+                if entry <= node_ray.t_max {
+                    current = index;
+                    continue 'traversal;
+                }
+            }
+        }
+        best.map(|(t, prim, b1, b2)| Hit {
             t,
-            prim: self.ids[position],
+            prim,
             b1: b1 as f32,
             b2: b2 as f32,
         })
@@ -205,11 +260,16 @@ impl TriangleBvh {
                 state,
                 {
                     count.node();
-                    intersect_node(node, &node_ray, state.oct_inv4)
+                    let mask = intersect_node(node, &node_ray, state.oct_inv4);
+                    self.warm(node, mask, state.oct_inv4);
+                    mask
                 },
                 {
                     count.triangle();
-                    if ray.intersect(&self.triangles[state.primitive_id as usize], t_min, t_max).is_some() {
+                    if ray
+                        .intersect(&self.triangles[state.primitive_id as usize].vertices, t_min, t_max)
+                        .is_some()
+                    {
                         count.hit();
                         break 'traversal true;
                     }
@@ -219,15 +279,76 @@ impl TriangleBvh {
         }
     }
 
+    /// Starts the memory reads of what the traversal will visit after `node`: the child
+    /// nodes and the leaf triangles that the node test `mask` reported. On a large mesh
+    /// traversal waits on memory, not on arithmetic (a node or a triangle is a cache miss
+    /// per visit: 40% and 68% of the samples of the node test and of the leaf test sit on
+    /// their first load); reading one byte of every cache line now lets those misses
+    /// overlap instead of coming one after the other. The values are discarded (`black_box`
+    /// keeps the loads), so no answer depends on this.
+    #[inline(always)]
+    fn warm(&self, node: &CwBvhNode, mask: u32, oct_inv4: u32) {
+        // Hit interior children: bit `24 + b` of the mask is child slot `b ^ octant`, at
+        // `child_base_idx` + the number of interior children in lower slots (obvhs's
+        // `traverse!` computes the same).
+        let mut children = mask >> 24;
+        while children != 0 {
+            let slot = children.trailing_zeros() ^ (oct_inv4 & 7);
+            children &= children - 1;
+            let before = (u32::from(node.imask) & ((1u32 << slot) - 1)).count_ones();
+            if let Some(child) = self.bvh.nodes.get(node.child_base_idx.wrapping_add(before) as usize) {
+                // An 80-byte node always spans two cache lines.
+                std::hint::black_box(child.imask);
+                std::hint::black_box(child.child_max_z[7]);
+            }
+        }
+        // Hit leaf triangles: bit `k` is the triangle at `primitive_base_idx + k`.
+        let mut triangles = mask & 0x00ff_ffff;
+        while triangles != 0 {
+            let k = triangles.trailing_zeros();
+            triangles &= triangles - 1;
+            if let Some(triangle) = self.triangles.get(node.primitive_base_idx.wrapping_add(k) as usize) {
+                std::hint::black_box(triangle.vertices[0].x);
+                std::hint::black_box(triangle.id);
+            }
+        }
+    }
+
+    /// [`Self::warm`] for the slot masks of the closest-hit traversal.
+    #[inline(always)]
+    fn warm_slots(&self, node: &CwBvhNode, interior: u32, leaves: u32) {
+        let mut slots = interior;
+        while slots != 0 {
+            let slot = slots.trailing_zeros() as usize;
+            slots &= slots - 1;
+            if let Some(child) = self.bvh.nodes.get(child_index(node, slot) as usize) {
+                std::hint::black_box(child.imask);
+                std::hint::black_box(child.child_max_z[7]);
+            }
+        }
+        let mut slots = leaves;
+        while slots != 0 {
+            let slot = slots.trailing_zeros() as usize;
+            slots &= slots - 1;
+            let (first, n) = leaf_range(node, slot);
+            for position in [first, first + n - 1] {
+                if let Some(triangle) = self.triangles.get(position as usize) {
+                    std::hint::black_box(triangle.vertices[0].x);
+                    std::hint::black_box(triangle.id);
+                }
+            }
+        }
+    }
+
     /// The closest hit by testing every triangle, for tests: what [`Self::intersect`] must
     /// return.
     pub fn intersect_brute_force(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
         let ray = WatertightRay::new(o, d)?;
         let mut best: Option<Hit> = None;
-        for (position, triangle) in self.triangles.iter().enumerate() {
+        for triangle in &self.triangles {
             let t_limit = best.map_or(t_max, |hit| hit.t.next_up_f64());
-            if let Some((t, b1, b2)) = ray.intersect(triangle, t_min, t_limit) {
-                let prim = self.ids[position];
+            if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, t_limit) {
+                let prim = triangle.id;
                 if best.is_none_or(|hit| t < hit.t || (t == hit.t && prim < hit.prim)) {
                     best = Some(Hit {
                         t,
@@ -240,6 +361,37 @@ impl TriangleBvh {
         }
         best
     }
+}
+
+/// Entries of the closest-hit traversal stack: at most 7 per level of a wide tree of
+/// depth `MAX_WIDE_DEPTH` (31) plus the 8 children of the deepest node.
+const STACK: usize = 8 * (crate::build::MAX_WIDE_DEPTH as usize + 1);
+
+/// The node index of interior child `slot` of `node`: obvhs stores interior children
+/// contiguously from `child_base_idx`, in slot order.
+#[inline(always)]
+fn child_index(node: &CwBvhNode, slot: usize) -> u32 {
+    let before = (u32::from(node.imask) & ((1u32 << slot) - 1)).count_ones();
+    node.child_base_idx.wrapping_add(before)
+}
+
+/// The triangles of leaf child `slot` of `node`: first position and count (the low 5 bits
+/// of its meta byte are the offset from `primitive_base_idx`, the high 3 the count in
+/// unary).
+#[inline(always)]
+fn leaf_range(node: &CwBvhNode, slot: usize) -> (u32, u32) {
+    let meta = node.child_meta[slot];
+    (
+        node.primitive_base_idx.wrapping_add(u32::from(meta & 0x1f)),
+        u32::from(meta >> 5).count_ones(),
+    )
+}
+
+/// A triangle as the leaves store it: its vertices and its id (40 bytes).
+#[derive(Clone, Copy, Debug)]
+struct LeafTriangle {
+    vertices: [Vec3; 3],
+    id: u32,
 }
 
 /// Work counters of one query ([`TriangleBvh::intersect_with_stats`],
