@@ -395,6 +395,15 @@ fn file_id(path: &Path) -> std::io::Result<FileId> {
     }
 }
 
+/// The scene key `{0}.{1}`, formatted only when an error names it.
+struct SubKey<'a>(&'a str, &'a str);
+
+impl std::fmt::Display for SubKey<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}.{}", self.0, self.1)
+    }
+}
+
 /// The use a grid is put to, for warnings.
 #[derive(Clone, Copy)]
 enum Role {
@@ -438,7 +447,7 @@ impl<'s> GridCache<'s> {
         }
     }
 
-    fn vdb_error(&self, key: &str, source: VdbError) -> BuildError {
+    fn vdb_error(&self, key: &(impl std::fmt::Display + ?Sized), source: VdbError) -> BuildError {
         BuildError::Vdb {
             scene: self.scene.to_path_buf(),
             key: key.to_string(),
@@ -447,7 +456,7 @@ impl<'s> GridCache<'s> {
     }
 
     /// The index of the open file at `path`, opening it on first use.
-    fn open(&mut self, key: &str, path: &Path) -> Result<usize, BuildError> {
+    fn open(&mut self, key: &(impl std::fmt::Display + ?Sized), path: &Path) -> Result<usize, BuildError> {
         if let Some(&index) = self.by_path.get(path) {
             return Ok(index);
         }
@@ -482,7 +491,7 @@ impl<'s> GridCache<'s> {
     /// The scalar grid `name` of file `file`, decoded on first use; a level set is refused.
     fn grid(
         &mut self,
-        key: &str,
+        key: &(impl std::fmt::Display + ?Sized),
         vol: &VolumeDesc,
         file: usize,
         name: &str,
@@ -566,10 +575,10 @@ fn density_grid_name(scene: &Path, vol: &VolumeDesc, file: &VdbFile) -> Result<S
     if let Some(name) = &vol.density_grid {
         return Ok(name.clone());
     }
-    let names: Vec<&str> = file.grids().iter().map(|g| g.name.as_str()).collect();
-    if names.contains(&"density") {
+    if file.grids().iter().any(|g| g.name == "density") {
         return Ok("density".into());
     }
+    let names: Vec<&str> = file.grids().iter().map(|g| g.name.as_str()).collect();
     let scalar: Vec<&str> = file
         .grids()
         .iter()
@@ -598,13 +607,13 @@ fn build_medium(
     warnings: &mut Vec<String>,
     shutter: Option<(f64, f64)>,
 ) -> Result<Option<GridMedium>, BuildError> {
-    let file = grids.open(&format!("{}.file", vol.key), &vol.file)?;
+    // Keys are formatted only for an error (a scene may hold thousands of volumes).
+    let file = grids.open(&SubKey(&vol.key, "file"), &vol.file)?;
     if let Some(shader) = &vol.shader {
         return build_principled(scene, vol, shader, file, grids, warnings, shutter);
     }
     let name = density_grid_name(scene, vol, grids.file(file))?;
-    let key = format!("{}.density_grid", vol.key);
-    let density = grids.grid(&key, vol, file, &name, Role::Density, warnings)?;
+    let density = grids.grid(&SubKey(&vol.key, "density_grid"), vol, file, &name, Role::Density, warnings)?;
     let object_to_world = vol.transform.to_matrix();
     let emission = match &vol.emission_grid {
         None => None,

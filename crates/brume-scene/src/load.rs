@@ -6,6 +6,7 @@ use crate::desc::SceneDesc;
 use crate::error::SceneError;
 use crate::raw::{MapOnly, RawScene};
 use crate::validate::validate_scene;
+use serde::Deserialize as _;
 
 /// The two encodings of the scene schema; both load to the same [`SceneDesc`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -101,7 +102,15 @@ pub fn parse_scene_value(value: toml::Value, path_for_errors: &Path) -> Result<S
 }
 
 /// Parses TOML into the raw schema, keeping the key path and line of the first problem.
+///
+/// A valid file is read once without tracking key paths (tracking allocates a string per
+/// key: a 1,000-instance scene spent ~10% of its parse on it, issue 17); a file with a
+/// problem is read again with tracking, so that the error is the tracked pass's exactly.
 fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
+    let deserializer = toml::Deserializer::parse(text).map_err(|error| toml_error(text, path, String::new(), &error))?;
+    if let Ok(scene) = MapOnly::<RawScene>::deserialize(deserializer) {
+        return Ok(scene.0);
+    }
     let deserializer = toml::Deserializer::parse(text).map_err(|error| toml_error(text, path, String::new(), &error))?;
     serde_path_to_error::deserialize(deserializer)
         .map(|scene: MapOnly<RawScene>| scene.0)
@@ -112,8 +121,15 @@ fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
 }
 
 /// Parses JSON into the raw schema, keeping the key path, line and column of the first
-/// problem. Trailing non-whitespace after the document is an error.
+/// problem. Trailing non-whitespace after the document is an error. As in [`parse_toml`],
+/// a valid file is read once without tracking key paths.
 fn parse_json(text: &str, path: &Path) -> Result<RawScene, SceneError> {
+    let mut deserializer = serde_json::Deserializer::from_str(text);
+    if let Ok(raw) = MapOnly::<RawScene>::deserialize(&mut deserializer) {
+        if deserializer.end().is_ok() {
+            return Ok(raw.0);
+        }
+    }
     let mut deserializer = serde_json::Deserializer::from_str(text);
     // A top-level array or scalar is refused as "expected a scene: a table ...".
     let raw: MapOnly<RawScene> = serde_path_to_error::deserialize(&mut deserializer).map_err(|error| {
@@ -197,6 +213,50 @@ mod tests {
         assert_eq!(line_and_column(text, 6), (2, 1));
         assert_eq!(line_and_column(text, 9), (2, 3));
         assert_eq!(line_and_column(text, 1000), (3, 1));
+    }
+
+    /// A scene of three volumes of this crate's Cargo.toml (a readable file; validation
+    /// does not open it as a VDB), the last with `last`.
+    fn three_volumes(last: &str) -> String {
+        let volume = "[[volumes]]\nfile = \"Cargo.toml\"\ndensity_scale = 1.0\nalbedo = [0.5, 0.5, 0.5]\n";
+        format!(
+            "[film]\nwidth = 4\nheight = 4\nspp = 1\n[camera]\nposition = [0, 0, 5]\nlook_at = [0, 0, 0]\nup = [0, 1, 0]\nfov_y = 40\n{volume}{volume}{volume}{last}\n"
+        )
+    }
+
+    #[test]
+    fn errors_after_the_untracked_pass_keep_key_path_and_line() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scene.toml");
+        let valid = parse_scene_str(&three_volumes(""), SceneFormat::Toml, &path).expect("a valid scene");
+        assert_eq!(valid.volumes.len(), 3);
+        assert!(valid.volumes.iter().all(|v| v.file == path.with_file_name("Cargo.toml")));
+        // A wrong type in the third volume: found by the untracked pass, named by the tracked one.
+        let error = parse_scene_str(&three_volumes("emission_scale = \"x\""), SceneFormat::Toml, &path).expect_err("a string");
+        match &error {
+            SceneError::Parse { key, line, .. } => {
+                assert_eq!(key, "volumes[2].emission_scale");
+                assert_eq!(*line, Some(22));
+            }
+            other => panic!("{other:?}"),
+        }
+        let json = r#"{"film": {"width": 4, "height": 4, "spp": 1}, "volumes": [{"file": "Cargo.toml"}, {"density_scale": "x"}]}"#;
+        let error = parse_scene_str(json, SceneFormat::Json, &path.with_extension("json")).expect_err("a string");
+        assert!(
+            matches!(&error, SceneError::Parse { key, line: Some(1), .. } if key == "volumes[1].density_scale"),
+            "{error:?}"
+        );
+        let error = parse_scene_str("{\"film\": {}} x", SceneFormat::Json, &path.with_extension("json")).expect_err("trailing text");
+        assert!(matches!(&error, SceneError::Parse { line: Some(1), .. }), "{error:?}");
+        // The third volume names a file that is missing: the readable files checked once are
+        // no excuse to skip a path not yet checked.
+        let text = three_volumes("")
+            .replacen("Cargo.toml", "Cargo.toml.missing", 3)
+            .replacen("Cargo.toml.missing", "Cargo.toml", 2);
+        let error = parse_scene_str(&text, SceneFormat::Toml, &path).expect_err("a missing file");
+        assert!(
+            matches!(&error, SceneError::MissingFile { key, .. } if key == "volumes[2].file"),
+            "{error:?}"
+        );
     }
 
     #[test]

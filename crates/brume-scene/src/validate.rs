@@ -2,7 +2,9 @@
 //! against the scene's folder, and rejects values the renderer cannot give a meaning to,
 //! naming the key path and what was expected.
 
-use std::fmt::Write as _;
+use std::cell::RefCell;
+use std::collections::HashSet;
+use std::fmt::{self, Write as _};
 use std::path::{Path, PathBuf};
 
 use glam::DVec3;
@@ -39,6 +41,7 @@ pub(crate) fn validate_scene(raw: RawScene, path: &Path, frame: Option<u64>) -> 
         path,
         base: path.parent().unwrap_or(Path::new("")),
         frame: None,
+        readable: RefCell::default(),
     };
     // v2 (issue 14): the frame comes first, frame patterns in paths need it.
     let animation = raw.animation.map(|animation| checker.animation(animation)).transpose()?;
@@ -136,33 +139,47 @@ struct Checker<'a> {
     base: &'a Path,
     /// The frame `#` patterns are replaced by (issue 14).
     frame: Option<u64>,
+    /// Resolved paths already found to be readable regular files: 1,000 instances of one
+    /// file check it once (issue 17).
+    readable: RefCell<HashSet<PathBuf>>,
+}
+
+/// The key `{0}.{1}`, formatted only when an error names it (a scene may hold thousands
+/// of volumes; issue 17).
+#[derive(Clone, Copy)]
+struct Sub<'a>(&'a str, &'a str);
+
+impl fmt::Display for Sub<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}.{}", self.0, self.1)
+    }
 }
 
 impl Checker<'_> {
-    fn missing(&self, key: &str, expected: &str) -> SceneError {
+    fn missing(&self, key: &(impl fmt::Display + ?Sized), expected: &str) -> SceneError {
         SceneError::Missing {
             path: self.path.to_path_buf(),
-            key: key.to_owned(),
+            key: key.to_string(),
             expected: expected.to_owned(),
         }
     }
 
-    fn invalid(&self, key: &str, found: String, expected: &str) -> SceneError {
+    fn invalid(&self, key: &(impl fmt::Display + ?Sized), found: String, expected: &str) -> SceneError {
         SceneError::Invalid {
             path: self.path.to_path_buf(),
-            key: key.to_owned(),
+            key: key.to_string(),
             found,
             expected: expected.to_owned(),
         }
     }
 
-    fn required<T>(&self, value: Option<T>, key: &str, expected: &str) -> Result<T> {
+    fn required<T>(&self, value: Option<T>, key: &(impl fmt::Display + ?Sized), expected: &str) -> Result<T> {
         value.ok_or_else(|| self.missing(key, expected))
     }
 
     // ---- Numbers ----
 
-    fn finite(&self, value: f64, key: &str, expected: &str) -> Result<f64> {
+    fn finite(&self, value: f64, key: &(impl fmt::Display + ?Sized), expected: &str) -> Result<f64> {
         if value.is_finite() {
             Ok(value)
         } else {
@@ -213,7 +230,7 @@ impl Checker<'_> {
 
     /// An RGB quantity of light (radiance, irradiance, intensity, emission): finite, >= 0,
     /// and representable as the `f32` it is stored in.
-    fn light_rgb(&self, values: Triple, key: &str) -> Result<[f32; 3]> {
+    fn light_rgb(&self, values: Triple, key: &(impl fmt::Display + ?Sized)) -> Result<[f32; 3]> {
         let narrowed = values.map(|value| value as f32);
         if !values.iter().all(|value| *value >= 0.0 && value.is_finite()) {
             Err(self.invalid(key, show_triple(values), "three finite numbers >= 0 (linear RGB)"))
@@ -229,7 +246,7 @@ impl Checker<'_> {
     }
 
     /// An RGB reflectance or albedo: each component in [0, 1].
-    fn unit_rgb(&self, values: Triple, key: &str) -> Result<[f32; 3]> {
+    fn unit_rgb(&self, values: Triple, key: &(impl fmt::Display + ?Sized)) -> Result<[f32; 3]> {
         if values.iter().all(|value| (0.0..=1.0).contains(value)) {
             Ok(values.map(|value| value as f32))
         } else {
@@ -239,7 +256,7 @@ impl Checker<'_> {
 
     // ---- Names and files ----
 
-    fn grid_name(&self, name: Option<String>, key: &str) -> Result<Option<String>> {
+    fn grid_name(&self, name: Option<String>, key: &(impl fmt::Display + ?Sized)) -> Result<Option<String>> {
         match name {
             Some(name) if name.is_empty() => Err(self.invalid(key, "\"\"".to_owned(), "a non-empty grid name (or leave the key out)")),
             other => Ok(other),
@@ -247,7 +264,7 @@ impl Checker<'_> {
     }
 
     /// Resolves `relative` against the scene's folder; the path must not be empty.
-    fn resolve(&self, relative: &str, key: &str) -> Result<PathBuf> {
+    fn resolve(&self, relative: &str, key: &(impl fmt::Display + ?Sized)) -> Result<PathBuf> {
         if relative.is_empty() {
             return Err(self.invalid(key, "\"\"".to_owned(), "a non-empty file path"));
         }
@@ -256,17 +273,27 @@ impl Checker<'_> {
 
     /// Resolves `relative` and checks that it names an existing, readable regular file
     /// (saying what it is otherwise: missing, a directory, a FIFO, a link loop, ...).
-    fn existing_file(&self, relative: &str, key: &str) -> Result<PathBuf> {
+    fn existing_file(&self, relative: &str, key: &(impl fmt::Display + ?Sized)) -> Result<PathBuf> {
         let file = self.resolve(relative, key)?;
-        match brume_vdb::input::check_regular_file(&file) {
-            Ok(_) => Ok(file),
+        match self.check_regular_file(&file) {
+            Ok(()) => Ok(file),
             Err(problem) => Err(SceneError::MissingFile {
                 path: self.path.to_path_buf(),
-                key: key.to_owned(),
+                key: key.to_string(),
                 file,
                 problem,
             }),
         }
+    }
+
+    /// [`brume_vdb::input::check_regular_file`], once per resolved path of the scene.
+    fn check_regular_file(&self, file: &Path) -> std::result::Result<(), brume_vdb::input::FileProblem> {
+        if self.readable.borrow().contains(file) {
+            return Ok(());
+        }
+        brume_vdb::input::check_regular_file(file)?;
+        self.readable.borrow_mut().insert(file.to_path_buf());
+        Ok(())
     }
 
     // ---- Tables ----
@@ -771,7 +798,7 @@ impl Checker<'_> {
                     &format!("a matrix alone: `matrix` excludes the other transform keys (this transform also has `{name}`)"),
                 ));
             }
-            return self.matrix(&matrix, &key("matrix")).map(TransformDesc::Matrix);
+            return self.matrix(&matrix, &Sub(prefix, "transform.matrix")).map(TransformDesc::Matrix);
         }
         let translate = match transform.translate {
             Some(translate) => self.point(translate, &key("translate"))?,
@@ -828,7 +855,7 @@ impl Checker<'_> {
 
     /// A `matrix` key: 16 finite numbers, row-major, for column vectors; last row
     /// (0, 0, 0, 1); upper 3x3 invertible (well away from singular) with a finite inverse.
-    fn matrix(&self, values: &[f64], key: &str) -> Result<[f64; 16]> {
+    fn matrix(&self, values: &[f64], key: &(impl fmt::Display + ?Sized)) -> Result<[f64; 16]> {
         // Formatted only for an error (a scene may hold thousands of matrices).
         let found = || show_list(values);
         let rows: [f64; 16] = values.try_into().map_err(|_| {
@@ -869,7 +896,7 @@ impl Checker<'_> {
     }
 
     fn volume(&self, volume: RawVolume, key: String) -> Result<VolumeDesc> {
-        let sub = |name: &str| format!("{key}.{name}");
+        let sub = |name| Sub(&key, name);
 
         let file = self.required(volume.file.clone(), &sub("file"), "the path of a .vdb file")?;
         let file = self.existing_frame_file(&file, &sub("file"))?;
@@ -906,7 +933,7 @@ impl Checker<'_> {
             (anisotropy, None) => PhaseDesc::Hg {
                 g: self.asymmetry(anisotropy.unwrap_or(0.0), &sub("anisotropy"))?,
             },
-            (None, Some(phase)) => self.phase(phase, &sub("phase"))?,
+            (None, Some(phase)) => self.phase(phase, &sub("phase").to_string())?,
         };
 
         let emission_grid = self.grid_name(volume.emission_grid, &sub("emission_grid"))?;
@@ -982,7 +1009,7 @@ impl Checker<'_> {
 
     /// `velocity_grid` and `velocity_scale` of the volume `key` (motion blur, issue 14).
     fn velocity(&self, grid: Option<String>, scale: Option<f64>, key: &str) -> Result<(Option<String>, f64)> {
-        let sub = |name: &str| format!("{key}.{name}");
+        let sub = |name| Sub(key, name);
         let velocity_grid = self.grid_name(grid, &sub("velocity_grid"))?;
         let velocity_scale = match (scale, &velocity_grid) {
             (None, _) => 1.0,
@@ -1117,7 +1144,7 @@ impl Checker<'_> {
 
     /// `extinction_color`: three finite numbers >= 0, not all zero (that would be no medium
     /// at all: leave the volume out), whose products with `density_scale` fit an f32.
-    fn extinction_color(&self, color: Triple, density_scale: f64, key: &str) -> Result<[f32; 3]> {
+    fn extinction_color(&self, color: Triple, density_scale: f64, key: &(impl fmt::Display + ?Sized)) -> Result<[f32; 3]> {
         let expected = "three finite numbers >= 0, not all zero (per-channel factors on sigma_t)";
         if !color.iter().all(|c| *c >= 0.0 && c.is_finite()) || !color.iter().any(|c| *c > 0.0) {
             return Err(self.invalid(key, show_triple(color), expected));
@@ -1138,7 +1165,7 @@ impl Checker<'_> {
 
     /// A Henyey-Greenstein-style asymmetry `g`, checked after narrowing to f32
     /// (0.999999999 rounds to 1.0 as an f32).
-    fn asymmetry(&self, g: f64, key: &str) -> Result<f32> {
+    fn asymmetry(&self, g: f64, key: &(impl fmt::Display + ?Sized)) -> Result<f32> {
         let g_f32 = g as f32;
         if !(g.abs() < 1.0 && g_f32.abs() < 1.0) {
             return Err(self.invalid(key, show(g), "a Henyey-Greenstein g strictly between -1 and 1"));
@@ -1289,7 +1316,7 @@ impl Checker<'_> {
     }
 
     /// The `#` run of `relative` and the path at the frame, `None` without a run.
-    fn frame_pattern(&self, relative: &str, key: &str) -> Result<Option<(crate::frames::FramePattern, String)>> {
+    fn frame_pattern(&self, relative: &str, key: &(impl fmt::Display + ?Sized)) -> Result<Option<(crate::frames::FramePattern, String)>> {
         match crate::frames::find_pattern(relative) {
             Ok(None) => Ok(None),
             Err(runs) => Err(self.invalid(
@@ -1310,16 +1337,16 @@ impl Checker<'_> {
 
     /// [`Self::existing_file`] after the frame pattern: a missing frame's file names the
     /// frame and the frames present.
-    fn existing_frame_file(&self, relative: &str, key: &str) -> Result<PathBuf> {
+    fn existing_frame_file(&self, relative: &str, key: &(impl fmt::Display + ?Sized)) -> Result<PathBuf> {
         let Some((pattern, path)) = self.frame_pattern(relative, key)? else {
             return self.existing_file(relative, key);
         };
         let file = self.resolve(&path, key)?;
-        match brume_vdb::input::check_regular_file(&file) {
-            Ok(_) => Ok(file),
+        match self.check_regular_file(&file) {
+            Ok(()) => Ok(file),
             Err(problem) => Err(SceneError::MissingFrame {
                 path: self.path.to_path_buf(),
-                key: key.to_owned(),
+                key: key.to_string(),
                 frame: self.frame.unwrap_or_default(),
                 pattern: relative.to_owned(),
                 file,
