@@ -47,6 +47,9 @@ struct Args {
     /// Where the scenes are written (default: a folder in the system's temp dir).
     #[arg(long)]
     dir: Option<PathBuf>,
+    /// Write the scenes as JSON instead of TOML (the same schema and numbers).
+    #[arg(long)]
+    json: bool,
 }
 
 /// A SplitMix64 stream: deterministic positions and rotations.
@@ -69,28 +72,19 @@ const SCALE_ONE: f64 = 4.0;
 
 /// The scene text of `n` instances of `vdb` whose object-space centre is `centre`.
 fn scene_text(vdb: &Path, centre: DVec3, n: usize, args: &Args) -> String {
+    if args.json {
+        return scene_json(vdb, centre, n, args);
+    }
     let mut text = format!(
         "version = 2\n[film]\nwidth = {}\nheight = {}\nspp = {}\nseed = 17\n\
          [camera]\nposition = [0.0, 4.0, 18.0]\nlook_at = [0.0, 2.0, 0.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 45.0\n\
          [environment]\nradiance = [0.25, 0.35, 0.5]\n\
          [[lights]]\nkind = \"directional\"\ndirection = [-0.4, -1.0, -0.3]\nirradiance = [3.0, 3.0, 3.0]\n",
-        args.width, args.height, args.spp
+        args.width,
+        args.height,
+        args.spp.max(1)
     );
-    let mut rng = Rng(0x1717);
-    let shrink = (n as f64).powf(-1.0 / 3.0);
-    let mid = (REGION_LO + REGION_HI) * 0.5;
-    // The spread grows from 0 (one cloud in the middle) to nearly the region.
-    let spread = (REGION_HI - REGION_LO) * (1.0 - shrink);
-    for _ in 0..n {
-        let p = mid + (DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()) - 0.5) * spread;
-        let yaw = rng.uniform() * std::f64::consts::TAU;
-        let (tilt_x, tilt_z) = ((rng.uniform() - 0.5) * 0.4, (rng.uniform() - 0.5) * 0.4);
-        let scale = SCALE_ONE * shrink * (0.8 + 0.4 * rng.uniform());
-        let rotation = DQuat::from_euler(EulerRot::ZYX, tilt_z, yaw, tilt_x);
-        let m = DMat4::from_translation(p)
-            * DMat4::from_quat(rotation)
-            * DMat4::from_scale(DVec3::splat(scale))
-            * DMat4::from_translation(-centre);
+    for m in instance_matrices(centre, n) {
         let rows: Vec<String> = (0..4)
             .flat_map(|r| (0..4).map(move |c| (r, c)))
             .map(|(r, c)| format!("{:e}", m.col(c)[r]))
@@ -102,6 +96,47 @@ fn scene_text(vdb: &Path, centre: DVec3, n: usize, args: &Args) -> String {
         );
     }
     text
+}
+
+/// [`scene_text`] as JSON.
+fn scene_json(vdb: &Path, centre: DVec3, n: usize, args: &Args) -> String {
+    let volumes: Vec<serde_json::Value> = instance_matrices(centre, n)
+        .map(|m| {
+            let rows: Vec<f64> = (0..4).flat_map(|r| (0..4).map(move |c| m.col(c)[r])).collect();
+            serde_json::json!({
+                "file": vdb.display().to_string(),
+                "density_scale": 20.0,
+                "albedo": [0.9, 0.9, 0.9],
+                "transform": { "matrix": rows },
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "version": 2,
+        "film": { "width": args.width, "height": args.height, "spp": args.spp.max(1), "seed": 17 },
+        "camera": { "position": [0.0, 4.0, 18.0], "look_at": [0.0, 2.0, 0.0], "up": [0.0, 1.0, 0.0], "fov_y": 45.0 },
+        "environment": { "radiance": [0.25, 0.35, 0.5] },
+        "lights": [{ "kind": "directional", "direction": [-0.4, -1.0, -0.3], "irradiance": [3.0, 3.0, 3.0] }],
+        "volumes": volumes,
+    })
+    .to_string()
+}
+
+/// The object-to-world matrices of `n` instances whose object-space centre is `centre`.
+fn instance_matrices(centre: DVec3, n: usize) -> impl Iterator<Item = DMat4> {
+    let mut rng = Rng(0x1717);
+    let shrink = (n as f64).powf(-1.0 / 3.0);
+    let mid = (REGION_LO + REGION_HI) * 0.5;
+    // The spread grows from 0 (one cloud in the middle) to nearly the region.
+    let spread = (REGION_HI - REGION_LO) * (1.0 - shrink);
+    (0..n).map(move |_| {
+        let p = mid + (DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()) - 0.5) * spread;
+        let yaw = rng.uniform() * std::f64::consts::TAU;
+        let (tilt_x, tilt_z) = ((rng.uniform() - 0.5) * 0.4, (rng.uniform() - 0.5) * 0.4);
+        let scale = SCALE_ONE * shrink * (0.8 + 0.4 * rng.uniform());
+        let rotation = DQuat::from_euler(EulerRot::ZYX, tilt_z, yaw, tilt_x);
+        DMat4::from_translation(p) * DMat4::from_quat(rotation) * DMat4::from_scale(DVec3::splat(scale)) * DMat4::from_translation(-centre)
+    })
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -127,21 +162,39 @@ fn main() -> Result<()> {
     std::fs::create_dir_all(&dir)?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(args.threads).build()?;
     println!(
-        "{:>6} {:>10} {:>10} {:>7} {:>7} {:>9} {:>10} {:>11} {:>13} {:>11} {:>8}",
-        "N", "load best", "load med", "x first", "decodes", "majorants", "grid MB", "majorant kB", "us/sample", "null/sample", "mean"
+        "{:>6} {:>10} {:>10} {:>7} {:>10} {:>10} {:>7} {:>9} {:>10} {:>11} {:>13} {:>11} {:>8}",
+        "N",
+        "load best",
+        "load med",
+        "x first",
+        "parse best",
+        "build best",
+        "decodes",
+        "majorants",
+        "grid MB",
+        "majorant kB",
+        "us/sample",
+        "null/sample",
+        "mean"
     );
     let mut first_load = None;
     for &n in &args.counts {
-        let path = dir.join(format!("instances_{n}.toml"));
+        let path = dir.join(format!("instances_{n}.{}", if args.json { "json" } else { "toml" }));
         std::fs::write(&path, scene_text(&vdb, centre, n, &args))?;
         let mut loads = Vec::new();
+        // The two parts of the load: parsing and validation, and the build.
+        let (mut parse_best, mut build_best) = (f64::INFINITY, f64::INFINITY);
         let mut built = None;
         for _ in 0..args.repeats.max(1) {
             drop(built.take());
             let t = Instant::now();
             let desc = brume_scene::load_scene(&path)?;
+            let parsed = t.elapsed().as_secs_f64();
             let b = brume_scene::build::build_scene(&desc)?;
-            loads.push(t.elapsed().as_secs_f64());
+            let total = t.elapsed().as_secs_f64();
+            loads.push(total);
+            parse_best = parse_best.min(parsed);
+            build_best = build_best.min(total - parsed);
             built = Some(b);
         }
         let built = built.context("no load")?;
@@ -162,9 +215,11 @@ fn main() -> Result<()> {
             mean = out.rgba.iter().map(|p| f64::from(p[0] + p[1] + p[2]) / 3.0).sum::<f64>() / out.rgba.len() as f64;
         }
         println!(
-            "{n:>6} {:>8.2}ms {:>8.2}ms {ratio:>7.2} {:>7} {:>9} {:>10.2} {:>11.1} {us:>13.3} {null:>11.2} {mean:>8.4}{}",
+            "{n:>6} {:>8.2}ms {:>8.2}ms {ratio:>7.2} {:>8.2}ms {:>8.2}ms {:>7} {:>9} {:>10.2} {:>11.1} {us:>13.3} {null:>11.2} {mean:>8.4}{}",
             best * 1e3,
             med * 1e3,
+            parse_best * 1e3,
+            build_best * 1e3,
             g.grids_decoded,
             g.majorants_built,
             g.grid_bytes as f64 / 1e6,
