@@ -430,6 +430,22 @@ mod tests {
         EnvMap::new(w, h, texels, 1.5, 30.0).expect("map")
     }
 
+    /// The integral of `f` over the sphere by the midpoint rule on `nt` × `2 nt` cells of
+    /// (θ, φ).
+    fn sphere_integral(nt: usize, f: impl Fn(DVec3) -> f64) -> f64 {
+        let np = 2 * nt;
+        let mut total = 0.0;
+        for a in 0..nt {
+            let theta = PI * (a as f64 + 0.5) / nt as f64;
+            for b in 0..np {
+                let phi = 2.0 * PI * (b as f64 + 0.5) / np as f64;
+                let d = DVec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
+                total += f(d) * theta.sin() * (PI / nt as f64) * (2.0 * PI / np as f64);
+            }
+        }
+        total
+    }
+
     #[test]
     fn uv_convention() {
         // -Z is u = 0, +X is u = 1/4, +Y is v = 0.
@@ -483,16 +499,7 @@ mod tests {
             EnvMap::new(w, h, texels, 1.0, 0.0).expect("map")
         };
         for map in [test_map(), sun_map] {
-            let (nt, np) = (800, 1600);
-            let mut quad = 0.0;
-            for a in 0..nt {
-                let theta = PI * (a as f64 + 0.5) / nt as f64;
-                for b in 0..np {
-                    let phi = 2.0 * PI * (b as f64 + 0.5) / np as f64;
-                    let d = DVec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
-                    quad += f64::from(map.eval(d).element_sum()) * theta.sin() * (PI / nt as f64) * (2.0 * PI / np as f64);
-                }
-            }
+            let quad = sphere_integral(800, |d| f64::from(map.eval(d).element_sum()));
             let mut rng = crate::sampler::Sampler::new(4, 5, 6);
             let n = 200_000;
             let (mut sum, mut sum2) = (0.0, 0.0);
@@ -549,18 +556,8 @@ mod tests {
 
     #[test]
     fn pdf_integrates_to_one() {
-        // Midpoint rule over a fine (θ, φ) grid.
         let map = test_map();
-        let (nt, np) = (400, 800);
-        let mut total = 0.0;
-        for a in 0..nt {
-            let theta = PI * (a as f64 + 0.5) / nt as f64;
-            for b in 0..np {
-                let phi = 2.0 * PI * (b as f64 + 0.5) / np as f64;
-                let d = DVec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
-                total += map.pdf(d) * theta.sin() * (PI / nt as f64) * (2.0 * PI / np as f64);
-            }
-        }
+        let total = sphere_integral(400, |d| map.pdf(d));
         assert!((total - 1.0).abs() < 1e-3, "{total}");
     }
 }
