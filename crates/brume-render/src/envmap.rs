@@ -81,9 +81,10 @@ impl EnvMap {
             .into_iter()
             .map(|t| t.map(|c| if c.is_finite() && c > 0.0 { (c * scale).min(f32::MAX) } else { 0.0 }))
             .collect();
+        // (Clamped: three texels at f32::MAX would sum to infinity.)
         let sums: Vec<f32> = texels
             .iter()
-            .map(|t| (f64::from(t[0]) + f64::from(t[1]) + f64::from(t[2])) as f32)
+            .map(|t| (f64::from(t[0]) + f64::from(t[1]) + f64::from(t[2])).min(f64::from(f32::MAX)) as f32)
             .collect();
         let (w, h) = (width, height);
         let mut conditional = Vec::with_capacity((h + 1) * (w + 1));
@@ -546,6 +547,26 @@ mod tests {
         }
         assert!(n > 10_000, "{n} samples near the sun");
         assert!(hi / lo < 1.2, "radiance / pdf varies {lo} .. {hi} near the sun");
+    }
+
+    /// Texels at the edge of f32 (and a black map around them) still give a map whose
+    /// densities are finite and agree between `sample` and `pdf` (unclamped, their channel
+    /// sums were infinite and the map was refused).
+    #[test]
+    fn texels_at_f32_max_sample_finitely() {
+        let (w, h) = (8, 4);
+        let texels = (0..w * h).map(|i| if i % 5 == 0 { [f32::MAX; 3] } else { [0.0; 3] }).collect();
+        let map = EnvMap::new(w, h, texels, 1.0, 0.0).expect("map");
+        let mut rng = crate::sampler::Sampler::new(2, 3, 4);
+        let mut drawn = 0;
+        for _ in 0..2000 {
+            if let Some(s) = map.sample(rng.next_f64(), rng.next_f64()) {
+                assert!(s.pdf.is_finite() && s.pdf > 0.0 && s.radiance.is_finite());
+                assert!((map.pdf(s.wi) - s.pdf).abs() <= 1e-6 * s.pdf);
+                drawn += 1;
+            }
+        }
+        assert!(drawn > 1000);
     }
 
     #[test]
