@@ -95,7 +95,9 @@ impl EnvMap {
             let (v0, v1) = patch_v(j, h);
             let sin_theta = (PI * 0.5 * (v0 + v1)).sin();
             let area = (v1 - v0) / w as f64;
-            let f: Vec<f64> = (0..w).map(|k| patch_mean(&sums, w, top, bottom, k) * area * sin_theta).collect();
+            let f: Vec<f64> = (0..w)
+                .map(|k| mean4(corner_sums(&sums, w, top, bottom, k)) * area * sin_theta)
+                .collect();
             let total: f64 = f.iter().sum();
             row_weights.push(total);
             // The (u, v) area element is 2π² sin θ of solid angle, over 4π.
@@ -204,16 +206,14 @@ impl EnvMap {
     /// The corner sums of patch `(j, k)`: (top left, top right, bottom left, bottom right).
     fn corners(&self, j: usize, k: usize) -> [f64; 4] {
         let (top, bottom) = patch_rows(j, self.height);
-        let w = self.width;
-        let k1 = (k + 1) % w;
-        let at = |r: usize, c: usize| f64::from(self.sums[r * w + c]);
-        [at(top, k), at(top, k1), at(bottom, k), at(bottom, k1)]
+        corner_sums(&self.sums, self.width, top, bottom, k)
     }
 
-    /// The `(u, v)` density at fraction `(s, t)` of patch `(j, k)`.
-    fn density_in_patch(&self, j: usize, k: usize, s: f64, t: f64) -> f64 {
-        let [a, b, c, d] = self.corners(j, k);
-        let mean = 0.25 * (a + b + c + d);
+    /// The `(u, v)` density at fraction `(s, t)` of patch `(j, k)`, whose corner sums are
+    /// `corners`.
+    fn density_in_patch(&self, j: usize, k: usize, corners: [f64; 4], s: f64, t: f64) -> f64 {
+        let [a, b, c, d] = corners;
+        let mean = mean4(corners);
         if !(mean > 0.0) {
             return 0.0;
         }
@@ -251,7 +251,7 @@ impl EnvMap {
         }
         let (u, v) = Self::uv(m);
         let (j, k, s, t) = self.patch_of(u, v);
-        self.density_in_patch(j, k, s, t) / (2.0 * PI * PI * sin_theta)
+        self.density_in_patch(j, k, self.corners(j, k), s, t) / (2.0 * PI * PI * sin_theta)
     }
 
     /// Draws a direction from `(u1, u2)` in `[0, 1)²`; `None` where the map is black or the
@@ -261,7 +261,8 @@ impl EnvMap {
         let row = &self.conditional[j * (self.width + 1)..][..self.width + 1];
         let (k, fu) = sample_cdf(row, u2)?;
         // Inside the patch: t from the linear marginal, then s from the linear conditional.
-        let [a, b, c, d] = self.corners(j, k);
+        let corners = self.corners(j, k);
+        let [a, b, c, d] = corners;
         let t = sample_linear(a + b, c + d, fv);
         let s = sample_linear((1.0 - t) * a + t * c, (1.0 - t) * b + t * d, fu);
         let (v0, v1) = patch_v(j, self.height);
@@ -276,7 +277,7 @@ impl EnvMap {
             return None;
         }
         let m = DVec3::new(sin_theta * phi.sin(), theta.cos(), -sin_theta * phi.cos());
-        let pdf = self.density_in_patch(j, k, s, t) / (2.0 * PI * PI * sin_theta);
+        let pdf = self.density_in_patch(j, k, corners, s, t) / (2.0 * PI * PI * sin_theta);
         if !(pdf > 0.0 && pdf.is_finite()) {
             return None;
         }
@@ -302,11 +303,18 @@ fn patch_v(j: usize, h: usize) -> (f64, f64) {
     (lo, hi)
 }
 
-/// The mean of the corner sums of patch `(top row, k)`–`(bottom row, k + 1)`.
-fn patch_mean(sums: &[f32], w: usize, top: usize, bottom: usize, k: usize) -> f64 {
+/// The channel sums at the corners of the patch from `(top row, column k)` to `(bottom row,
+/// column k + 1)` (wrapping) of a map `w` wide: (top left, top right, bottom left, bottom
+/// right).
+fn corner_sums(sums: &[f32], w: usize, top: usize, bottom: usize, k: usize) -> [f64; 4] {
     let k1 = (k + 1) % w;
     let at = |r: usize, c: usize| f64::from(sums[r * w + c]);
-    0.25 * (at(top, k) + at(top, k1) + at(bottom, k) + at(bottom, k1))
+    [at(top, k), at(top, k1), at(bottom, k), at(bottom, k1)]
+}
+
+/// The mean of four corner values.
+fn mean4([a, b, c, d]: [f64; 4]) -> f64 {
+    0.25 * (a + b + c + d)
 }
 
 /// The point in `[0, 1)` with CDF `u` under the density proportional to `(1 − x) p + x q`
