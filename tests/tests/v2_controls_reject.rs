@@ -54,3 +54,36 @@ fn hostile_aov_lists_are_refused_naming_the_entry() {
     )
     .expect("every contract AOV");
 }
+
+/// `film.sampler` (an extension): anything but the two names is refused naming the key and
+/// what it expected; both names load, and so does a scene without the key.
+#[test]
+fn hostile_sampler_values_are_refused_naming_the_key() {
+    let long = format!("sampler = \"{}\"", "s".repeat(100_000));
+    let cases = [
+        ("capitalised", "sampler = \"Sobol\"", "film.sampler"),
+        ("empty", "sampler = \"\"", "film.sampler"),
+        ("unknown", "sampler = \"halton\"", "film.sampler"),
+        ("nul", "sampler = \"sobol\\u0000\"", "film.sampler"),
+        ("number", "sampler = 1", "sampler"),
+        ("nan", "sampler = nan", "sampler"),
+        ("list", "sampler = [\"sobol\"]", "sampler"),
+        ("long", long.as_str(), "film.sampler"),
+    ];
+    for (name, film, key) in cases {
+        let message = load(&format!("sampler_{name}"), film, "").expect_err(name);
+        assert!(message.contains(key), "{name}: {message}");
+        if key == "film.sampler" {
+            assert!(message.contains("\"sobol\" or \"independent\""), "{name}: {message}");
+            assert!(
+                message.len() < 2_000,
+                "{name}: the message repeats a huge value: {} bytes",
+                message.len()
+            );
+        }
+    }
+    for kind in ["sobol", "independent"] {
+        load(&format!("sampler_ok_{kind}"), &format!("sampler = \"{kind}\""), "").expect(kind);
+    }
+    load("sampler_absent", "", "").expect("no sampler key");
+}

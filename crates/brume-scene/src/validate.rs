@@ -20,6 +20,18 @@ use crate::raw::{
     RawTransform, RawVolume, Triple,
 };
 
+/// The most of a refused value an error message repeats (a hostile scene's 100 kB string
+/// would otherwise be printed whole).
+const MAX_FOUND_CHARS: usize = 120;
+
+/// `found` cut to [`MAX_FOUND_CHARS`] characters, saying how long it was.
+fn shorten(found: String) -> String {
+    match found.char_indices().nth(MAX_FOUND_CHARS) {
+        None => found,
+        Some((end, _)) => format!("{}… ({} bytes)", &found[..end], found.len()),
+    }
+}
+
 /// The largest film side, in pixels.
 pub(crate) const MAX_FILM_SIDE: u32 = 65536;
 
@@ -169,7 +181,7 @@ impl Checker<'_> {
         SceneError::Invalid {
             path: self.path.to_path_buf(),
             key: key.to_string(),
-            found,
+            found: shorten(found),
             expected: expected.to_owned(),
         }
     }
