@@ -147,8 +147,10 @@ struct FilterTable {
     /// Unnormalised CDF at the nodes (trapezoid masses; `cdf[0] = 0`).
     cdf: Vec<f64>,
     /// Guide table: `guide[k]` is the interval search's answer for `u = k / guide.len()`,
-    /// where the search for any `u` in that bucket starts (a step or two from its answer,
-    /// instead of a 12-step binary search: the search was 10% of a Gaussian-filtered render).
+    /// so the answer for any `u` in bucket `k` lies in `guide[k]..=guide[k + 1]`: one
+    /// interval in the filter's body, a few hundred in its flat tails, where the search
+    /// bisects (a 12-step binary search over the whole table was 10% of a Gaussian-filtered
+    /// render; a linear walk from the guide was ~45 steps on average, from the tails).
     guide: Vec<u32>,
 }
 
@@ -172,8 +174,15 @@ impl FilterTable {
             cdf,
             guide: Vec::new(),
         };
-        // (n fits in u32: TABLE_INTERVALS is a constant.)
-        table.guide = (0..n).map(|k| table.interval(k as f64 / n as f64 * sum, 0) as u32).collect();
+        // (n fits in u32: TABLE_INTERVALS is a constant.) Each search starts from the
+        // previous bucket's answer: the targets increase, so the build is one pass.
+        let mut p = 0;
+        table.guide = (0..n)
+            .map(|k| {
+                p = table.interval(k as f64 / n as f64 * sum, p);
+                p as u32
+            })
+            .collect();
         table
     }
 
@@ -192,14 +201,27 @@ impl FilterTable {
         p
     }
 
+    /// [`FilterTable::interval`] for `target = u · total`: bisection between the guide's
+    /// bounds for `u`'s bucket, then the walk (which moves only if rounding at a bucket's
+    /// edge put the answer just outside them).
+    #[inline]
+    fn locate(&self, u: f64, target: f64) -> usize {
+        let n = self.values.len() - 1;
+        let buckets = self.guide.len();
+        let bucket = ((u * buckets as f64) as usize).min(buckets - 1);
+        let lo = (self.guide[bucket] as usize).min(n);
+        let hi = self.guide.get(bucket + 1).map_or(n, |g| *g as usize).clamp(lo, n);
+        let guess = lo + self.cdf[lo + 1..=hi].partition_point(|c| *c <= target);
+        self.interval(target, guess)
+    }
+
     /// The offset with CDF `u` (in [0, 1)) under the interpolant.
     fn sample(&self, u: f64) -> f64 {
         let n = self.values.len() - 1;
         let total = self.cdf[n];
         let target = u * total;
-        // The first interval whose upper CDF exceeds the target, from the guide's guess.
-        let bucket = ((u * self.guide.len() as f64) as usize).min(self.guide.len() - 1);
-        let i = self.interval(target, self.guide[bucket] as usize).min(n - 1);
+        // The first interval whose upper CDF exceeds the target.
+        let i = self.locate(u, target).min(n - 1);
         let rest = (target - self.cdf[i]).max(0.0);
         let (f0, f1) = (self.values[i], self.values[i + 1]);
         // Within the interval the CDF is f0 t + (f1 - f0) t^2 / (2 h): solve for t in the
@@ -240,12 +262,16 @@ mod tests {
             let edges = (0..=4 * TABLE_INTERVALS).map(|k| k as f64 / (4 * TABLE_INTERVALS) as f64);
             for u in edges.chain((0..20_000).map(|_| s.next_f64())).filter(|u| *u < 1.0) {
                 let target = u * total;
-                let bucket = ((u * table.guide.len() as f64) as usize).min(table.guide.len() - 1);
                 assert_eq!(
-                    table.interval(target, table.guide[bucket] as usize),
+                    table.locate(u, target),
                     table.cdf[1..].partition_point(|c| *c <= target),
                     "{kind:?}: u = {u}"
                 );
+            }
+            // The one-pass guide is the guide of independent searches.
+            for (k, g) in table.guide.iter().enumerate() {
+                let target = k as f64 / TABLE_INTERVALS as f64 * total;
+                assert_eq!(*g as usize, table.cdf[1..].partition_point(|c| *c <= target), "{kind:?}: bucket {k}");
             }
             // Symmetric filter: the median is the centre.
             assert!(f.sample_offset(0.5).abs() < 1e-9, "{}", f.sample_offset(0.5));

@@ -243,7 +243,7 @@ impl RayMedia {
     }
 
     /// Total extinction at parameter `t`.
-    #[inline]
+    #[inline(always)]
     pub fn sigma_t(&self, scene: &Scene, acc: &mut MediaAccessors<'_>, t: f64) -> f32 {
         let mut sigma_t = 0.0;
         for (i, lr) in &self.hits {

@@ -214,7 +214,7 @@ impl Sampler {
 
     /// Dimension `slot` of the current vertex: a stratified uniform number in [0, 1)
     /// (the stream's next number with [`SamplerKind::Independent`]).
-    #[inline]
+    #[inline(always)]
     pub fn ld_1d(&mut self, slot: u32) -> f64 {
         let Some(key) = self.ld_key else {
             return self.next_f64();
@@ -229,7 +229,7 @@ impl Sampler {
 
     /// Dimensions `slot` (two of them) of the current vertex: a stratified pair in
     /// [0, 1)^2 (the stream's next two numbers with [`SamplerKind::Independent`]).
-    #[inline]
+    #[inline(always)]
     pub fn ld_2d(&mut self, slot: u32) -> (f64, f64) {
         let Some(key) = self.ld_key else {
             let u = self.next_f64();
