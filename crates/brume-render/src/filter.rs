@@ -271,7 +271,11 @@ mod tests {
             // The one-pass guide is the guide of independent searches.
             for (k, g) in table.guide.iter().enumerate() {
                 let target = k as f64 / TABLE_INTERVALS as f64 * total;
-                assert_eq!(*g as usize, table.cdf[1..].partition_point(|c| *c <= target), "{kind:?}: bucket {k}");
+                assert_eq!(
+                    *g as usize,
+                    table.cdf[1..].partition_point(|c| *c <= target),
+                    "{kind:?}: bucket {k}"
+                );
             }
             // Symmetric filter: the median is the centre.
             assert!(f.sample_offset(0.5).abs() < 1e-9, "{}", f.sample_offset(0.5));

@@ -53,7 +53,15 @@ pub struct Surfaces {
     /// Bounding sphere of the emitters (for light-selection weights).
     emitter_centre: DVec3,
     emitter_radius: f64,
+    /// A box around every triangle the BVH can hit, padded (see [`Surfaces::may_hit`]);
+    /// `None` when no triangle has finite vertices.
+    bounds: Option<(DVec3, DVec3)>,
 }
+
+/// Relative slack of [`Surfaces::may_hit`]: the box grows by this share of its size and
+/// coordinates, and the ray's interval through it by this share of its ends. The slab
+/// test's rounding is ~1e-16 relative, so a ray the BVH can hit always passes.
+const BOUNDS_SLACK: f64 = 1e-9;
 
 fn triangle_area(v: &[Vec3; 3]) -> f64 {
     let (a, b, c) = (v[0].as_dvec3(), v[1].as_dvec3(), v[2].as_dvec3());
@@ -97,6 +105,17 @@ impl Surfaces {
                 hi = hi.max(p.as_dvec3());
             }
         }
+        // (Triangles with a non-finite vertex are never hit: the BVH leaves them out.)
+        let finite = tris.iter().filter(|v| v.iter().all(|p| p.is_finite()));
+        let bounds = finite
+            .flat_map(|v| v.map(|p| p.as_dvec3()))
+            .fold(None, |b: Option<(DVec3, DVec3)>, p| {
+                Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
+            });
+        let bounds = bounds.map(|(lo, hi)| {
+            let pad = BOUNDS_SLACK * ((hi - lo).max_element() + lo.abs().max(hi.abs()).max_element()) + f64::MIN_POSITIVE;
+            (lo - DVec3::splat(pad), hi + DVec3::splat(pad))
+        });
         let bvh = TriangleBvh::build(tris);
         let emitter_centre = if emitters.is_empty() { DVec3::ZERO } else { 0.5 * (lo + hi) };
         let emitter_radius = if emitters.is_empty() { 0.0 } else { 0.5 * (hi - lo).length() };
@@ -110,7 +129,34 @@ impl Surfaces {
             emitter_total: total,
             emitter_centre,
             emitter_radius,
+            bounds,
         }
+    }
+
+    /// Whether the segment `o + t d`, `t` in `[0, t_max]`, may meet the surfaces: `false`
+    /// only if it misses the box around them (a slab test with slack, far cheaper than the
+    /// BVH query's setup; a scene's rays often miss a small mesh altogether). NaN slabs
+    /// (a zero direction component on a box face) count as a possible hit.
+    #[inline]
+    fn may_hit(&self, o: DVec3, d: DVec3, t_max: f64) -> bool {
+        let Some((lo, hi)) = self.bounds else { return true };
+        let inv = d.recip();
+        let (t0, t1) = ((lo - o) * inv, (hi - o) * inv);
+        let (mut near, mut far) = (0.0f64, t_max);
+        for a in 0..3 {
+            let (a0, a1) = (t0[a], t1[a]);
+            if a0.is_nan() || a1.is_nan() {
+                continue;
+            }
+            let (enter, exit) = if a0 <= a1 { (a0, a1) } else { (a1, a0) };
+            if enter > near {
+                near = enter;
+            }
+            if exit < far {
+                far = exit;
+            }
+        }
+        !(near - BOUNDS_SLACK * near.abs() > far + BOUNDS_SLACK * far.abs())
     }
 
     /// Number of triangles.
@@ -130,6 +176,9 @@ impl Surfaces {
 
     /// Closest hit along `ray` in `(0, t_max)`.
     pub fn intersect(&self, ray: &Ray, t_max: f64) -> Option<SurfaceHit> {
+        if !self.may_hit(ray.o, ray.d, t_max) {
+            return None;
+        }
         let hit = self.bvh.intersect(ray.o, ray.d, 0.0, t_max)?;
         let (mi, ti) = *self.prims.get(hit.prim as usize)?;
         let mesh = self.meshes.get(mi as usize)?;
@@ -167,7 +216,7 @@ impl Surfaces {
 
     /// Whether a surface blocks the segment from `o` along unit `d` over `(0, t_max)`.
     pub fn occluded(&self, o: DVec3, d: DVec3, t_max: f64) -> bool {
-        self.bvh.occluded(o, d, 0.0, t_max)
+        self.may_hit(o, d, t_max) && self.bvh.occluded(o, d, 0.0, t_max)
     }
 
     /// The material of a hit.
@@ -247,5 +296,102 @@ impl Surfaces {
     /// A ray origin just off a surface point on the side `towards` points to.
     pub fn offset(p: DVec3, n_geo: DVec3, towards: DVec3) -> DVec3 {
         offset_ray_origin(p, n_geo, towards)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn surfaces(tris: &[[Vec3; 3]]) -> Surfaces {
+        let mesh = Mesh {
+            positions: tris.iter().flatten().copied().collect(),
+            normals: None,
+            uvs: None,
+            indices: (0..tris.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect(),
+            material: 0,
+            label: "test".into(),
+        };
+        let material = Material {
+            base_color: Vec3::splat(0.5),
+            base_color_texture: None,
+            emission: Vec3::ZERO,
+            emissive_texture: None,
+            double_sided: true,
+        };
+        Surfaces::new(vec![mesh], vec![material])
+    }
+
+    /// The box test never rejects a segment the BVH hits: flat and tilted quads (a
+    /// zero-thickness box), far from the origin and near it, rays aimed at their vertices
+    /// and edges, grazing along their planes, from 1e6 away, with zero direction
+    /// components; and it does reject most rays that miss.
+    #[test]
+    fn box_test_never_rejects_a_hit() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let quad = |c: Vec3, u: Vec3, v: Vec3| [[c - u - v, c + u - v, c + u + v], [c - u - v, c + u + v, c - u + v]];
+        let scenes: Vec<Vec<[Vec3; 3]>> = vec![
+            quad(Vec3::new(0.0, -0.9, 0.0), Vec3::X, Vec3::Z).to_vec(),
+            quad(Vec3::new(0.3, 0.2, -0.1), Vec3::new(0.4, 0.08, 0.0), Vec3::new(0.0, 0.05, 0.25)).to_vec(),
+            quad(Vec3::new(1e5, -3.0, 2e4), Vec3::X * 7.0, Vec3::Y * 2.0).to_vec(),
+            // A non-finite triangle beside a real one: left out of the box and the BVH.
+            vec![quad(Vec3::ZERO, Vec3::X, Vec3::Y)[0], [Vec3::NAN, Vec3::ONE, Vec3::ZERO]],
+        ];
+        let (mut hits, mut rejected, mut misses) = (0, 0, 0);
+        for tris in &scenes {
+            let s = surfaces(tris);
+            let vertices: Vec<DVec3> = tris.iter().flatten().filter(|p| p.is_finite()).map(|p| p.as_dvec3()).collect();
+            let (lo, hi) = s.bounds.expect("finite triangles");
+            let size = (hi - lo).length().max(1.0);
+            let centre = 0.5 * (lo + hi);
+            for k in 0..40_000 {
+                // A target on the surface (a vertex, an edge point or an interior point) or
+                // near it, and an origin near or far, sometimes axis-aligned.
+                let a = vertices[(next() * vertices.len() as f64) as usize % vertices.len()];
+                let b = vertices[(next() * vertices.len() as f64) as usize % vertices.len()];
+                let target = match k % 4 {
+                    0 => a,
+                    1 => a.lerp(b, next()),
+                    2 => a.lerp(b, next()) + DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * size * 1e-6,
+                    _ => centre + DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * size * 3.0,
+                };
+                let dist = [1e-3, 1.0, 1e3, 1e6][(k / 4) % 4] * size;
+                let mut dir = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize_or_zero();
+                if k % 7 == 0 {
+                    dir[k % 3] = 0.0;
+                }
+                if k % 11 == 0 {
+                    dir = [DVec3::X, DVec3::Y, DVec3::Z][k % 3];
+                }
+                let dir = dir.normalize_or_zero();
+                if dir == DVec3::ZERO {
+                    continue;
+                }
+                let o = target - dir * dist * next().max(1e-3);
+                let t_max = if k % 5 == 0 { f64::INFINITY } else { 2.0 * dist };
+                let may = s.may_hit(o, dir, t_max);
+                let hit = s.bvh.intersect(o, dir, 0.0, t_max);
+                let occluded = s.bvh.occluded(o, dir, 0.0, t_max);
+                assert!(
+                    may || (hit.is_none() && !occluded),
+                    "rejected a hit: o {o}, d {dir}, t_max {t_max}, {hit:?}"
+                );
+                let guarded = s.intersect(&Ray { o, d: dir }, t_max);
+                assert_eq!(guarded.map(|h| h.t), hit.map(|h| h.t));
+                assert_eq!(s.occluded(o, dir, t_max), occluded);
+                hits += usize::from(hit.is_some());
+                misses += usize::from(hit.is_none());
+                rejected += usize::from(!may);
+            }
+        }
+        assert!(hits > 50_000, "{hits} hits");
+        // The box does reject: here 40% of the misses (most of them aim at the surface).
+        assert!(rejected * 4 > misses, "{rejected} of {misses} misses rejected");
     }
 }
