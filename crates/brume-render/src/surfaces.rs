@@ -58,6 +58,12 @@ pub struct Surfaces {
     bounds: Option<(DVec3, DVec3)>,
 }
 
+/// Up to this many triangles the queries test each one instead of walking the BVH: the
+/// walk's setup (its ray, its stack) costs more than a few triangle tests, and the answer
+/// is the same (`TriangleBvh::intersect` must return `intersect_brute_force`'s hit, ties
+/// to the lower id: tests/tests/bvh_triangles.rs). A scene's floor is two triangles.
+const BRUTE_FORCE_TRIANGLES: usize = 4;
+
 /// Relative slack of [`Surfaces::may_hit`]: the box grows by this share of its size and
 /// coordinates, and the ray's interval through it by this share of its ends. The slab
 /// test's rounding is ~1e-16 relative, so a ray the BVH can hit always passes.
@@ -133,6 +139,13 @@ impl Surfaces {
         }
     }
 
+    /// Whether a query up to `t_max` tests every triangle ([`BRUTE_FORCE_TRIANGLES`]); an
+    /// empty or NaN range goes to the BVH, which answers it (no hit).
+    #[inline]
+    fn brute_force(&self, t_max: f64) -> bool {
+        self.bvh.hittable_len() <= BRUTE_FORCE_TRIANGLES && t_max >= 0.0
+    }
+
     /// Whether the segment `o + t d`, `t` in `[0, t_max]`, may meet the surfaces: `false`
     /// only if it misses the box around them (a slab test with slack, far cheaper than the
     /// BVH query's setup; a scene's rays often miss a small mesh altogether). NaN slabs
@@ -179,7 +192,11 @@ impl Surfaces {
         if !self.may_hit(ray.o, ray.d, t_max) {
             return None;
         }
-        let hit = self.bvh.intersect(ray.o, ray.d, 0.0, t_max)?;
+        let hit = if self.brute_force(t_max) {
+            self.bvh.intersect_brute_force(ray.o, ray.d, 0.0, t_max)
+        } else {
+            self.bvh.intersect(ray.o, ray.d, 0.0, t_max)
+        }?;
         let (mi, ti) = *self.prims.get(hit.prim as usize)?;
         let mesh = self.meshes.get(mi as usize)?;
         let idx = *mesh.indices.get(ti as usize)?;
@@ -216,7 +233,12 @@ impl Surfaces {
 
     /// Whether a surface blocks the segment from `o` along unit `d` over `(0, t_max)`.
     pub fn occluded(&self, o: DVec3, d: DVec3, t_max: f64) -> bool {
-        self.may_hit(o, d, t_max) && self.bvh.occluded(o, d, 0.0, t_max)
+        self.may_hit(o, d, t_max)
+            && if self.brute_force(t_max) {
+                self.bvh.intersect_brute_force(o, d, 0.0, t_max).is_some()
+            } else {
+                self.bvh.occluded(o, d, 0.0, t_max)
+            }
     }
 
     /// The material of a hit.
@@ -342,6 +364,16 @@ mod tests {
             quad(Vec3::new(1e5, -3.0, 2e4), Vec3::X * 7.0, Vec3::Y * 2.0).to_vec(),
             // A non-finite triangle beside a real one: left out of the box and the BVH.
             vec![quad(Vec3::ZERO, Vec3::X, Vec3::Y)[0], [Vec3::NAN, Vec3::ONE, Vec3::ZERO]],
+            // A cube (12 triangles: the BVH's path, not the brute-force one).
+            [
+                quad(Vec3::X, Vec3::Y, Vec3::Z),
+                quad(-Vec3::X, Vec3::Y, Vec3::Z),
+                quad(Vec3::Y, Vec3::X, Vec3::Z),
+                quad(-Vec3::Y, Vec3::X, Vec3::Z),
+                quad(Vec3::Z, Vec3::X, Vec3::Y),
+                quad(-Vec3::Z, Vec3::X, Vec3::Y),
+            ]
+            .concat(),
         ];
         let (mut hits, mut rejected, mut misses) = (0, 0, 0);
         for tris in &scenes {
@@ -382,8 +414,13 @@ mod tests {
                     may || (hit.is_none() && !occluded),
                     "rejected a hit: o {o}, d {dir}, t_max {t_max}, {hit:?}"
                 );
+                // Through the box test and, for up to four triangles, the brute-force
+                // path: the BVH's answer (hit distance, triangle and its barycentrics).
                 let guarded = s.intersect(&Ray { o, d: dir }, t_max);
                 assert_eq!(guarded.map(|h| h.t), hit.map(|h| h.t));
+                if s.brute_force(t_max) {
+                    assert_eq!(s.bvh.intersect_brute_force(o, dir, 0.0, t_max), hit);
+                }
                 assert_eq!(s.occluded(o, dir, t_max), occluded);
                 hits += usize::from(hit.is_some());
                 misses += usize::from(hit.is_none());
