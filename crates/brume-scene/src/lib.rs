@@ -23,6 +23,7 @@ pub mod gltf;
 pub mod load;
 
 mod raw;
+mod toml_tree;
 mod validate;
 
 pub use desc::PrincipledDesc;

@@ -103,12 +103,21 @@ pub fn parse_scene_value(value: toml::Value, path_for_errors: &Path) -> Result<S
 
 /// Parses TOML into the raw schema, keeping the key path and line of the first problem.
 ///
-/// A valid file is read once without tracking key paths (tracking allocates a string per
-/// key: a 1,000-instance scene spent ~10% of its parse on it, issue 17); a file with a
-/// problem is read again with tracking, so that the error is the tracked pass's exactly.
-fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
-    let deserializer = toml::Deserializer::parse(text).map_err(|error| toml_error(text, path, String::new(), &error))?;
-    if let Ok(scene) = MapOnly::<RawScene>::deserialize(deserializer) {
+/// A valid file is read by [`crate::toml_tree`]: the toml crate's own lexer and parser,
+/// without its spanned tree and owned tables (a 1,000-instance scene spent 63% of its
+/// per-instance load building them, issue 17). A file that reader does not accept is read
+/// again by the toml crate with key paths tracked, so that the error (message, key path,
+/// line and column) is the toml crate's exactly. Debug builds also read every accepted file
+/// through the toml crate and assert the same raw scene, so every scene a test loads checks
+/// the two readers against each other.
+pub(crate) fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
+    if let Some(scene) = crate::toml_tree::from_str::<MapOnly<RawScene>>(text) {
+        debug_assert_eq!(
+            format!("{:?}", parse_toml_reference(text)),
+            format!("{:?}", Some(&scene.0)),
+            "the fast TOML reader and the toml crate disagree on {}",
+            path.display()
+        );
         return Ok(scene.0);
     }
     let deserializer = toml::Deserializer::parse(text).map_err(|error| toml_error(text, path, String::new(), &error))?;
@@ -118,6 +127,13 @@ fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
             let key = error.path().to_string();
             toml_error(text, path, key, error.inner())
         })
+}
+
+/// The toml crate's reading of `text` into the raw schema (its tree, then serde), without
+/// key paths: what [`crate::toml_tree`] must agree with; `None` where it refuses the text.
+pub(crate) fn parse_toml_reference(text: &str) -> Option<RawScene> {
+    let deserializer = toml::Deserializer::parse(text).ok()?;
+    MapOnly::<RawScene>::deserialize(deserializer).ok().map(|scene| scene.0)
 }
 
 /// Parses JSON into the raw schema, keeping the key path, line and column of the first
@@ -140,7 +156,7 @@ fn parse_json(text: &str, path: &Path) -> Result<RawScene, SceneError> {
     Ok(raw.0)
 }
 
-fn toml_error(text: &str, path: &Path, key: String, error: &toml::de::Error) -> SceneError {
+pub(crate) fn toml_error(text: &str, path: &Path, key: String, error: &toml::de::Error) -> SceneError {
     let (line, column) = match error.span() {
         Some(span) => {
             let (line, column) = line_and_column(text, span.start);
