@@ -88,7 +88,8 @@ impl<'i> Table<'i> {
 
 /// An array or inline table whose values are being read.
 enum Open<'i> {
-    Array(Id),
+    /// The array, and where its items start in [`Tree::items`].
+    Array(Id, usize),
     /// The inline table, and the key of the pair whose value is being read.
     Inline(Id, Option<Vec<Cow<'i, str>>>),
 }
@@ -115,6 +116,8 @@ struct Tree<'i> {
     pending: Option<Vec<Cow<'i, str>>>,
     /// The arrays and inline tables being read, innermost last.
     open: Vec<Open<'i>>,
+    /// The items of the open arrays, innermost last (each array is sized once when closed).
+    items: Vec<Id>,
     /// A rule of the toml crate was broken, or the document is not one this reader takes.
     failed: bool,
 }
@@ -130,6 +133,7 @@ impl<'i> Tree<'i> {
             keys: Vec::new(),
             pending: None,
             open: Vec::new(),
+            items: Vec::new(),
             failed: false,
         };
         tree.nodes.push(Node::Table(Table::default()));
@@ -174,7 +178,17 @@ impl<'i> Tree<'i> {
     }
 
     fn decode_key(&self, span: Span, encoding: Option<Encoding>, error: &mut dyn ErrorSink) -> Option<Cow<'i, str>> {
-        let raw = Raw::new_unchecked(self.source.input().get(span.start()..span.end())?, encoding, span);
+        let text = self.source.input().get(span.start()..span.end())?;
+        // A bare key (`A-Za-z0-9_-`) is its own decoded text.
+        if encoding.is_none()
+            && !text.is_empty()
+            && text
+                .bytes()
+                .all(|byte| byte.is_ascii_alphanumeric() || byte == b'_' || byte == b'-')
+        {
+            return Some(Cow::Borrowed(text));
+        }
+        let raw = Raw::new_unchecked(text, encoding, span);
         let mut decoded = Cow::Borrowed("");
         raw.decode_key(&mut decoded, error);
         Some(decoded)
@@ -315,13 +329,10 @@ impl<'i> Tree<'i> {
     /// A value (scalar, array or inline table) has been read.
     fn value(&mut self, value: Id) -> Option<()> {
         match self.open.last_mut() {
-            Some(Open::Array(array)) => match &mut self.nodes[*array] {
-                Node::Array(array) => {
-                    array.items.push(value);
-                    Some(())
-                }
-                _ => None,
-            },
+            Some(Open::Array(..)) => {
+                self.items.push(value);
+                Some(())
+            }
             Some(Open::Inline(inline, keys)) => {
                 let (inline, keys) = (*inline, keys.take()?);
                 self.inline_pair(inline, keys, value)
@@ -360,7 +371,14 @@ impl<'i> Tree<'i> {
 
     fn close(&mut self, inline: bool) -> Option<()> {
         let id = match self.open.pop()? {
-            Open::Array(id) if !inline => id,
+            Open::Array(id, start) if !inline => {
+                let items = self.items.split_off(start.min(self.items.len()));
+                match &mut self.nodes[id] {
+                    Node::Array(array) => array.items = items,
+                    _ => return None,
+                }
+                id
+            }
             Open::Inline(id, None) if inline => id,
             _ => return None,
         };
@@ -407,7 +425,7 @@ impl EventReceiver for Tree<'_> {
             items: Vec::new(),
             of_tables: false,
         }));
-        self.open.push(Open::Array(id));
+        self.open.push(Open::Array(id, self.items.len()));
         true
     }
     fn array_close(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
