@@ -1,9 +1,12 @@
 //! Reading a TOML scene without the toml crate's spanned tree (issue 17: a scene of 1,000
 //! `[[volumes]]` spent 63% of its per-instance load in `toml::Deserializer::parse`).
 //!
-//! The text goes through the toml crate's own lexer and parser (`toml_parser`, with the same
-//! whitespace validation and nesting limit as `toml::de::DeTable::parse`), so the tokens,
-//! events and syntax checks are the toml crate's. The events are assembled in a flat tree by
+//! The text goes through the toml crate's own lexer and parser (`toml_parser`), so the
+//! tokens, events and syntax checks are the toml crate's; the two checks that
+//! `toml::de::DeTable::parse` adds around the parser are made here too, in the receiver
+//! (one dynamic call per event instead of three): comments and newlines are validated by
+//! toml_parser's decoder as `ValidateWhitespace` does, and nesting deeper than
+//! `RecursionGuard`'s limit is refused. The events are assembled in a flat tree by
 //! the toml crate's rules for tables (`toml/src/de/parser/{document,inline_table}.rs`:
 //! duplicate keys, tables defined twice, dotted keys, `[a.b]` before `[a]`, arrays of
 //! tables), and the raw schema is deserialised from that tree through serde, with the same
@@ -24,7 +27,7 @@ use std::fmt;
 use serde::de::value::CowStrDeserializer;
 use serde::de::{self, DeserializeSeed, Deserializer, IntoDeserializer, MapAccess, SeqAccess, Visitor};
 use toml_parser::decoder::{Encoding, ScalarKind};
-use toml_parser::parser::{EventReceiver, RecursionGuard, ValidateWhitespace};
+use toml_parser::parser::EventReceiver;
 use toml_parser::{ErrorSink, ParseError, Raw, Source, Span};
 
 /// The toml crate's nesting limit (`toml::de::parser::LIMIT`, not public): arrays and inline
@@ -118,6 +121,10 @@ struct Tree<'i> {
     open: Vec<Open<'i>>,
     /// The items of the open arrays, innermost last (each array is sized once when closed).
     items: Vec<Id>,
+    /// Open arrays and inline tables, and the parts of the current key, as
+    /// `RecursionGuard` counts them.
+    depth: u32,
+    key_depth: u32,
     /// A rule of the toml crate was broken, or the document is not one this reader takes.
     failed: bool,
 }
@@ -134,16 +141,14 @@ impl<'i> Tree<'i> {
             pending: None,
             open: Vec::new(),
             items: Vec::new(),
+            depth: 0,
+            key_depth: 0,
             failed: false,
         };
         tree.nodes.push(Node::Table(Table::default()));
         let mut problem = Problem::default();
-        {
-            // As `toml::de::parser::parse_document`.
-            let mut whitespace = ValidateWhitespace::new(&mut tree, source);
-            let mut guard = RecursionGuard::new(&mut whitespace, NESTING_LIMIT);
-            toml_parser::parser::parse_document(&tokens, &mut guard, &mut problem);
-        }
+        // As `toml::de::parser::parse_document`, with its two wrapping receivers folded in.
+        toml_parser::parser::parse_document(&tokens, &mut tree, &mut problem);
         let complete = tree.keys.is_empty() && tree.pending.is_none() && tree.open.is_empty();
         (!problem.0 && !tree.failed && complete).then_some(tree)
     }
@@ -390,6 +395,18 @@ impl<'i> Tree<'i> {
             self.failed = true;
         }
     }
+
+    /// `RecursionGuard`: an array or inline table opened; refused past the limit.
+    fn nest(&mut self) {
+        self.depth += 1;
+        if self.depth > NESTING_LIMIT {
+            self.failed = true;
+        }
+    }
+
+    fn unnest(&mut self) {
+        self.depth = self.depth.saturating_sub(1);
+    }
 }
 
 impl EventReceiver for Tree<'_> {
@@ -398,6 +415,7 @@ impl EventReceiver for Tree<'_> {
         self.check(clean.then_some(()));
     }
     fn std_table_close(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
+        self.key_depth = 0;
         let step = self.header(false);
         self.check(step);
     }
@@ -405,6 +423,7 @@ impl EventReceiver for Tree<'_> {
         self.std_table_open(span, error);
     }
     fn array_table_close(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
+        self.key_depth = 0;
         let step = self.header(true);
         self.check(step);
     }
@@ -414,9 +433,11 @@ impl EventReceiver for Tree<'_> {
             ..Table::default()
         }));
         self.open.push(Open::Inline(id, None));
+        self.nest();
         true
     }
     fn inline_table_close(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
+        self.unnest();
         let step = self.close(true);
         self.check(step);
     }
@@ -426,19 +447,28 @@ impl EventReceiver for Tree<'_> {
             of_tables: false,
         }));
         self.open.push(Open::Array(id, self.items.len()));
+        self.nest();
         true
     }
     fn array_close(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
+        self.unnest();
         let step = self.close(false);
         self.check(step);
     }
     fn simple_key(&mut self, span: Span, encoding: Option<Encoding>, error: &mut dyn ErrorSink) {
+        // `RecursionGuard` refuses a key of more than `NESTING_LIMIT + 1` parts.
+        self.key_depth = self.key_depth.saturating_add(1);
+        if self.key_depth > NESTING_LIMIT + 1 {
+            self.failed = true;
+            return;
+        }
         match self.decode_key(span, encoding, error) {
             Some(key) => self.keys.push(key),
             None => self.failed = true,
         }
     }
     fn key_val_sep(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
+        self.key_depth = 0;
         let keys = std::mem::take(&mut self.keys);
         let step = match self.open.last_mut() {
             None if self.pending.is_none() => {
@@ -456,6 +486,20 @@ impl EventReceiver for Tree<'_> {
     fn scalar(&mut self, span: Span, encoding: Option<Encoding>, error: &mut dyn ErrorSink) {
         let step = Tree::scalar(self, span, encoding, error);
         self.check(step);
+    }
+    fn comment(&mut self, span: Span, error: &mut dyn ErrorSink) {
+        // `ValidateWhitespace`: control characters in a comment are refused.
+        match self.source.input().get(span.start()..span.end()) {
+            Some(text) => Raw::new_unchecked(text, None, span).decode_comment(error),
+            None => self.failed = true,
+        }
+    }
+    fn newline(&mut self, span: Span, error: &mut dyn ErrorSink) {
+        // `ValidateWhitespace`: a lone carriage return is refused.
+        match self.source.input().get(span.start()..span.end()) {
+            Some(text) => Raw::new_unchecked(text, None, span).decode_newline(error),
+            None => self.failed = true,
+        }
     }
     fn error(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
         self.failed = true;

@@ -197,6 +197,26 @@ fn the_table_rules_of_the_toml_crate_are_kept() {
         assert_eq!(assert_same_value(text), accepted, "{text}");
         assert_same_reading(text, "a rule document");
     }
+    // The nesting limit and the comment and newline checks at their boundaries, accepted or
+    // refused as by the toml crate.
+    let mut accepted = 0;
+    for depth in [79, 80, 81, 82] {
+        let keys = vec!["k"; depth].join(".");
+        for text in [
+            format!("a = {}1{}", "[".repeat(depth), "]".repeat(depth)),
+            format!("a = {}{}", "{b = ".repeat(depth).trim_end_matches("b = "), "}".repeat(depth)),
+            format!("{keys} = 1"),
+            format!("[{keys}]"),
+            format!("[[{keys}]]"),
+            format!("t = {{ {keys} = 1 }}"),
+        ] {
+            accepted += usize::from(assert_same_value(&text));
+        }
+    }
+    assert!(accepted > 0, "some documents at the limit are accepted");
+    for comment in ["\t tab", "\u{1}", "\u{7f}", "\u{80}", "é", "\r"] {
+        assert_same_value(&format!("a = 1 # {comment}\nb = 2"));
+    }
     // A datetime is left to the toml crate (no scene key takes one).
     assert!(from_str::<toml::Table>("a = 1979-05-27").is_none());
     assert!(toml::from_str::<toml::Table>("a = 1979-05-27").is_ok());
