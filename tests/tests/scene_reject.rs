@@ -392,7 +392,7 @@ fn wrong_types_are_rejected_with_their_path() {
     reject_value(
         "camera.position",
         Value::Array(vec![Value::Float(1.0), Value::Float(2.0)]),
-        "length 3",
+        "invalid length 2, expected an array of three numbers",
     );
     reject_value("volumes[0].albedo", Value::Float(0.5), "array");
     reject_value("integrator.kind", Value::Integer(1), "string");
@@ -684,4 +684,22 @@ fn an_integer_beyond_64_bits_says_to_write_a_float() {
     assert!(
         parse_scene_str(&ok, SceneFormat::Toml, Path::new("big.toml")).map_or_else(|e| !e.to_string().contains("density_scale"), |_| true)
     );
+}
+
+/// Every array of numbers has its exact length: a fourth albedo or position number used to
+/// be dropped silently from TOML (serde takes the first three; the toml crate does not say
+/// what is left), and a second or fourth is refused naming the count, in TOML and JSON.
+#[test]
+fn arrays_of_numbers_have_their_exact_length() {
+    let four = || Value::Array([0.5, 0.5, 0.5, 0.5].iter().map(|v| Value::Float(*v)).collect());
+    for key in ["camera.position", "camera.look_at", "volumes[0].albedo", "lights[0].direction"] {
+        let message = reject_value(key, four(), "invalid length 4, expected an array of three numbers");
+        assert!(message.contains(key), "{message}");
+        let two = Value::Array(vec![Value::Float(0.5), Value::Float(0.5)]);
+        reject_value(key, two, "invalid length 2, expected an array of three numbers");
+    }
+    // Per-axis scale, and a long array (counted, not read into memory).
+    let long = Value::Array(vec![Value::Float(1.0); 10_000]);
+    reject_value("volumes[0].transform.scale", long, "invalid length 10000, expected three numbers");
+    reject_value("animation.shutter", four(), "invalid length 4, expected an array of two numbers");
 }

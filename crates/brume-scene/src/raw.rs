@@ -111,6 +111,50 @@ fn whole<'de, D: Deserializer<'de>, T: TryFrom<i128>>(deserializer: D) -> Result
 /// Three numbers, as written in the file.
 pub(crate) type Triple = [f64; 3];
 
+/// `N` numbers, exactly. serde reads a `[f64; N]` by taking N elements and stopping, and
+/// the toml crate's sequences (and this crate's TOML reader's) do not report what is left,
+/// so `albedo = [0.9, 0.9, 0.9, 7.0]` or a four-number camera position used to be read as
+/// their first three numbers, silently. Too many or too few is an error naming the count.
+struct Numbers<const N: usize>([f64; N]);
+
+impl<'de, const N: usize> Deserialize<'de> for Numbers<N> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct NumbersVisitor<const N: usize>;
+        impl<'de, const N: usize> Visitor<'de> for NumbersVisitor<N> {
+            type Value = [f64; N];
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                match N {
+                    2 => f.write_str("an array of two numbers"),
+                    3 => f.write_str("an array of three numbers"),
+                    _ => write!(f, "an array of {N} numbers"),
+                }
+            }
+            fn visit_seq<A: de::SeqAccess<'de>>(self, mut seq: A) -> Result<[f64; N], A::Error> {
+                let mut values = [0.0; N];
+                for (index, value) in values.iter_mut().enumerate() {
+                    *value = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(index, &self))?;
+                }
+                // Count the rest (bounded by the file) so that the message says how many.
+                let mut len = N;
+                while seq.next_element::<de::IgnoredAny>()?.is_some() {
+                    len += 1;
+                }
+                if len != N {
+                    return Err(de::Error::invalid_length(len, &self));
+                }
+                Ok(values)
+            }
+        }
+        deserializer.deserialize_seq(NumbersVisitor::<N>).map(Numbers)
+    }
+}
+
+/// An optional array of exactly `N` numbers (`#[serde(default, deserialize_with =
+/// "numbers")]`; JSON `null` is "absent").
+fn numbers<'de, D: Deserializer<'de>, const N: usize>(deserializer: D) -> Result<Option<[f64; N]>, D::Error> {
+    Option::<Numbers<N>>::deserialize(deserializer).map(|value| value.map(|value| value.0))
+}
+
 /// The top level of a scene file.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -144,6 +188,7 @@ pub(crate) struct RawAnimation {
     #[serde(default, deserialize_with = "whole")]
     pub frame: Option<i64>,
     pub fps: Option<f64>,
+    #[serde(default, deserialize_with = "numbers")]
     pub shutter: Option<[f64; 2]>,
 }
 
@@ -187,8 +232,11 @@ pub(crate) struct RawFilter {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawCamera {
+    #[serde(default, deserialize_with = "numbers")]
     pub position: Option<Triple>,
+    #[serde(default, deserialize_with = "numbers")]
     pub look_at: Option<Triple>,
+    #[serde(default, deserialize_with = "numbers")]
     pub up: Option<Triple>,
     pub fov_y: Option<f64>,
     // v2: projection, thin lens and a rigid transform.
@@ -216,6 +264,7 @@ pub(crate) struct RawIntegrator {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawEnvironment {
+    #[serde(default, deserialize_with = "numbers")]
     pub radiance: Option<Triple>,
     // v2: an equirectangular map.
     pub map: Option<String>,
@@ -230,14 +279,20 @@ pub(crate) struct RawEnvironment {
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawLight {
     pub kind: Option<String>,
+    #[serde(default, deserialize_with = "numbers")]
     pub direction: Option<Triple>,
+    #[serde(default, deserialize_with = "numbers")]
     pub irradiance: Option<Triple>,
+    #[serde(default, deserialize_with = "numbers")]
     pub position: Option<Triple>,
+    #[serde(default, deserialize_with = "numbers")]
     pub intensity: Option<Triple>,
     // v2: the sun's angular diameter; sphere and spot lights.
     pub angle: Option<f64>,
     pub radius: Option<f64>,
+    #[serde(default, deserialize_with = "numbers")]
     pub radiance: Option<Triple>,
+    #[serde(default, deserialize_with = "numbers")]
     pub look_at: Option<Triple>,
     pub cutoff_angle: Option<f64>,
     pub beam_width: Option<f64>,
@@ -248,7 +303,9 @@ pub(crate) struct RawLight {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawTransform {
+    #[serde(default, deserialize_with = "numbers")]
     pub translate: Option<Triple>,
+    #[serde(default, deserialize_with = "numbers")]
     pub rotate: Option<Triple>,
     pub rotate_y: Option<f64>,
     pub scale: Option<RawScale>,
@@ -286,8 +343,12 @@ impl<'de> Deserialize<'de> for RawScale {
                         .next_element()?
                         .ok_or_else(|| de::Error::invalid_length(index, &"three numbers"))?;
                 }
-                if seq.next_element::<f64>()?.is_some() {
-                    return Err(de::Error::invalid_length(4, &"three numbers"));
+                let mut len = 3;
+                while seq.next_element::<de::IgnoredAny>()?.is_some() {
+                    len += 1;
+                }
+                if len != 3 {
+                    return Err(de::Error::invalid_length(len, &"three numbers"));
                 }
                 Ok(RawScale::Axes(axes))
             }
@@ -303,14 +364,17 @@ pub(crate) struct RawVolume {
     pub file: Option<String>,
     pub density_grid: Option<String>,
     pub density_scale: Option<f64>,
+    #[serde(default, deserialize_with = "numbers")]
     pub albedo: Option<Triple>,
     pub anisotropy: Option<f64>,
     #[serde(default, deserialize_with = "table")]
     pub phase: Option<RawPhase>,
     pub emission_grid: Option<String>,
     pub emission_scale: Option<f64>,
+    #[serde(default, deserialize_with = "numbers")]
     pub emission_color: Option<Triple>,
     // v2, chromatic media (issue 12).
+    #[serde(default, deserialize_with = "numbers")]
     pub extinction_color: Option<Triple>,
     pub color_grid: Option<String>,
     // v2, Blender's Principled Volume (issue 12).
@@ -328,15 +392,19 @@ pub(crate) struct RawVolume {
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawShader {
     pub kind: Option<String>,
+    #[serde(default, deserialize_with = "numbers")]
     pub color: Option<Triple>,
     pub color_grid: Option<String>,
     pub density: Option<f64>,
     pub density_grid: Option<String>,
     pub anisotropy: Option<f64>,
+    #[serde(default, deserialize_with = "numbers")]
     pub absorption_color: Option<Triple>,
     pub emission_strength: Option<f64>,
+    #[serde(default, deserialize_with = "numbers")]
     pub emission_color: Option<Triple>,
     pub blackbody_intensity: Option<f64>,
+    #[serde(default, deserialize_with = "numbers")]
     pub blackbody_tint: Option<Triple>,
     pub temperature: Option<f64>,
     pub temperature_grid: Option<String>,
@@ -360,6 +428,7 @@ pub(crate) struct RawPhase {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawMaterial {
+    #[serde(default, deserialize_with = "numbers")]
     pub base_color: Option<Triple>,
 }
 

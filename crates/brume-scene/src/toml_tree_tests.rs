@@ -308,13 +308,23 @@ fn hostile_documents_are_refused_as_before() {
         ((0..1000).map(|i| format!("k{i} = {i}\n")).collect(), "a table of 1,000 keys", false),
         (
             format!("[camera]\nposition = [{}]\n", vec!["1.0"; 100_000].join(", ")),
-            "an array of 100,000 numbers (the toml crate reads the first three)",
-            true,
+            "an array of 100,000 numbers for a point (refused: three numbers exactly)",
+            false,
+        ),
+        (
+            "[camera]\nposition = [0.0, 1.1, 3.3, 9.0]\n".to_owned(),
+            "four numbers for a point",
+            false,
         ),
         (
             "[[volumes]]\nfile = 'a.vdb'\nalbedo = [0.5, 0.5, 0.5, 0.5]\n".to_owned(),
-            "a fourth albedo number (ignored by the toml crate)",
-            true,
+            "four albedo numbers",
+            false,
+        ),
+        (
+            "[animation]\nshutter = [0.0, 0.5, 1.0]\n".to_owned(),
+            "three numbers for a shutter interval",
+            false,
         ),
         (
             "[[volumes]]\nfile = 'a.vdb'\nalbedo = [0.5, 0.5]\n".to_owned(),
