@@ -1,5 +1,6 @@
 //! Building both hierarchies: PLOC clustering with guaranteed progress, then obvhs's
-//! reinsertion optimiser and CWBVH conversion.
+//! reinsertion optimiser and the CWBVH conversion (`crate::wide`, obvhs's output computed in
+//! parallel).
 //!
 //! obvhs's own PLOC builder is quadratic on degenerate input: with equal merge costs (10k
 //! coincident triangles; nested boxes sharing a corner) every cluster's nearest neighbour
@@ -31,7 +32,7 @@
 use glam::{DVec3, Vec3A};
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::{Bvh2, node::Bvh2Node, reinsertion::ReinsertionOptimizer};
-use obvhs::cwbvh::{CwBvh, bvh2_to_cwbvh::bvh2_to_cwbvh};
+use obvhs::cwbvh::CwBvh;
 use obvhs::ploc::morton::morton_encode_u64_unorm;
 use rayon::prelude::*;
 
@@ -84,10 +85,10 @@ pub(crate) fn build(boxes: &[Aabb]) -> (CwBvh, BuildStats) {
     if bvh2.nodes[0].aabb().half_area().is_finite() {
         ReinsertionOptimizer::default().run(&mut bvh2, REINSERTION_RATIO, None);
     }
-    let mut cwbvh = bvh2_to_cwbvh(&bvh2, 3, true, false);
+    let mut cwbvh = crate::wide::to_cwbvh(&bvh2);
     stats.wide_depth = wide_depth(&cwbvh);
     if stats.wide_depth > MAX_WIDE_DEPTH {
-        cwbvh = bvh2_to_cwbvh(&balanced(boxes, &order), 3, true, false);
+        cwbvh = crate::wide::to_cwbvh(&balanced(boxes, &order));
         stats.wide_depth = wide_depth(&cwbvh);
         stats.balanced_fallback = true;
     }
@@ -95,12 +96,12 @@ pub(crate) fn build(boxes: &[Aabb]) -> (CwBvh, BuildStats) {
 }
 
 /// Primitive indices sorted by the Morton code of their box centres (ties by index).
-fn morton_order(boxes: &[Aabb]) -> Vec<u32> {
-    let mut total = Aabb::empty();
-    for b in boxes {
-        total.extend(b.min);
-        total.extend(b.max);
-    }
+pub(crate) fn morton_order(boxes: &[Aabb]) -> Vec<u32> {
+    // min and max are exact, so the parallel reduction is the sequential one.
+    let total = boxes
+        .par_iter()
+        .fold(Aabb::empty, |total, b| total.union(b))
+        .reduce(Aabb::empty, |a, b| a.union(&b));
     let lo = total.min.as_dvec3();
     let extent = (total.max - total.min).as_dvec3();
     let scale = DVec3::select(extent.cmpgt(DVec3::ZERO), extent.recip(), DVec3::ZERO);
@@ -131,35 +132,61 @@ fn pair_rank(i: usize, j: usize) -> (usize, usize, usize) {
     (hi - lo, lo & 1, lo)
 }
 
-/// The cheapest partner of cluster `i` within `radius` (by cost, then [`pair_rank`]).
-fn best_partner(clusters: &[Bvh2Node], i: usize, radius: usize) -> usize {
-    let begin = i.saturating_sub(radius);
-    let end = (i + radius + 1).min(clusters.len());
-    let mut best = usize::MAX;
-    let mut best_cost = f32::INFINITY;
-    let mut best_rank = (usize::MAX, usize::MAX, usize::MAX);
-    let aabb = clusters[i].aabb();
-    for (j, other) in clusters.iter().enumerate().take(end).skip(begin) {
-        if j == i {
-            continue;
-        }
-        let cost = merge_cost(aabb, other.aabb());
-        let rank = pair_rank(i, j);
+/// Clusters per chunk of the neighbour search.
+const CHUNK: usize = 4096;
+
+/// The cheapest partner of every cluster within `radius` (by cost, then [`pair_rank`]),
+/// into `best`; returns the number of pair costs computed.
+///
+/// Each pair's cost is computed once and offered to both clusters (the search of a
+/// cluster and of its neighbour share it). Chunks of [`CHUNK`] clusters run in parallel;
+/// a chunk also computes the pairs that reach into it from the `radius` clusters before
+/// it. Every cluster sees its candidates in increasing index order, as a search of its
+/// own window would, so the result is the same for any chunking or thread count.
+fn best_partners(clusters: &[Bvh2Node], radius: usize, best: &mut Vec<usize>) -> u64 {
+    let count = clusters.len();
+    best.clear();
+    best.resize(count, usize::MAX);
+    let chunk = |(c, out): (usize, &mut [usize])| -> u64 {
+        let (a, b) = (c * CHUNK, c * CHUNK + out.len());
+        let mut best_cost = vec![f32::INFINITY; out.len()];
         // Costs are finite for finite boxes, so `<` and `==` make a total order (a NaN cost
         // is never preferred; the progress guarantee does not depend on the order).
-        if best == usize::MAX || cost < best_cost || (cost == best_cost && rank < best_rank) {
-            best = j;
-            best_cost = cost;
-            best_rank = rank;
+        let mut offer = |x: usize, y: usize, cost: f32| {
+            let k = x - a;
+            let current = out[k];
+            if current == usize::MAX || cost < best_cost[k] || (cost == best_cost[k] && pair_rank(x, y) < pair_rank(x, current)) {
+                out[k] = y;
+                best_cost[k] = cost;
+            }
+        };
+        let mut evaluations = 0;
+        for i in a.saturating_sub(radius)..b {
+            let aabb = clusters[i].aabb();
+            for (j, other) in clusters.iter().enumerate().take((i + radius + 1).min(count)).skip((i + 1).max(a)) {
+                let cost = merge_cost(aabb, other.aabb());
+                evaluations += 1;
+                if i >= a {
+                    offer(i, j, cost);
+                }
+                if j < b {
+                    offer(j, i, cost);
+                }
+            }
         }
+        evaluations
+    };
+    if count >= PARALLEL_MIN {
+        best.par_chunks_mut(CHUNK).enumerate().map(chunk).sum()
+    } else {
+        best.chunks_mut(CHUNK).enumerate().map(chunk).sum()
     }
-    best
 }
 
 /// Bottom-up clustering into obvhs's binary layout: root at 0, the two children of an inner
 /// node at `first_index` and `first_index + 1`, leaves pointing into `primitive_indices`
 /// (the identity).
-fn cluster(boxes: &[Aabb], order: &[u32], stats: &mut BuildStats) -> Bvh2 {
+pub(crate) fn cluster(boxes: &[Aabb], order: &[u32], stats: &mut BuildStats) -> Bvh2 {
     let n = boxes.len();
     let mut nodes = vec![Bvh2Node::default(); 2 * n - 1];
     let mut clusters: Vec<Bvh2Node> = order.iter().map(|&i| Bvh2Node::new(boxes[i as usize], 1, i)).collect();
@@ -171,18 +198,7 @@ fn cluster(boxes: &[Aabb], order: &[u32], stats: &mut BuildStats) -> Bvh2 {
     while clusters.len() > 1 {
         let count = clusters.len();
         let radius = if stats.passes < NARROW_PASSES { 1 } else { SEARCH_RADIUS };
-        best.clear();
-        if count >= PARALLEL_MIN {
-            (0..count)
-                .into_par_iter()
-                .map(|i| best_partner(&clusters, i, radius))
-                .collect_into_vec(&mut best);
-        } else {
-            best.extend((0..count).map(|i| best_partner(&clusters, i, radius)));
-        }
-        stats.cost_evaluations += (0..count)
-            .map(|i| ((i + radius + 1).min(count) - i.saturating_sub(radius) - 1) as u64)
-            .sum::<u64>();
+        stats.cost_evaluations += best_partners(&clusters, radius, &mut best);
         let mutual = |i: usize| best[best[i]] == i;
         let merges = (0..count).filter(|&i| best[i] > i && mutual(i)).count();
         let forced = merges * MIN_MERGE_FRACTION < count;
@@ -228,7 +244,7 @@ fn cluster(boxes: &[Aabb], order: &[u32], stats: &mut BuildStats) -> Bvh2 {
 }
 
 /// A balanced binary tree over the Morton order: median splits, depth `ceil(log2 n)`.
-fn balanced(boxes: &[Aabb], order: &[u32]) -> Bvh2 {
+pub(crate) fn balanced(boxes: &[Aabb], order: &[u32]) -> Bvh2 {
     let n = order.len();
     let mut nodes = vec![Bvh2Node::default(); 2 * n - 1];
     // (node slot, range of `order`); children are allocated in pairs after their parent.
@@ -293,12 +309,12 @@ pub(crate) fn triangle_box(triangle: &[glam::Vec3; 3]) -> Aabb {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use glam::Vec3A;
 
     /// Deterministic pseudo-random boxes (SplitMix64), some coincident.
-    fn boxes(n: usize) -> Vec<Aabb> {
+    pub(crate) fn boxes(n: usize) -> Vec<Aabb> {
         let mut state = 0x9E37_79B9_7F4A_7C15u64;
         let mut unit = move || {
             state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -329,7 +345,7 @@ mod tests {
             assert!(stats.binary_depth <= stats.passes, "{n}: {stats:?}");
             let balanced = balanced(&boxes, &order);
             balanced.validate(&boxes, false, true);
-            let cwbvh = bvh2_to_cwbvh(&balanced, 3, true, false);
+            let cwbvh = crate::wide::to_cwbvh(&balanced);
             cwbvh.validate(&boxes, false);
             // A balanced tree: binary depth ceil(log2 n), never a deeper wide tree.
             let log2 = usize::BITS - (n - 1).leading_zeros();

@@ -3,7 +3,9 @@
 //! Two hierarchies, both obvhs compressed wide BVHs (CWBVH8), both immutable and
 //! `Send + Sync` once built. Both are built by our own PLOC clustering with a guarantee of
 //! progress (O(n log n) on any input, coincident or nested boxes included: see
-//! [`BuildStats`] and the `build` module), then obvhs's reinsertion and CWBVH conversion:
+//! [`BuildStats`] and the `build` module), then obvhs's reinsertion optimiser and a
+//! parallel conversion of our own into obvhs's CWBVH layout (the `wide` module: obvhs's
+//! conversion, node for node, without its sequential passes):
 //!
 //! * [`TriangleBvh`] over world-space triangles: closest hit ([`TriangleBvh::intersect`])
 //!   and any hit ([`TriangleBvh::occluded`]);
@@ -49,6 +51,7 @@ mod offset;
 mod traversal;
 mod triangle;
 mod volume;
+mod wide;
 
 pub use build::BuildStats;
 pub use offset::offset_ray_origin;
