@@ -323,9 +323,9 @@ fn occlusion_stops_at_the_first_hit() {
             "{occlusion:?} vs {closest:?}"
         );
     }
-    // Random soup: same answer as closest hit; one hit when blocked; equal work on misses
-    // (closest hit visits children nearest first and prunes behind its hits, so on blocked
-    // rays either may visit fewer nodes, but a miss crosses the same nodes either way).
+    // Random soup: same answer as closest hit; one hit when blocked. Both traverse nearest
+    // entry first, and until its first hit closest hit prunes nothing, so occlusion's work
+    // is a prefix of closest hit's: never more on a blocked ray, the same on a miss.
     let bvh = TriangleBvh::build(random_triangles(&mut rng, 3000));
     let mut blocked_rays = 0;
     for _ in 0..20_000 {
@@ -337,6 +337,10 @@ fn occlusion_stops_at_the_first_hit() {
         assert_eq!(hit.is_some(), blocked, "o {o} d {d} t_max {t_max}");
         if blocked {
             assert_eq!(occlusion.hits, 1, "o {o} d {d}: {occlusion:?}");
+            assert!(
+                occlusion.nodes <= closest.nodes && occlusion.triangles <= closest.triangles,
+                "o {o} d {d}: {occlusion:?} vs {closest:?}"
+            );
             blocked_rays += 1;
         } else {
             assert_eq!(occlusion, closest, "a miss crosses the same nodes");

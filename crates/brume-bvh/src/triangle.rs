@@ -5,14 +5,15 @@
 // `!(a < b)` is deliberate throughout: it is true for NaN, which must be rejected.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use glam::{DVec3, UVec2, Vec3};
+use glam::{DVec3, Vec3};
 use obvhs::{
     aabb::Aabb,
     cwbvh::{CwBvh, node::CwBvhNode},
 };
+use rayon::prelude::*;
 
 use crate::build::{BuildStats, triangle_box};
-use crate::traversal::{NodeRay, intersect_node, intersect_node_slots};
+use crate::traversal::{NodeRay, intersect_node_slots};
 
 /// Coordinates at or beyond this magnitude (metres) are rejected with the non-finite ones:
 /// beyond any scene scale, and they would overflow the f32 node arithmetic.
@@ -54,27 +55,30 @@ impl TriangleBvh {
     /// they are never hit, but keep their ids.
     pub fn build(triangles: Vec<[Vec3; 3]>) -> Self {
         let len = triangles.len();
-        let mut kept_ids: Vec<u32> = Vec::with_capacity(len);
-        let mut boxes: Vec<Aabb> = Vec::with_capacity(len);
-        for (id, triangle) in triangles.iter().enumerate() {
-            if !is_hittable(triangle) {
-                continue;
-            }
-            let Ok(id) = u32::try_from(id) else { break };
-            boxes.push(triangle_box(triangle));
-            kept_ids.push(id);
-        }
+        // Ids are u32: triangles beyond that range are left out.
+        let (kept_ids, boxes): (Vec<u32>, Vec<Aabb>) = triangles
+            .par_iter()
+            .enumerate()
+            .take(u32::MAX as usize + 1)
+            .filter(|(_, triangle)| is_hittable(triangle))
+            .map(|(id, triangle)| (id as u32, triangle_box(triangle)))
+            .unzip();
         let (bvh, stats) = crate::build::build(&boxes);
         // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
-        let mut ordered = Vec::with_capacity(bvh.primitive_indices.len());
+        let ordered: Vec<LeafTriangle> = bvh
+            .primitive_indices
+            .par_iter()
+            .map(|&index| {
+                let id = kept_ids[index as usize];
+                LeafTriangle {
+                    vertices: triangles[id as usize],
+                    id,
+                }
+            })
+            .collect();
         let mut position_of_id = vec![u32::MAX; len];
-        for (position, &index) in bvh.primitive_indices.iter().enumerate() {
-            let id = kept_ids[index as usize];
-            ordered.push(LeafTriangle {
-                vertices: triangles[id as usize],
-                id,
-            });
-            position_of_id[id as usize] = position as u32;
+        for (position, triangle) in ordered.iter().enumerate() {
+            position_of_id[triangle.id as usize] = position as u32;
         }
         Self {
             bvh,
@@ -200,29 +204,7 @@ impl TriangleBvh {
                     }
                 }
             }
-            // Interior children farthest first onto the stack, so the nearest is on top.
-            let mut children = [(0u32, 0f32); 8];
-            let mut n = 0;
-            let mut slots = interior;
-            while slots != 0 {
-                let slot = slots.trailing_zeros() as usize;
-                slots &= slots - 1;
-                let entry = (child_index(node, slot), t_in[slot]);
-                // Insertion by decreasing entry distance (ties: slot order).
-                let mut k = n;
-                while k > 0 && children[k - 1].1 < entry.1 {
-                    children[k] = children[k - 1];
-                    k -= 1;
-                }
-                children[k] = entry;
-                n += 1;
-            }
-            for &child in &children[..n] {
-                // At most 7 entries per level above plus 8: the depth bound of the build
-                // (`MAX_WIDE_DEPTH`) keeps this within `STACK`.
-                stack[depth] = child;
-                depth += 1;
-            }
+            depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, entry| (child, entry));
             loop {
                 if depth == 0 {
                     break 'traversal;
@@ -249,72 +231,55 @@ impl TriangleBvh {
             return false;
         }
         let node_ray = NodeRay::new(o, d, t_min, t_max);
-        let mut state = self.bvh.new_traversal(node_ray.direction);
-        let mut node;
-        // A plain `break` in the leaf block would leave only the macro's leaf loop and
-        // traversal would go on: the labelled block ends the whole traversal.
-        'traversal: {
-            obvhs::traverse!(
-                self.bvh,
-                node,
-                state,
-                {
-                    count.node();
-                    let mask = intersect_node(node, &node_ray, state.oct_inv4);
-                    self.warm(node, mask, state.oct_inv4);
-                    mask
-                },
-                {
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() {
+            return false;
+        }
+        // The closest-hit traversal's loop (nearest entry first) ending at the first hit:
+        // obvhs's octant order visited 5.7 nodes per segment of the bench, this 5.4
+        // (`benches/README.md`). The range never shrinks, so no stacked child is dropped.
+        let mut stack = [0u32; STACK];
+        let mut depth = 0usize;
+        let mut current = 0u32;
+        loop {
+            let node = &nodes[current as usize];
+            count.node();
+            let (hits, t_in) = intersect_node_slots(node, &node_ray);
+            let interior = hits & u32::from(node.imask);
+            let leaves = hits & !u32::from(node.imask);
+            self.warm_slots(node, interior, leaves);
+            let mut leaf_slots = leaves;
+            while leaf_slots != 0 {
+                let slot = leaf_slots.trailing_zeros() as usize;
+                leaf_slots &= leaf_slots - 1;
+                let (first, n) = leaf_range(node, slot);
+                for position in first..first + n {
                     count.triangle();
-                    if ray
-                        .intersect(&self.triangles[state.primitive_id as usize].vertices, t_min, t_max)
-                        .is_some()
-                    {
+                    let Some(triangle) = self.triangles.get(position as usize) else {
+                        continue;
+                    };
+                    if ray.intersect(&triangle.vertices, t_min, t_max).is_some() {
                         count.hit();
-                        break 'traversal true;
+                        return true;
                     }
                 }
-            );
-            false
+            }
+            depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, _| child);
+            if depth == 0 {
+                return false;
+            }
+            depth -= 1;
+            current = stack[depth];
         }
     }
 
-    /// Starts the memory reads of what the traversal will visit after `node`: the child
-    /// nodes and the leaf triangles that the node test `mask` reported. On a large mesh
-    /// traversal waits on memory, not on arithmetic (a node or a triangle is a cache miss
-    /// per visit: 40% and 68% of the samples of the node test and of the leaf test sit on
-    /// their first load); reading one byte of every cache line now lets those misses
-    /// overlap instead of coming one after the other. The values are discarded (`black_box`
-    /// keeps the loads), so no answer depends on this.
-    #[inline(always)]
-    fn warm(&self, node: &CwBvhNode, mask: u32, oct_inv4: u32) {
-        // Hit interior children: bit `24 + b` of the mask is child slot `b ^ octant`, at
-        // `child_base_idx` + the number of interior children in lower slots (obvhs's
-        // `traverse!` computes the same).
-        let mut children = mask >> 24;
-        while children != 0 {
-            let slot = children.trailing_zeros() ^ (oct_inv4 & 7);
-            children &= children - 1;
-            let before = (u32::from(node.imask) & ((1u32 << slot) - 1)).count_ones();
-            if let Some(child) = self.bvh.nodes.get(node.child_base_idx.wrapping_add(before) as usize) {
-                // An 80-byte node always spans two cache lines.
-                std::hint::black_box(child.imask);
-                std::hint::black_box(child.child_max_z[7]);
-            }
-        }
-        // Hit leaf triangles: bit `k` is the triangle at `primitive_base_idx + k`.
-        let mut triangles = mask & 0x00ff_ffff;
-        while triangles != 0 {
-            let k = triangles.trailing_zeros();
-            triangles &= triangles - 1;
-            if let Some(triangle) = self.triangles.get(node.primitive_base_idx.wrapping_add(k) as usize) {
-                std::hint::black_box(triangle.vertices[0].x);
-                std::hint::black_box(triangle.id);
-            }
-        }
-    }
-
-    /// [`Self::warm`] for the slot masks of the closest-hit traversal.
+    /// Starts the memory reads of what the traversal will visit after `node`: the hit
+    /// interior children (`interior`, a slot mask) and the triangles of the hit leaves
+    /// (`leaves`). On a large mesh traversal waits on memory, not on arithmetic (a node or
+    /// a triangle is a cache miss per visit: 40% and 68% of the samples of the node test and
+    /// of the leaf test sat on their first load); reading one byte of every cache line now
+    /// lets those misses overlap instead of coming one after the other. The values are
+    /// discarded (`black_box` keeps the loads), so no answer depends on this.
     #[inline(always)]
     fn warm_slots(&self, node: &CwBvhNode, interior: u32, leaves: u32) {
         let mut slots = interior;
@@ -366,6 +331,44 @@ impl TriangleBvh {
 /// Entries of the closest-hit traversal stack: at most 7 per level of a wide tree of
 /// depth `MAX_WIDE_DEPTH` (31) plus the 8 children of the deepest node.
 const STACK: usize = 8 * (crate::build::MAX_WIDE_DEPTH as usize + 1);
+
+/// Pushes the interior children `interior` (a slot mask) of `node` onto `stack` above
+/// `depth`, farthest entry first, so that the nearest is on top (equal entries in slot
+/// order, the higher slot on top); `entry` makes the stack's item from the child's node index and
+/// entry distance. Returns the new depth.
+#[inline(always)]
+fn push_nearest_last<T: Copy>(
+    node: &CwBvhNode,
+    interior: u32,
+    t_in: &[f32; 8],
+    stack: &mut [T; STACK],
+    mut depth: usize,
+    entry: impl Fn(u32, f32) -> T,
+) -> usize {
+    let mut children = [(0u32, 0f32); 8];
+    let mut n = 0;
+    let mut slots = interior;
+    while slots != 0 {
+        let slot = slots.trailing_zeros() as usize;
+        slots &= slots - 1;
+        let child = (child_index(node, slot), t_in[slot]);
+        // Insertion by decreasing entry distance (ties: slot order).
+        let mut k = n;
+        while k > 0 && children[k - 1].1 < child.1 {
+            children[k] = children[k - 1];
+            k -= 1;
+        }
+        children[k] = child;
+        n += 1;
+    }
+    for &(index, t) in &children[..n] {
+        // At most 7 entries per level above plus 8: the depth bound of the build
+        // (`MAX_WIDE_DEPTH`) keeps this within `STACK`.
+        stack[depth] = entry(index, t);
+        depth += 1;
+    }
+    depth
+}
 
 /// The node index of interior child `slot` of `node`: obvhs stores interior children
 /// contiguously from `child_base_idx`, in slot order.
