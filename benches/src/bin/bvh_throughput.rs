@@ -22,6 +22,20 @@ fn round_f32(v: DVec3) -> DVec3 {
     v.as_vec3().as_dvec3()
 }
 
+/// CPU time of the whole process so far (user + system, all threads; `/proc/self/stat`,
+/// clock ticks of 10 ms), or 0 where that is not available.
+fn process_cpu_s() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // Fields after the command name (which may hold spaces) in parentheses.
+    let Some(rest) = stat.rsplit(')').next() else { return 0.0 };
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
+    // utime and stime are fields 14 and 15 of the line, 12 and 13 after the name.
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn median(mut values: Vec<f64>) -> f64 {
     values.sort_by(f64::total_cmp);
     values[values.len() / 2]
@@ -29,13 +43,14 @@ fn median(mut values: Vec<f64>) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
-    let (mut repeats, mut dump, mut n_rays) = (5usize, None::<PathBuf>, 200_000usize);
+    let (mut repeats, mut dump, mut n_rays, mut builds_only) = (5usize, None::<PathBuf>, 200_000usize, false);
     while let Some(arg) = args.next() {
         match arg.as_str() {
             "--repeats" => repeats = args.next().context("--repeats N")?.parse()?,
             "--rays" => n_rays = args.next().context("--rays N")?.parse()?,
             "--dump" => dump = Some(args.next().context("--dump DIR")?.into()),
-            other => anyhow::bail!("unknown argument {other} (expected --repeats N, --rays N, --dump DIR)"),
+            "--builds-only" => builds_only = true,
+            other => anyhow::bail!("unknown argument {other} (expected --repeats N, --rays N, --dump DIR, --builds-only)"),
         }
     }
     let triangles = displaced_sphere(1000, 500);
@@ -43,11 +58,13 @@ fn main() -> anyhow::Result<()> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let mut build_s = Vec::new();
     let mut bvh = None;
-    for _ in 0..repeats.clamp(1, 3) {
+    let mut build_cpu = Vec::new();
+    for _ in 0..if builds_only { repeats.max(1) } else { repeats.clamp(1, 3) } {
         let input = triangles.clone();
-        let start = Instant::now();
+        let (start, cpu) = (Instant::now(), process_cpu_s());
         let built = pool.install(|| TriangleBvh::build(input));
         build_s.push(start.elapsed().as_secs_f64());
+        build_cpu.push(process_cpu_s() - cpu);
         bvh = Some(built);
     }
     let bvh = bvh.context("built")?;
@@ -55,12 +72,26 @@ fn main() -> anyhow::Result<()> {
     // deterministic on any thread count).
     let pool2 = rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
     let mut build2_s = Vec::new();
-    for _ in 0..repeats.clamp(1, 3) {
+    let mut build2_cpu = Vec::new();
+    for _ in 0..if builds_only { repeats.max(1) } else { repeats.clamp(1, 3) } {
         let input = triangles.clone();
-        let start = Instant::now();
+        let (start, cpu) = (Instant::now(), process_cpu_s());
         let built = pool2.install(|| TriangleBvh::build(input));
         build2_s.push(start.elapsed().as_secs_f64());
+        build2_cpu.push(process_cpu_s() - cpu);
         drop(built);
+    }
+    if builds_only {
+        for (threads, wall, cpu) in [(1, &build_s, &build_cpu), (2, &build2_s, &build2_cpu)] {
+            println!(
+                "build      median {:.3} s, best {:.3} s, CPU median {:.2} s ({threads} thread(s), {} runs)",
+                median(wall.clone()),
+                wall.iter().copied().fold(f64::INFINITY, f64::min),
+                median(cpu.clone()),
+                wall.len()
+            );
+        }
+        return Ok(());
     }
     let (closest, shadow) = random_rays(n_rays);
     let closest: Vec<(DVec3, DVec3)> = closest.iter().map(|&(o, d)| (round_f32(o), round_f32(d))).collect();
