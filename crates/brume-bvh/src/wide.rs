@@ -13,8 +13,8 @@
 //! * Here the cost pass runs bottom-up on rayon's pool (subtrees in parallel near the root,
 //!   an explicit-stack post-order below), and keeps costs only on the way up: what the
 //!   layout pass needs per binary node is 7 bytes of decisions, the number of wide nodes
-//!   and of primitives under it (16 bytes, in relaxed atomics so that parallel subtrees
-//!   can fill one table without `unsafe`). Knowing those counts, the layout pass places
+//!   and of primitives under it (16 bytes side by side, in relaxed atomics so that parallel
+//!   subtrees can fill one table without `unsafe`). Knowing those counts, the layout pass places
 //!   every subtree at its final position directly, so subtrees are written in parallel
 //!   into disjoint slices of the output (obvhs's depth-first layout: a wide node's interior
 //!   children contiguous, then their subtrees in slot order; its leaves' primitives, then
@@ -87,20 +87,19 @@ struct Record {
 }
 
 /// Per binary node, what the layout pass reads: the 7 decisions, and the wide nodes and
-/// primitives under it.
+/// primitives under it, side by side (one cache line per node visited).
 struct Tables {
-    decisions: Vec<AtomicU64>,
-    counts: Vec<AtomicU64>,
+    entries: Vec<[AtomicU64; 2]>,
 }
 
 impl Tables {
     fn decision(&self, node: u32, slot: usize) -> u8 {
-        (self.decisions[node as usize].load(Relaxed) >> (8 * slot)) as u8
+        (self.entries[node as usize][0].load(Relaxed) >> (8 * slot)) as u8
     }
 
     /// `(wide nodes below, primitives below)` of `node` as a wide node.
     fn counts(&self, node: u32) -> (u32, u32) {
-        let packed = self.counts[node as usize].load(Relaxed);
+        let packed = self.entries[node as usize][1].load(Relaxed);
         (packed as u32, (packed >> 32) as u32)
     }
 
@@ -110,8 +109,9 @@ impl Tables {
             .iter()
             .enumerate()
             .fold(0u64, |packed, (slot, &d)| packed | u64::from(d) << (8 * slot));
-        self.decisions[node as usize].store(decisions, Relaxed);
-        self.counts[node as usize].store(u64::from(record.wide[0]) | u64::from(record.leaves) << 32, Relaxed);
+        let entry = &self.entries[node as usize];
+        entry[0].store(decisions, Relaxed);
+        entry[1].store(u64::from(record.wide[0]) | u64::from(record.leaves) << 32, Relaxed);
     }
 }
 
@@ -123,8 +123,7 @@ pub(crate) fn to_cwbvh(bvh2: &Bvh2) -> CwBvh {
     }
     let n = bvh2.nodes.len();
     let tables = Tables {
-        decisions: (0..n).into_par_iter().map(|_| AtomicU64::new(0)).collect(),
-        counts: (0..n).into_par_iter().map(|_| AtomicU64::new(0)).collect(),
+        entries: (0..n).into_par_iter().map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
     };
     let root = cost_parallel(bvh2, &tables, 0, 0);
     let mut nodes = vec![CwBvhNode::default(); 1 + root.wide[0] as usize];
