@@ -7,14 +7,15 @@ use brume_bvh::{BuildStats, TriangleBvh};
 use brume_tests::TestRng;
 use glam::{DVec3, Vec3};
 
-/// The builder's search radius (14) and progress fraction (1/8), as documented in
+/// The builder's search radius (6) and progress fraction (1/8), as documented in
 /// brume-bvh's `build` module: each pass removes at least `count / 8` clusters, so over all
-/// passes there are at most `8 n` cluster visits of `2 · 14` cost evaluations each, and at
-/// most `log(n) / log(8/7)` passes (plus one for rounding).
+/// passes there are at most `8 n` cluster visits of at most 6 pair costs each (each pair
+/// computed once, plus a few at the edges of the search's chunks: a factor 2 of margin),
+/// and at most `log(n) / log(8/7)` passes (plus one for rounding).
 fn assert_n_log_n(stats: &BuildStats, what: &str) {
     let n = stats.primitives as f64;
     let max_passes = (n.ln() / (8.0f64 / 7.0).ln()).ceil() as u32 + 1;
-    let max_evaluations = 2 * 14 * 8 * stats.primitives as u64;
+    let max_evaluations = 2 * 6 * 8 * stats.primitives as u64;
     assert!(stats.passes <= max_passes, "{what}: {stats:?}, more than {max_passes} passes");
     assert!(
         stats.cost_evaluations <= max_evaluations,

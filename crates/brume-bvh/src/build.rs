@@ -19,7 +19,8 @@
 //! * **A progress guarantee**: a pass that would merge fewer than `1 / MIN_MERGE_FRACTION` of
 //!   the clusters also pairs the clusters left over, in order. Every pass then removes at least
 //!   an eighth of the clusters, so there are at most `log(n) / log(8/7)` passes, the total
-//!   work is bounded by `2 W · 8 n` cost evaluations (`W` = search radius), and the tree's
+//!   work is bounded by `W · 8 n` cost evaluations (`W` = search radius; each pair's cost is
+//!   computed once, plus `W²/2` per chunk of 4096 clusters at chunk edges), and the tree's
 //!   depth by the number of passes.
 //!
 //! Should the converted CWBVH still be deeper than obvhs's traversal stack allows (the
@@ -36,15 +37,20 @@ use obvhs::cwbvh::CwBvh;
 use obvhs::ploc::morton::morton_encode_u64_unorm;
 use rayon::prelude::*;
 
-/// Search radius of the clustering passes (obvhs's `PlocSearchDistance::Medium`).
-const SEARCH_RADIUS: usize = 14;
+/// Search radius of the clustering passes (obvhs's `PlocSearchDistance::Low`). On the
+/// bench's 1M-triangle mesh, after reinsertion, radii 2 to 14 give trees within 2% of each
+/// other in nodes visited per ray, and the search's cost grows with the radius
+/// (`benches/README.md`, session 7).
+const SEARCH_RADIUS: usize = 6;
 /// The first passes search only the immediate neighbours (obvhs's `search_depth_threshold`
 /// of its medium preset): most pairs found there are obvious.
 const NARROW_PASSES: u32 = 3;
 /// A pass merging fewer than `count / MIN_MERGE_FRACTION` pairs also pairs its leftovers.
 pub(crate) const MIN_MERGE_FRACTION: usize = 8;
-/// obvhs's reinsertion batch ratio (medium preset).
-const REINSERTION_RATIO: f32 = 0.05;
+/// Reinsertion batch ratio (obvhs's `very_fast_build` preset; its medium preset has 0.05).
+/// On the bench's mesh 0.05 visits 1% fewer nodes per ray for five times the reinsertion
+/// work; no reinsertion at all visits 38% more (`benches/README.md`, session 7).
+const REINSERTION_RATIO: f32 = 0.01;
 /// obvhs's CWBVH traversal stack holds 32 node groups (`TRAVERSAL_STACK_SIZE`): the wide
 /// tree's depth must stay below it.
 pub(crate) const MAX_WIDE_DEPTH: u32 = 31;
@@ -183,13 +189,199 @@ fn best_partners(clusters: &[Bvh2Node], radius: usize, best: &mut Vec<usize>) ->
     }
 }
 
+/// What a cluster does in a pass.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Role {
+    /// Merges with its mutual partner, which has a higher index.
+    Merges,
+    /// Merged by its mutual partner (lower index).
+    Merged,
+    /// No mutual partner: kept for the next pass, or paired in order if the pass is forced.
+    Unpaired,
+}
+
+/// Counts of one chunk of a pass, before anything is written.
+#[derive(Clone, Copy, Default)]
+struct ChunkCounts {
+    merges: usize,
+    unpaired: usize,
+    last_unpaired: Option<usize>,
+}
+
+/// One chunk's share of a pass: its clusters, the unpaired cluster pending from the chunks
+/// before it, its node slots (from global index `base`) and its outputs.
+struct ChunkJob<'a> {
+    range: std::ops::Range<usize>,
+    pending: Option<usize>,
+    slots: &'a mut [Bvh2Node],
+    base: usize,
+    out: &'a mut [Bvh2Node],
+    out_depth: &'a mut [u32],
+}
+
+/// One pass's merges: mutual pairs merge (into two slots of `nodes` from its end down, in
+/// index order); if fewer than `count / MIN_MERGE_FRACTION` would, the unpaired clusters
+/// are paired in order too (the last one kept if their number is odd). The next pass's
+/// clusters go to `next` in index order. Returns whether the pass was forced.
+///
+/// In parallel over chunks of [`CHUNK`] clusters: the chunks' counts give each chunk its
+/// place in `next` and in `nodes` (and the unpaired cluster left over from the chunks
+/// before it), then each chunk writes its own slices. The result is that of one loop over
+/// the clusters in order.
+fn merge_pass(
+    clusters: &[Bvh2Node],
+    depths: &[u32],
+    best: &[usize],
+    nodes: &mut [Bvh2Node],
+    next: &mut Vec<Bvh2Node>,
+    next_depths: &mut Vec<u32>,
+) -> bool {
+    let count = clusters.len();
+    let role = |i: usize| {
+        if best[best[i]] != i {
+            Role::Unpaired
+        } else if best[i] > i {
+            Role::Merges
+        } else {
+            Role::Merged
+        }
+    };
+    let chunks = count.div_ceil(CHUNK);
+    let range = |c: usize| c * CHUNK..((c + 1) * CHUNK).min(count);
+    let tally = |c: usize| {
+        let mut counts = ChunkCounts::default();
+        for i in range(c) {
+            match role(i) {
+                Role::Merges => counts.merges += 1,
+                Role::Merged => {}
+                Role::Unpaired => {
+                    counts.unpaired += 1;
+                    counts.last_unpaired = Some(i);
+                }
+            }
+        }
+        counts
+    };
+    let counts: Vec<ChunkCounts> = if count >= PARALLEL_MIN {
+        (0..chunks).into_par_iter().map(tally).collect()
+    } else {
+        (0..chunks).map(tally).collect()
+    };
+    let forced = counts.iter().map(|c| c.merges).sum::<usize>() * MIN_MERGE_FRACTION < count;
+
+    // Each chunk's outputs and merges, and the unpaired cluster pending at its start.
+    struct Place {
+        pending: Option<usize>,
+        outputs: usize,
+        merges: usize,
+    }
+    let mut places = Vec::with_capacity(chunks);
+    let (mut unpaired, mut last, mut total_outputs, mut total_merges) = (0usize, None, 0usize, 0usize);
+    for c in &counts {
+        let pending = if forced && unpaired % 2 == 1 { last } else { None };
+        let paired = match (forced, pending) {
+            (false, _) => 0,
+            (true, Some(_)) => c.unpaired.div_ceil(2),
+            (true, None) => c.unpaired / 2,
+        };
+        let kept = if forced { 0 } else { c.unpaired };
+        let place = Place {
+            pending,
+            outputs: c.merges + paired + kept,
+            merges: c.merges + paired,
+        };
+        total_outputs += place.outputs;
+        total_merges += place.merges;
+        places.push(place);
+        unpaired += c.unpaired;
+        last = c.last_unpaired.or(last);
+    }
+    let left_over = if forced && unpaired % 2 == 1 { last } else { None };
+
+    next.clear();
+    next.resize(total_outputs + usize::from(left_over.is_some()), Bvh2Node::default());
+    next_depths.clear();
+    next_depths.resize(next.len(), 0);
+    let insert = nodes.len();
+    let (_, mut slots) = nodes.split_at_mut(insert - 2 * total_merges);
+    let (mut outs, mut out_depths) = (&mut next[..total_outputs], &mut next_depths[..total_outputs]);
+    let mut jobs = Vec::with_capacity(chunks);
+    let mut merges_before = 0;
+    for (c, place) in places.iter().enumerate() {
+        // The merges of later chunks take lower slots: this chunk's are at the top.
+        let (lower, mine) = slots.split_at_mut(slots.len() - 2 * place.merges);
+        let (out, rest) = outs.split_at_mut(place.outputs);
+        let (out_depth, rest_depths) = out_depths.split_at_mut(place.outputs);
+        let base = insert - 2 * (merges_before + place.merges);
+        jobs.push(ChunkJob {
+            range: range(c),
+            pending: place.pending,
+            slots: mine,
+            base,
+            out,
+            out_depth,
+        });
+        (slots, outs, out_depths) = (lower, rest, rest_depths);
+        merges_before += place.merges;
+    }
+    let write = |job: ChunkJob| {
+        let ChunkJob {
+            range,
+            mut pending,
+            slots: mine,
+            base,
+            out,
+            out_depth,
+        } = job;
+        let mut top = mine.len();
+        // Merges `a` and `b` into the next two slots from the top: the new cluster.
+        let mut pair = |a: usize, b: usize| {
+            top -= 2;
+            mine[top] = clusters[a];
+            mine[top + 1] = clusters[b];
+            (
+                Bvh2Node::new(clusters[a].aabb().union(clusters[b].aabb()), 0, (base + top) as u32),
+                depths[a].max(depths[b]) + 1,
+            )
+        };
+        let mut o = 0;
+        for i in range {
+            let (cluster, depth) = match role(i) {
+                Role::Merges => pair(i, best[i]),
+                Role::Merged => continue,
+                Role::Unpaired if forced => match pending.take() {
+                    Some(k) => pair(k, i),
+                    None => {
+                        pending = Some(i);
+                        continue;
+                    }
+                },
+                Role::Unpaired => (clusters[i], depths[i]),
+            };
+            out[o] = cluster;
+            out_depth[o] = depth;
+            o += 1;
+        }
+    };
+    if count >= PARALLEL_MIN {
+        jobs.into_par_iter().for_each(write);
+    } else {
+        jobs.into_iter().for_each(write);
+    }
+    if let Some(k) = left_over {
+        next[total_outputs] = clusters[k];
+        next_depths[total_outputs] = depths[k];
+    }
+    forced
+}
+
 /// Bottom-up clustering into obvhs's binary layout: root at 0, the two children of an inner
 /// node at `first_index` and `first_index + 1`, leaves pointing into `primitive_indices`
 /// (the identity).
 pub(crate) fn cluster(boxes: &[Aabb], order: &[u32], stats: &mut BuildStats) -> Bvh2 {
     let n = boxes.len();
     let mut nodes = vec![Bvh2Node::default(); 2 * n - 1];
-    let mut clusters: Vec<Bvh2Node> = order.iter().map(|&i| Bvh2Node::new(boxes[i as usize], 1, i)).collect();
+    let mut clusters: Vec<Bvh2Node> = order.par_iter().map(|&i| Bvh2Node::new(boxes[i as usize], 1, i)).collect();
     let mut depths: Vec<u32> = vec![0; n];
     let mut next: Vec<Bvh2Node> = Vec::with_capacity(n);
     let mut next_depths: Vec<u32> = Vec::with_capacity(n);
@@ -199,41 +391,10 @@ pub(crate) fn cluster(boxes: &[Aabb], order: &[u32], stats: &mut BuildStats) -> 
         let count = clusters.len();
         let radius = if stats.passes < NARROW_PASSES { 1 } else { SEARCH_RADIUS };
         stats.cost_evaluations += best_partners(&clusters, radius, &mut best);
-        let mutual = |i: usize| best[best[i]] == i;
-        let merges = (0..count).filter(|&i| best[i] > i && mutual(i)).count();
-        let forced = merges * MIN_MERGE_FRACTION < count;
+        let forced = merge_pass(&clusters, &depths, &best, &mut nodes[..insert], &mut next, &mut next_depths);
+        insert -= 2 * (count - next.len());
         stats.passes += 1;
         stats.forced_passes += u32::from(forced);
-
-        next.clear();
-        next_depths.clear();
-        let mut merge = |a: usize, b: usize, next: &mut Vec<Bvh2Node>, next_depths: &mut Vec<u32>| {
-            insert -= 2;
-            nodes[insert] = clusters[a];
-            nodes[insert + 1] = clusters[b];
-            next.push(Bvh2Node::new(clusters[a].aabb().union(clusters[b].aabb()), 0, insert as u32));
-            next_depths.push(depths[a].max(depths[b]) + 1);
-        };
-        let mut pending: Option<usize> = None;
-        for i in 0..count {
-            if mutual(i) {
-                if best[i] > i {
-                    merge(i, best[i], &mut next, &mut next_depths);
-                }
-            } else if forced {
-                match pending.take() {
-                    Some(k) => merge(k, i, &mut next, &mut next_depths),
-                    None => pending = Some(i),
-                }
-            } else {
-                next.push(clusters[i]);
-                next_depths.push(depths[i]);
-            }
-        }
-        if let Some(k) = pending {
-            next.push(clusters[k]);
-            next_depths.push(depths[k]);
-        }
         std::mem::swap(&mut clusters, &mut next);
         std::mem::swap(&mut depths, &mut next_depths);
     }
@@ -332,6 +493,76 @@ pub(crate) mod tests {
                 Aabb::new(lo, lo + Vec3A::new(unit(), unit(), unit()))
             })
             .collect()
+    }
+
+    /// The clustering passes as one sequential loop (the code before `merge_pass`): the
+    /// parallel passes must build exactly this tree.
+    fn cluster_reference(boxes: &[Aabb], order: &[u32]) -> Vec<Bvh2Node> {
+        let n = boxes.len();
+        let mut nodes = vec![Bvh2Node::default(); 2 * n - 1];
+        let mut clusters: Vec<Bvh2Node> = order.iter().map(|&i| Bvh2Node::new(boxes[i as usize], 1, i)).collect();
+        let (mut best, mut next, mut insert, mut passes) = (Vec::new(), Vec::new(), nodes.len(), 0);
+        while clusters.len() > 1 {
+            let count = clusters.len();
+            let radius = if passes < NARROW_PASSES { 1 } else { SEARCH_RADIUS };
+            passes += 1;
+            best_partners(&clusters, radius, &mut best);
+            let mutual = |i: usize| best[best[i]] == i;
+            let merges = (0..count).filter(|&i| best[i] > i && mutual(i)).count();
+            let forced = merges * MIN_MERGE_FRACTION < count;
+            next.clear();
+            let mut merge = |a: usize, b: usize, next: &mut Vec<Bvh2Node>| {
+                insert -= 2;
+                nodes[insert] = clusters[a];
+                nodes[insert + 1] = clusters[b];
+                next.push(Bvh2Node::new(clusters[a].aabb().union(clusters[b].aabb()), 0, insert as u32));
+            };
+            let mut pending: Option<usize> = None;
+            for i in 0..count {
+                if mutual(i) {
+                    if best[i] > i {
+                        merge(i, best[i], &mut next);
+                    }
+                } else if forced {
+                    match pending.take() {
+                        Some(k) => merge(k, i, &mut next),
+                        None => pending = Some(i),
+                    }
+                } else {
+                    next.push(clusters[i]);
+                }
+            }
+            if let Some(k) = pending {
+                next.push(clusters[k]);
+            }
+            std::mem::swap(&mut clusters, &mut next);
+        }
+        nodes[0] = clusters[0];
+        nodes
+    }
+
+    #[test]
+    fn parallel_passes_build_the_sequential_tree() {
+        // Random boxes (a third coincident), and 30,001 nested ones (every cluster's best
+        // partner is the next smaller one, so few pairs agree): forced passes, with an odd
+        // number of unpaired clusters, over several chunks.
+        let nested: Vec<Aabb> = (0..30_001).map(|i| Aabb::new(Vec3A::ZERO, Vec3A::splat(i as f32 + 1.0))).collect();
+        let cases = [1usize, 2, 3, 7, 1000, 5000, 40_000].map(boxes);
+        for boxes in cases.iter().chain([&nested]) {
+            let n = boxes.len();
+            let order = morton_order(boxes);
+            let mut stats = BuildStats::default();
+            let clustered = cluster(boxes, &order, &mut stats);
+            let reference = cluster_reference(boxes, &order);
+            assert!(n != 30_001 || stats.forced_passes > 0, "{stats:?}");
+            assert_eq!(clustered.nodes.len(), reference.len(), "{n}");
+            for (k, (a, b)) in clustered.nodes.iter().zip(&reference).enumerate() {
+                assert!(
+                    a.aabb() == b.aabb() && (a.prim_count, a.first_index) == (b.prim_count, b.first_index),
+                    "{n}: node {k}"
+                );
+            }
+        }
     }
 
     #[test]

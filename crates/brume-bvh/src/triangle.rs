@@ -236,7 +236,7 @@ impl TriangleBvh {
             return false;
         }
         // The closest-hit traversal's loop (nearest entry first) ending at the first hit:
-        // obvhs's octant order visited 5.7 nodes per segment of the bench, this 5.4
+        // obvhs's octant order visited 5.7 nodes per segment of the bench, this 5.45
         // (`benches/README.md`). The range never shrinks, so no stacked child is dropped.
         let mut stack = [0u32; STACK];
         let mut depth = 0usize;
