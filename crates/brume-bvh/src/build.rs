@@ -298,9 +298,9 @@ fn merge_pass(
     }
     let left_over = if forced && unpaired % 2 == 1 { last } else { None };
 
-    next.clear();
+    // Every entry is written below: keep what the buffers hold (the pass before last's
+    // clusters) rather than zero them first.
     next.resize(total_outputs + usize::from(left_over.is_some()), Bvh2Node::default());
-    next_depths.clear();
     next_depths.resize(next.len(), 0);
     let insert = nodes.len();
     let (_, mut slots) = nodes.split_at_mut(insert - 2 * total_merges);
@@ -362,6 +362,7 @@ fn merge_pass(
             out_depth[o] = depth;
             o += 1;
         }
+        debug_assert_eq!(o, out.len(), "every output of the chunk is written");
     };
     if count >= PARALLEL_MIN {
         jobs.into_par_iter().for_each(write);
