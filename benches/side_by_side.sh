@@ -8,7 +8,7 @@
 #    2 threads, whole processes for Brume and pbrt-v4, Mitsuba's render only);
 # 2. golden: every golden scene with a Mitsuba reference against Mitsuba 3 llvm_ad_rgb;
 # 3. bvh: triangle closest-hit and occlusion throughput and the build against Embree 4.4
-#    (one core, `taskset -c 1`, the same rays).
+#    (one core, `taskset -c 1`, the same rays), then our build on 1 and 2 threads unpinned.
 #
 # Needs: tools/setup.sh (tools/.venv with Mitsuba), tools/pbrt/setup.sh (or $PBRT, or
 # --skip volumes to leave pbrt-v4 out: the volumes table then runs without it), and an
@@ -74,6 +74,8 @@ if ! skipped bvh; then
     echo "== bvh: $(uptime)"
     flock /tmp/bench.lock sh -c "taskset -c 1 target/release/bvh_throughput --repeats 5 --dump '$dump' &&
       taskset -c 1 '$embree' benches/embree_bvh.py '$dump' --repeats 5"
+    # The builds on 1 and 2 threads, not pinned (taskset above keeps both on one core).
+    flock /tmp/bench.lock target/release/bvh_throughput --builds-only --repeats 5
     echo "== after: $(uptime)"
   fi
 fi
