@@ -44,7 +44,7 @@ fn leftovers(dir: &Path) -> Vec<String> {
 /// file is left. At least two SIGINTs and two SIGKILLs must have hit a running leg.
 #[test]
 fn render_interrupted_again_and_again_resumes_to_the_same_bits() {
-    let (dir, scene) = case("interrupted", 48, 36, 128, 6.0);
+    let (dir, scene) = case("interrupted", 48, 36, 256, 6.0);
     let whole = dir.join("whole.exr");
     ok(&run(&["render", s(&scene), "-o", s(&whole), "--variance", "--threads", "1"]));
     let out = dir.join("out.exr");
@@ -94,6 +94,13 @@ fn render_interrupted_again_and_again_resumes_to_the_same_bits() {
         eprintln!("leg {leg}: -{signal}: {:?} {message}", output.status);
         if output.status.success() {
             // Finished before its signal: the render is over.
+            finished = true;
+            break;
+        }
+        if !ck.exists() && signal == "KILL" {
+            // Killed on its way out: the render wrote its image and then removed its
+            // checkpoint (in that order, so nothing is lost); the image is checked below.
+            assert!(out.exists(), "leg {leg}: the checkpoint is gone and there is no image: {message}");
             finished = true;
             break;
         }
