@@ -700,6 +700,10 @@ fn arrays_of_numbers_have_their_exact_length() {
     }
     // Per-axis scale, and a long array (counted, not read into memory).
     let long = Value::Array(vec![Value::Float(1.0); 10_000]);
-    reject_value("volumes[0].transform.scale", long, "invalid length 10000, expected three numbers");
+    reject_value(
+        "volumes[0].transform.scale",
+        long,
+        "invalid length 10000, expected an array of three numbers",
+    );
     reject_value("animation.shutter", four(), "invalid length 4, expected an array of two numbers");
 }

@@ -62,6 +62,8 @@ pub struct Surfaces {
 /// walk's setup (its ray, its stack) costs more than a few triangle tests, and the answer
 /// is the same (`TriangleBvh::intersect` must return `intersect_brute_force`'s hit, ties
 /// to the lower id: tests/tests/bvh_triangles.rs). A scene's floor is two triangles.
+/// (This choice, like the box test, is the renderer's: brume-bvh's queries stay the one
+/// traversal its tests and benches count nodes of and compare with Embree.)
 const BRUTE_FORCE_TRIANGLES: usize = 4;
 
 /// Relative slack of [`Surfaces::may_hit`]: the box grows by this share of its size and

@@ -336,21 +336,9 @@ impl<'de> Deserialize<'de> for RawScale {
             fn visit_u64<E: de::Error>(self, value: u64) -> Result<RawScale, E> {
                 Ok(RawScale::Uniform(value as f64))
             }
-            fn visit_seq<A: de::SeqAccess<'de>>(self, mut seq: A) -> Result<RawScale, A::Error> {
-                let mut axes = [0.0; 3];
-                for (index, axis) in axes.iter_mut().enumerate() {
-                    *axis = seq
-                        .next_element()?
-                        .ok_or_else(|| de::Error::invalid_length(index, &"three numbers"))?;
-                }
-                let mut len = 3;
-                while seq.next_element::<de::IgnoredAny>()?.is_some() {
-                    len += 1;
-                }
-                if len != 3 {
-                    return Err(de::Error::invalid_length(len, &"three numbers"));
-                }
-                Ok(RawScale::Axes(axes))
+            fn visit_seq<A: de::SeqAccess<'de>>(self, seq: A) -> Result<RawScale, A::Error> {
+                // Exactly three, as every array of numbers ([`Numbers`]).
+                Numbers::<3>::deserialize(de::value::SeqAccessDeserializer::new(seq)).map(|axes| RawScale::Axes(axes.0))
             }
         }
         deserializer.deserialize_any(ScaleVisitor)
