@@ -110,41 +110,55 @@ impl<const N: usize, const FRAC: i32> FixedSum<N, FRAC> {
         }
         let limb = (shift / 64) as usize;
         let wide = u128::from(m) << (shift % 64);
-        let parts = [wide as u64, (wide >> 64) as u64];
+        let (lo, hi) = (wide as u64, (wide >> 64) as u64);
         if negative {
-            self.sub_at(limb, parts);
+            self.sub_at(limb, lo, hi);
         } else {
-            self.add_at(limb, parts);
+            self.add_at(limb, lo, hi);
         }
     }
 
+    /// Adds `lo + hi * 2^64` at word `limb` (wrapping; words beyond the last are dropped).
+    /// Straight-line for the two words a sample spans, then a carry walk that almost never
+    /// runs: the sample loop's cost (seven of these per sample), not a general big-integer add.
     #[inline]
-    fn add_at(&mut self, limb: usize, parts: [u64; 2]) {
-        let mut carry = false;
-        for (k, word) in self.limbs.iter_mut().enumerate().skip(limb) {
-            let add = parts.get(k - limb).copied().unwrap_or(0);
-            if add == 0 && !carry && k > limb {
-                break;
-            }
-            let (s1, c1) = word.overflowing_add(add);
-            let (s2, c2) = s1.overflowing_add(u64::from(carry));
-            *word = s2;
-            carry = c1 || c2;
+    fn add_at(&mut self, limb: usize, lo: u64, hi: u64) {
+        let Some(word) = self.limbs.get_mut(limb) else { return };
+        let (s, mut carry) = word.overflowing_add(lo);
+        *word = s;
+        let Some(word) = self.limbs.get_mut(limb + 1) else { return };
+        let (s1, c1) = word.overflowing_add(hi);
+        let (s2, c2) = s1.overflowing_add(u64::from(carry));
+        *word = s2;
+        carry = c1 | c2;
+        let mut k = limb + 2;
+        while carry {
+            let Some(word) = self.limbs.get_mut(k) else { return };
+            let (s, c) = word.overflowing_add(1);
+            *word = s;
+            carry = c;
+            k += 1;
         }
     }
 
+    /// Subtracts `lo + hi * 2^64` at word `limb` (wrapping), as [`FixedSum::add_at`].
     #[inline]
-    fn sub_at(&mut self, limb: usize, parts: [u64; 2]) {
-        let mut borrow = false;
-        for (k, word) in self.limbs.iter_mut().enumerate().skip(limb) {
-            let sub = parts.get(k - limb).copied().unwrap_or(0);
-            if sub == 0 && !borrow && k > limb {
-                break;
-            }
-            let (s1, b1) = word.overflowing_sub(sub);
-            let (s2, b2) = s1.overflowing_sub(u64::from(borrow));
-            *word = s2;
-            borrow = b1 || b2;
+    fn sub_at(&mut self, limb: usize, lo: u64, hi: u64) {
+        let Some(word) = self.limbs.get_mut(limb) else { return };
+        let (s, mut borrow) = word.overflowing_sub(lo);
+        *word = s;
+        let Some(word) = self.limbs.get_mut(limb + 1) else { return };
+        let (s1, b1) = word.overflowing_sub(hi);
+        let (s2, b2) = s1.overflowing_sub(u64::from(borrow));
+        *word = s2;
+        borrow = b1 | b2;
+        let mut k = limb + 2;
+        while borrow {
+            let Some(word) = self.limbs.get_mut(k) else { return };
+            let (s, b) = word.overflowing_sub(1);
+            *word = s;
+            borrow = b;
+            k += 1;
         }
     }
 
@@ -323,6 +337,64 @@ mod tests {
             })
             .chain([f32::from_bits(1), 1e-30, 3e17, -3e17])
             .collect()
+    }
+
+    /// The general word-by-word add of `parts` at word `limb` (wrapping): what
+    /// `add_at`/`sub_at` must equal.
+    fn reference_add<const N: usize>(limbs: &mut [u64; N], limb: usize, parts: [u64; 2], negative: bool) {
+        let mut carry = false;
+        for k in limb..N {
+            let x = parts.get(k - limb).copied().unwrap_or(0);
+            let (s1, c1, s2, c2);
+            if negative {
+                (s1, c1) = limbs[k].overflowing_sub(x);
+                (s2, c2) = s1.overflowing_sub(u64::from(carry));
+            } else {
+                (s1, c1) = limbs[k].overflowing_add(x);
+                (s2, c2) = s1.overflowing_add(u64::from(carry));
+            }
+            limbs[k] = s2;
+            carry = c1 || c2;
+        }
+    }
+
+    #[test]
+    fn word_adds_equal_the_general_add_on_carry_chains() {
+        // Words all ones, all zeros, or random (so that carries and borrows run through
+        // every word and off the top), every starting word including the last and beyond.
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for case in 0..20_000 {
+            let fill = |k: usize, r: u64| match (case + k) % 3 {
+                0 => u64::MAX,
+                1 => 0,
+                _ => r,
+            };
+            let mut start = [0u64; 5];
+            for (k, w) in start.iter_mut().enumerate() {
+                *w = fill(k, next());
+            }
+            let parts = [next() >> (case % 64), next() >> (case % 61)];
+            let limb = case % 6;
+            for negative in [false, true] {
+                let mut expect = start;
+                if limb < 5 {
+                    reference_add(&mut expect, limb, parts, negative);
+                }
+                let mut got = SquareSum::from_words(start);
+                if negative {
+                    got.sub_at(limb, parts[0], parts[1]);
+                } else {
+                    got.add_at(limb, parts[0], parts[1]);
+                }
+                assert_eq!(got.words(), expect, "case {case}, limb {limb}, negative {negative}");
+            }
+        }
     }
 
     #[test]

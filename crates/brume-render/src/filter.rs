@@ -142,6 +142,9 @@ struct FilterTable {
     lo: f64,
     /// Interval width.
     h: f64,
+    /// `1 / h` (exact when `h` is a power of two, as for Mitsuba's default Gaussian,
+    /// stddev 0.5: there the product is the quotient bit for bit).
+    inv_h: f64,
     /// Filter values at the `TABLE_INTERVALS + 1` nodes.
     values: Vec<f64>,
     /// Unnormalised CDF at the nodes (trapezoid masses; `cdf[0] = 0`).
@@ -170,6 +173,7 @@ impl FilterTable {
         let mut table = FilterTable {
             lo: -radius,
             h,
+            inv_h: 1.0 / h,
             values,
             cdf,
             guide: Vec::new(),
@@ -226,7 +230,7 @@ impl FilterTable {
         let (f0, f1) = (self.values[i], self.values[i + 1]);
         // Within the interval the CDF is f0 t + (f1 - f0) t^2 / (2 h): solve for t in the
         // cancellation-free form t = 2 rest / (f0 + sqrt(f0^2 + 2 (f1 - f0) rest / h)).
-        let disc = (f0 * f0 + 2.0 * (f1 - f0) * rest / self.h).max(0.0);
+        let disc = (f0 * f0 + 2.0 * (f1 - f0) * rest * self.inv_h).max(0.0);
         let denominator = f0 + disc.sqrt();
         let t = if denominator > 0.0 { 2.0 * rest / denominator } else { 0.0 };
         self.lo + self.h * i as f64 + t.clamp(0.0, self.h)
@@ -276,6 +280,26 @@ mod tests {
                     table.cdf[1..].partition_point(|c| *c <= target),
                     "{kind:?}: bucket {k}"
                 );
+            }
+            // Mitsuba's default Gaussian (stddev 0.5) has a power-of-two interval, so the
+            // multiplication by 1/h is the division by h bit for bit (its images are those
+            // of the division); other filters agree to rounding.
+            let exact = kind == FilterKind::Gaussian { stddev: 0.5 };
+            for u in (0..5_000).map(|k| (k as f64 + 0.37) / 5_000.0) {
+                let target = u * total;
+                let i = table.locate(u, target).min(TABLE_INTERVALS - 1);
+                let rest = (target - table.cdf[i]).max(0.0);
+                let (f0, f1) = (table.values[i], table.values[i + 1]);
+                let disc = (f0 * f0 + 2.0 * (f1 - f0) * rest / table.h).max(0.0);
+                let d = f0 + disc.sqrt();
+                let t = if d > 0.0 { 2.0 * rest / d } else { 0.0 };
+                let divided = table.lo + table.h * i as f64 + t.clamp(0.0, table.h);
+                let got = table.sample(u);
+                if exact {
+                    assert_eq!(got.to_bits(), divided.to_bits(), "u = {u}");
+                } else {
+                    assert!((got - divided).abs() <= 1e-12 * r, "{kind:?}: u = {u}: {got} vs {divided}");
+                }
             }
             // Symmetric filter: the median is the centre.
             assert!(f.sample_offset(0.5).abs() < 1e-9, "{}", f.sample_offset(0.5));
