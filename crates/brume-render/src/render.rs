@@ -11,7 +11,7 @@ use crate::accum::PixelSums;
 use crate::adaptive::{Adaptive, SppMap};
 use crate::aov::{AovAccum, AovImage, AovSet, aov_sampler, first_hit};
 use crate::integrators::{Integrator, ThreadContext};
-use crate::sampler::{Sampler, SamplerKind, slot};
+use crate::sampler::{PixelStreams, SamplerKind, slot};
 use crate::scene::Scene;
 use crate::stats::RenderStats;
 
@@ -448,8 +448,9 @@ pub(crate) fn accumulate_pixel(
     ctx: &mut ThreadContext<'_>,
 ) {
     let pixel = u64::from(y) * u64::from(settings.width) + u64::from(x);
+    let streams = PixelStreams::new(settings.seed, pixel, settings.sampler);
     for s in samples {
-        let mut sampler = Sampler::with_kind(settings.seed, pixel, u64::from(s), settings.sampler);
+        let mut sampler = streams.sample(u64::from(s));
         let ray = scene.camera.sample_ray(x, y, &mut sampler);
         // Motion blur: the sample's time, the next number of its own stream (drawn only
         // with a shutter, so that static renders keep their streams bit for bit).

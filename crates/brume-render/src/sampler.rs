@@ -152,14 +152,34 @@ fn sobol_1(mut i: u32) -> u32 {
 
 const PCG_MULT: u64 = 6_364_136_223_846_793_005;
 
-impl Sampler {
-    /// The stream of sample `sample` of pixel `pixel` (row-major index) under `seed`.
-    pub fn new(seed: u64, pixel: u64, sample: u64) -> Self {
-        let stream = mix64(mix64(seed ^ 0x5851_f42d_4c95_7f2d) ^ pixel);
-        let init = mix64(stream ^ mix64(sample.wrapping_add(0x2545_f491_4f6c_dd1d)));
+/// What the samplers of one pixel share: its stream and its key for the stratified
+/// dimensions, hashed once per pixel instead of once per sample (four of the seven hashes
+/// that start a sample).
+#[derive(Clone, Copy, Debug)]
+pub struct PixelStreams {
+    stream: u64,
+    ld_key: Option<u64>,
+}
+
+impl PixelStreams {
+    /// The streams of pixel `pixel` (row-major index) under `seed`, with stratified
+    /// dimensions from `kind`.
+    #[inline]
+    pub fn new(seed: u64, pixel: u64, kind: SamplerKind) -> Self {
+        PixelStreams {
+            stream: mix64(mix64(seed ^ 0x5851_f42d_4c95_7f2d) ^ pixel),
+            ld_key: (kind == SamplerKind::Sobol).then(|| mix64(mix64(seed ^ 0x1d8e_4e27_c47d_124f) ^ pixel)),
+        }
+    }
+
+    /// The sampler of sample `sample`: [`Sampler::with_kind`] of the same seed, pixel
+    /// and kind.
+    #[inline]
+    pub fn sample(&self, sample: u64) -> Sampler {
+        let init = mix64(self.stream ^ mix64(sample.wrapping_add(0x2545_f491_4f6c_dd1d)));
         let mut sampler = Sampler {
             state: 0,
-            inc: (stream << 1) | 1,
+            inc: (self.stream << 1) | 1,
             ld_key: None,
             index_rev: (sample as u32).reverse_bits(),
             vertex: 0,
@@ -167,16 +187,20 @@ impl Sampler {
         sampler.next_u32();
         sampler.state = sampler.state.wrapping_add(init);
         sampler.next_u32();
+        sampler.ld_key = self.ld_key;
         sampler
+    }
+}
+
+impl Sampler {
+    /// The stream of sample `sample` of pixel `pixel` (row-major index) under `seed`.
+    pub fn new(seed: u64, pixel: u64, sample: u64) -> Self {
+        PixelStreams::new(seed, pixel, SamplerKind::Independent).sample(sample)
     }
 
     /// The same stream, with stratified dimensions from `kind` (a key of `seed` and `pixel`).
     pub fn with_kind(seed: u64, pixel: u64, sample: u64, kind: SamplerKind) -> Self {
-        let mut sampler = Sampler::new(seed, pixel, sample);
-        if kind == SamplerKind::Sobol {
-            sampler.ld_key = Some(mix64(mix64(seed ^ 0x1d8e_4e27_c47d_124f) ^ pixel));
-        }
-        sampler
+        PixelStreams::new(seed, pixel, kind).sample(sample)
     }
 
     /// Whether the dimensions are stratified ([`SamplerKind::Sobol`]).
@@ -305,6 +329,48 @@ impl Sampler {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pixel_streams_give_the_per_sample_construction() {
+        // The construction every sample used before the per-pixel part was hoisted: the
+        // streams (and so every image) must be the same bits.
+        let reference = |seed: u64, pixel: u64, sample: u64, kind: SamplerKind| {
+            let stream = mix64(mix64(seed ^ 0x5851_f42d_4c95_7f2d) ^ pixel);
+            let init = mix64(stream ^ mix64(sample.wrapping_add(0x2545_f491_4f6c_dd1d)));
+            let mut s = Sampler {
+                state: 0,
+                inc: (stream << 1) | 1,
+                ld_key: None,
+                index_rev: (sample as u32).reverse_bits(),
+                vertex: 0,
+            };
+            s.next_u32();
+            s.state = s.state.wrapping_add(init);
+            s.next_u32();
+            if kind == SamplerKind::Sobol {
+                s.ld_key = Some(mix64(mix64(seed ^ 0x1d8e_4e27_c47d_124f) ^ pixel));
+            }
+            s
+        };
+        for kind in [SamplerKind::Independent, SamplerKind::Sobol] {
+            for (seed, pixel) in [(0, 0), (1, 7), (u64::MAX, 123_456), (42, u64::MAX)] {
+                let streams = PixelStreams::new(seed, pixel, kind);
+                for sample in [0, 1, 2, 255, 1 << 20, u64::MAX] {
+                    let (mut a, mut b) = (streams.sample(sample), reference(seed, pixel, sample, kind));
+                    assert_eq!((a.state, a.inc, a.ld_key, a.index_rev), (b.state, b.inc, b.ld_key, b.index_rev));
+                    let mut c = Sampler::with_kind(seed, pixel, sample, kind);
+                    for v in 0..3 {
+                        for s in [&mut a, &mut b, &mut c] {
+                            s.start_vertex(v);
+                        }
+                        let x = (a.ld_2d(slot::LIGHT_SAMPLE), a.ld_1d(slot::FLIGHT), a.next_u32());
+                        assert_eq!(x, (b.ld_2d(slot::LIGHT_SAMPLE), b.ld_1d(slot::FLIGHT), b.next_u32()));
+                        assert_eq!(x, (c.ld_2d(slot::LIGHT_SAMPLE), c.ld_1d(slot::FLIGHT), c.next_u32()));
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
