@@ -92,6 +92,7 @@ where
 
 /// [`ratio_tracking`] with the first unit-rate optical depth `tau` given (a stratified
 /// dimension); the later ones come from `sampler`'s stream.
+#[inline(always)]
 pub fn ratio_tracking_from<I, F>(segments: I, mut tau: f64, sampler: &mut Sampler, mut sigma_t: F) -> f64
 where
     I: Iterator<Item = MajorantSegment>,
