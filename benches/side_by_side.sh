@@ -14,7 +14,10 @@
 # --skip volumes to leave pbrt-v4 out: the volumes table then runs without it), and an
 # Embree venv ($EMBREE_PYTHON, default /tmp/embree_venv/bin/python; made with
 # `python3 -m venv /tmp/embree_venv && /tmp/embree_venv/bin/pip install embreex numpy`).
-# Prints `uptime` before and after each part: compare ratios within one run.
+# Prints `uptime` before and after each part: compare ratios within one run. Prints the
+# CPU first: Mitsuba's llvm variant compiles its kernels for the host's vector width
+# (16 lanes with AVX-512), Brume is built for x86-64-v3, so the ratios depend on the CPU
+# (benches/README.md, "Session 8").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 spp=256
@@ -41,6 +44,10 @@ if [ -z "${DRJIT_LIBLLVM_PATH:-}" ]; then
   [ -n "$lib" ] && export DRJIT_LIBLLVM_PATH=$lib
 fi
 cargo build --release --locked -p brume-cli -p brume-benches --bin brume --bin bvh_throughput >/dev/null
+cpu=$(grep -m1 '^model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | sed 's/^ *//' || true)
+vec=avx2
+grep -qw avx512f /proc/cpuinfo 2>/dev/null && vec=avx512f
+echo "== machine: ${cpu:-unknown CPU}, $(nproc) cpus, widest vectors: $vec"
 
 if ! skipped volumes; then
   pbrt_args=()
