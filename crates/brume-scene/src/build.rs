@@ -33,6 +33,7 @@ use glam::{DVec3, Vec3};
 use crate::desc::{
     EnvMapDesc, FilterDesc, IntegratorDesc, LightDesc, MeshDesc, PhaseDesc, PrincipledDesc, ProjectionDesc, SceneDesc, VolumeDesc,
 };
+use crate::prefetch::Prefetch;
 
 /// Why a valid scene description could not be turned into a render scene.
 #[derive(Debug, thiserror::Error)]
@@ -181,7 +182,7 @@ pub fn build_scene_reusing(desc: &SceneDesc, previous: Option<FrameReuse>) -> Re
     inputs.extend(mesh_part.2.iter().cloned());
     // v2 (issue 14): the shutter in seconds, `None` without blur.
     let shutter = desc.animation.and_then(|a| a.shutter_seconds());
-    let mut grids = GridCache::new(&scene_path);
+    let mut grids = GridCache::new(&scene_path, &desc.prefetch);
     let mut media = Vec::new();
     for vol in &desc.volumes {
         let medium = build_medium(&scene_path, vol, &mut grids, &mut warnings, shutter)?;
@@ -374,8 +375,8 @@ fn load_environment_map(scene: &Path, map: &EnvMapDesc, warnings: &mut Vec<Strin
 }
 
 /// What a file is, for telling distinct files apart.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
-enum FileId {
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub(crate) enum FileId {
     /// Device and inode (Unix).
     Inode(u64, u64),
     /// The canonical path (elsewhere).
@@ -383,7 +384,7 @@ enum FileId {
     Canonical(PathBuf),
 }
 
-fn file_id(path: &Path) -> std::io::Result<FileId> {
+pub(crate) fn file_id(path: &Path) -> std::io::Result<FileId> {
     #[cfg(unix)]
     {
         use std::os::unix::fs::MetadataExt as _;
@@ -417,6 +418,10 @@ enum Role {
 /// The open files and decoded grids of one build, each distinct one once.
 struct GridCache<'s> {
     scene: &'s Path,
+    /// The files and density grids decoded ahead of the build (issue 17; `crate::prefetch`).
+    prefetch: &'s Prefetch,
+    /// File index to a grid decoded ahead (its index in the file), until it is asked for.
+    prefetched: BTreeMap<usize, (usize, FloatGrid)>,
     files: Vec<VdbFile>,
     /// Path as written in the scene (resolved) to index in `files`.
     by_path: BTreeMap<PathBuf, usize>,
@@ -434,9 +439,11 @@ struct GridCache<'s> {
 }
 
 impl<'s> GridCache<'s> {
-    fn new(scene: &'s Path) -> Self {
+    fn new(scene: &'s Path, prefetch: &'s Prefetch) -> Self {
         GridCache {
             scene,
+            prefetch,
+            prefetched: BTreeMap::new(),
             files: Vec::new(),
             by_path: BTreeMap::new(),
             by_id: BTreeMap::new(),
@@ -461,22 +468,36 @@ impl<'s> GridCache<'s> {
         if let Some(&index) = self.by_path.get(path) {
             return Ok(index);
         }
-        let id = file_id(path).map_err(|source| {
-            self.vdb_error(
-                key,
-                VdbError::Io {
-                    path: path.to_path_buf(),
-                    source,
-                },
-            )
-        })?;
+        // The file opened (and its density grid decoded) ahead, if it was: the same steps,
+        // run earlier; a failed one is run again here, for its error.
+        let mut fetched = self.prefetch.take(path);
+        let id = match &fetched {
+            Some(fetched) => fetched.id.clone(),
+            None => file_id(path).map_err(|source| {
+                self.vdb_error(
+                    key,
+                    VdbError::Io {
+                        path: path.to_path_buf(),
+                        source,
+                    },
+                )
+            })?,
+        };
         let index = match self.by_id.get(&id) {
             Some(&index) => index,
             None => {
-                let file = VdbFile::open(path).map_err(|source| self.vdb_error(key, source))?;
+                let index = self.files.len();
+                let file = match fetched.take() {
+                    Some(fetched) => {
+                        if let Some(grid) = fetched.grid {
+                            self.prefetched.insert(index, grid);
+                        }
+                        fetched.file
+                    }
+                    None => VdbFile::open(path).map_err(|source| self.vdb_error(key, source))?,
+                };
                 self.files.push(file);
                 self.stats.files_opened += 1;
-                let index = self.files.len() - 1;
                 self.by_id.insert(id, index);
                 index
             }
@@ -504,7 +525,15 @@ impl<'s> GridCache<'s> {
         let grid = match self.grids.get(&(file, index)) {
             Some(grid) => Arc::clone(grid),
             None => {
-                let grid = vdb.read_float_grid_at(index).map_err(|source| self.vdb_error(key, source))?;
+                let grid = match self.prefetched.remove(&file) {
+                    Some((decoded, grid)) if decoded == index => grid,
+                    other => {
+                        if let Some(other) = other {
+                            self.prefetched.insert(file, other);
+                        }
+                        vdb.read_float_grid_at(index).map_err(|source| self.vdb_error(key, source))?
+                    }
+                };
                 self.stats.grids_decoded += 1;
                 self.stats.grid_bytes += grid.memory_bytes();
                 self.stats.leaf_voxel_bytes += grid.leaf_value_bytes();
@@ -571,13 +600,26 @@ impl GridCache<'_> {
     }
 }
 
-/// The density grid's name: as given, else "density", else the file's only scalar grid.
+/// The density grid of a volume that names none: "density", else the file's only scalar
+/// grid; `None` when neither is.
+pub(crate) fn default_density_grid(file: &VdbFile) -> Option<&str> {
+    if file.grids().iter().any(|g| g.name == "density") {
+        return Some("density");
+    }
+    let mut scalar = file.grids().iter().filter(|g| g.value_type.is_scalar());
+    match (scalar.next(), scalar.next()) {
+        (Some(one), None) => Some(one.name.as_str()),
+        _ => None,
+    }
+}
+
+/// The density grid's name: as given, else [`default_density_grid`].
 fn density_grid_name(scene: &Path, vol: &VolumeDesc, file: &VdbFile) -> Result<String, BuildError> {
     if let Some(name) = &vol.density_grid {
         return Ok(name.clone());
     }
-    if file.grids().iter().any(|g| g.name == "density") {
-        return Ok("density".into());
+    if let Some(name) = default_density_grid(file) {
+        return Ok(name.to_owned());
     }
     let names: Vec<&str> = file.grids().iter().map(|g| g.name.as_str()).collect();
     let scalar: Vec<&str> = file

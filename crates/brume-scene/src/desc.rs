@@ -30,6 +30,9 @@ pub struct SceneDesc {
     /// v2: `[animation]` (issue 14); `None` when the table is absent and the loader was
     /// given no frame (with a frame and no table: that frame, 24 fps, a closed shutter).
     pub animation: Option<AnimationDesc>,
+    /// The grids being decoded ahead of the build (issue 17; `crate::prefetch`): equal in
+    /// every description, so it does not change what a scene is.
+    pub(crate) prefetch: crate::prefetch::Prefetch,
 }
 
 /// The frame, frame rate and shutter (`[animation]`, v2, issue 14).

@@ -4,7 +4,9 @@ use std::path::Path;
 
 use crate::desc::SceneDesc;
 use crate::error::SceneError;
+use crate::prefetch::Prefetch;
 use crate::raw::{MapOnly, RawScene};
+use crate::toml_tree::VolumeHint;
 use crate::validate::validate_scene;
 use serde::Deserialize as _;
 
@@ -34,6 +36,11 @@ impl SceneFormat {
 /// Loads, parses and validates the scene file at `path`; the format follows the
 /// extension (`.toml` or `.json`). Relative paths in the scene are resolved against the
 /// folder of `path`.
+///
+/// For a TOML scene, the density grid of each distinct VDB file its volumes name starts
+/// decoding on rayon's pool while the rest of the file is read, for
+/// [`crate::build::build_scene`] to take (issue 17; a scene that is refused, or never
+/// built, has spent that decode for nothing).
 ///
 /// # Errors
 /// A [`SceneError`] naming the file, the key path and what was expected, for an
@@ -77,11 +84,24 @@ pub fn parse_scene_str(text: &str, format: SceneFormat, path_for_errors: &Path) 
 /// # Errors
 /// As [`load_scene_frame`], except for reading the file.
 pub fn parse_scene_str_frame(text: &str, format: SceneFormat, path_for_errors: &Path, frame: Option<u64>) -> Result<SceneDesc, SceneError> {
+    let mut prefetch = Prefetch::default();
     let raw = match format {
-        SceneFormat::Toml => parse_toml(text, path_for_errors)?,
+        SceneFormat::Toml => {
+            // Each volume's file is resolved as validation resolves it (a path with a frame
+            // pattern is left to the build), and its density grid decoded on rayon's pool
+            // while the rest of the file is read (issue 17; `crate::prefetch`).
+            let base = path_for_errors.parent().unwrap_or(Path::new(""));
+            parse_toml_with(text, path_for_errors, &mut |hint| {
+                if !hint.file.is_empty() && !hint.file.contains('#') {
+                    prefetch.hint(base, hint.file, hint.density_grid);
+                }
+            })?
+        }
         SceneFormat::Json => parse_json(text, path_for_errors)?,
     };
-    validate_scene(raw, path_for_errors, frame)
+    let mut desc = validate_scene(raw, path_for_errors, frame)?;
+    desc.prefetch = prefetch;
+    Ok(desc)
 }
 
 /// Validates a scene given as a TOML value tree (e.g. built from a Python dict by the
@@ -110,8 +130,15 @@ pub fn parse_scene_value(value: toml::Value, path_for_errors: &Path) -> Result<S
 /// line and column) is the toml crate's exactly. Debug builds also read every accepted file
 /// through the toml crate and assert the same raw scene, so every scene a test loads checks
 /// the two readers against each other.
+#[cfg(test)]
 pub(crate) fn parse_toml(text: &str, path: &Path) -> Result<RawScene, SceneError> {
-    if let Some(scene) = crate::toml_tree::from_str::<MapOnly<RawScene>>(text) {
+    parse_toml_with(text, path, &mut |_| {})
+}
+
+/// [`parse_toml`], telling `volume` of each `[[volumes]]` table as soon as the fast reader
+/// has read it ([`crate::toml_tree::from_str_with_volumes`]).
+pub(crate) fn parse_toml_with(text: &str, path: &Path, volume: &mut dyn FnMut(VolumeHint<'_>)) -> Result<RawScene, SceneError> {
+    if let Some(scene) = crate::toml_tree::from_str_with_volumes::<MapOnly<RawScene>>(text, volume) {
         debug_assert_eq!(
             format!("{:?}", parse_toml_reference(text)),
             format!("{:?}", Some(&scene.0)),

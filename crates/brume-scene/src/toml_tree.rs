@@ -40,9 +40,34 @@ const NESTING_LIMIT: u32 = 80;
 pub(crate) const MAX_TABLE_ENTRIES: usize = 64;
 
 /// Deserialises `T` from TOML `text`, or `None` for any problem (see the module docs).
+#[cfg(test)]
 pub(crate) fn from_str<'i, T: de::Deserialize<'i>>(text: &'i str) -> Option<T> {
-    let mut tree = Tree::parse(text)?;
-    T::deserialize(Value { tree: &mut tree, id: ROOT }).ok()
+    from_str_with_volumes(text, &mut |_| {})
+}
+
+/// What a `[[volumes]]` table of the document names, as soon as the table is complete
+/// (when a header outside it follows, or at the end of the document): its `file` and
+/// `density_grid` where they are strings. Only a hint, given before the document is known
+/// to be valid: the scene may still be refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct VolumeHint<'a> {
+    /// `file`, as written (decoded).
+    pub file: &'a str,
+    /// `density_grid`, if the table has one.
+    pub density_grid: Option<&'a str>,
+}
+
+/// [`from_str`], calling `volume` with the [`VolumeHint`] of each `[[volumes]]` table that
+/// has a string `file`, a string or no `density_grid` and no `shader`, in document order,
+/// while the rest of the document is still being read (issue 17: the build's grids can be
+/// decoded meanwhile).
+pub(crate) fn from_str_with_volumes<'i, T: de::Deserialize<'i>>(text: &'i str, volume: &mut dyn FnMut(VolumeHint<'_>)) -> Option<T> {
+    let mut nodes = Tree::parse(text, volume)?;
+    T::deserialize(Value {
+        nodes: &mut nodes,
+        id: ROOT,
+    })
+    .ok()
 }
 
 type Id = usize;
@@ -108,7 +133,7 @@ impl ErrorSink for Problem {
     }
 }
 
-struct Tree<'i> {
+struct Tree<'i, 'h> {
     source: Source<'i>,
     nodes: Vec<Node<'i>>,
     /// The table that the document's key/value pairs go to: the root or the last header's.
@@ -127,10 +152,15 @@ struct Tree<'i> {
     key_depth: u32,
     /// A rule of the toml crate was broken, or the document is not one this reader takes.
     failed: bool,
+    /// The last `[[volumes]]` table, until a header outside it (see [`VolumeHint`]).
+    volume: Option<Id>,
+    /// Told of each complete `[[volumes]]` table.
+    on_volume: &'h mut dyn FnMut(VolumeHint<'_>),
 }
 
-impl<'i> Tree<'i> {
-    fn parse(text: &'i str) -> Option<Self> {
+impl<'i, 'h> Tree<'i, 'h> {
+    /// The document's nodes (the root table first), or `None` for any problem.
+    fn parse(text: &'i str, on_volume: &'h mut dyn FnMut(VolumeHint<'_>)) -> Option<Vec<Node<'i>>> {
         let source = Source::new(text);
         let tokens = source.lex().into_vec();
         let mut tree = Tree {
@@ -144,13 +174,34 @@ impl<'i> Tree<'i> {
             depth: 0,
             key_depth: 0,
             failed: false,
+            volume: None,
+            on_volume,
         };
         tree.nodes.push(Node::Table(Table::default()));
         let mut problem = Problem::default();
         // As `toml::de::parser::parse_document`, with its two wrapping receivers folded in.
         toml_parser::parser::parse_document(&tokens, &mut tree, &mut problem);
         let complete = tree.keys.is_empty() && tree.pending.is_none() && tree.open.is_empty();
-        (!problem.0 && !tree.failed && complete).then_some(tree)
+        let accepted = !problem.0 && !tree.failed && complete;
+        if accepted {
+            tree.finish_volume();
+        }
+        accepted.then_some(tree.nodes)
+    }
+
+    /// Tells `on_volume` of the last `[[volumes]]` table, if any (see [`VolumeHint`]).
+    fn finish_volume(&mut self) {
+        let Some(Node::Table(table)) = self.volume.take().map(|id| &self.nodes[id]) else {
+            return;
+        };
+        let string = |key: &str| match table.get(key).map(|id| &self.nodes[id]) {
+            None => Ok(None),
+            Some(Node::String(text)) => Ok(Some(&**text)),
+            Some(_) => Err(()),
+        };
+        if let (Ok(Some(file)), Ok(density_grid), None) = (string("file"), string("density_grid"), table.get("shader")) {
+            (self.on_volume)(VolumeHint { file, density_grid });
+        }
     }
 
     fn table_mut(&mut self, id: Id) -> Option<&mut Table<'i>> {
@@ -268,6 +319,12 @@ impl<'i> Tree<'i> {
     /// cannot reach any other table, so the order is the same).
     fn header(&mut self, is_array: bool) -> Option<()> {
         let (path, key) = Self::split_key(std::mem::take(&mut self.keys))?;
+        // `[volumes.shader]` and the like still add to the last `[[volumes]]` table.
+        let volumes = path.first().unwrap_or(&key) == "volumes";
+        if !volumes || path.is_empty() {
+            self.finish_volume();
+        }
+        let volume_element = is_array && volumes && path.is_empty();
         let parent = self.descend(ROOT, &path, false)?;
         let existing = self.table_mut(parent)?.get(&key);
         let table = if is_array {
@@ -284,6 +341,9 @@ impl<'i> Tree<'i> {
                     Node::Array(array) if array.of_tables => array.items.push(table),
                     _ => return None,
                 },
+            }
+            if volume_element {
+                self.volume = Some(table);
             }
             table
         } else {
@@ -409,7 +469,7 @@ impl<'i> Tree<'i> {
     }
 }
 
-impl EventReceiver for Tree<'_> {
+impl EventReceiver for Tree<'_, '_> {
     fn std_table_open(&mut self, _span: Span, _error: &mut dyn ErrorSink) {
         let clean = self.open.is_empty() && self.pending.is_none() && self.keys.is_empty();
         self.check(clean.then_some(()));
@@ -568,7 +628,7 @@ impl de::Error for Refused {
 
 /// One node of the tree, as a serde deserialiser (the toml crate's `ValueDeserializer`).
 struct Value<'t, 'de> {
-    tree: &'t mut Tree<'de>,
+    nodes: &'t mut Vec<Node<'de>>,
     id: Id,
 }
 
@@ -576,7 +636,7 @@ impl<'de> Deserializer<'de> for Value<'_, 'de> {
     type Error = Refused;
 
     fn deserialize_any<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Refused> {
-        match std::mem::replace(&mut self.tree.nodes[self.id], Node::Taken) {
+        match std::mem::replace(&mut self.nodes[self.id], Node::Taken) {
             Node::String(Cow::Borrowed(text)) => visitor.visit_borrowed_str(text),
             Node::String(Cow::Owned(text)) => visitor.visit_string(text),
             Node::Integer(digits, radix) => {
@@ -599,11 +659,11 @@ impl<'de> Deserializer<'de> for Value<'_, 'de> {
             },
             Node::Boolean(value) => visitor.visit_bool(value),
             Node::Array(array) => visitor.visit_seq(Items {
-                tree: self.tree,
+                nodes: self.nodes,
                 items: array.items.into_iter(),
             }),
             Node::Table(table) => visitor.visit_map(Entries {
-                tree: self.tree,
+                nodes: self.nodes,
                 entries: table.entries.into_iter(),
                 value: None,
             }),
@@ -627,7 +687,7 @@ impl<'de> Deserializer<'de> for Value<'_, 'de> {
         visitor: V,
     ) -> Result<V::Value, Refused> {
         // Only a unit variant written as a string (no scene key is an enum).
-        match std::mem::replace(&mut self.tree.nodes[self.id], Node::Taken) {
+        match std::mem::replace(&mut self.nodes[self.id], Node::Taken) {
             Node::String(text) => visitor.visit_enum(IntoDeserializer::<Refused>::into_deserializer(text)),
             _ => Err(Refused),
         }
@@ -640,7 +700,7 @@ impl<'de> Deserializer<'de> for Value<'_, 'de> {
 }
 
 struct Items<'t, 'de> {
-    tree: &'t mut Tree<'de>,
+    nodes: &'t mut Vec<Node<'de>>,
     items: std::vec::IntoIter<Id>,
 }
 
@@ -649,7 +709,7 @@ impl<'de> SeqAccess<'de> for Items<'_, 'de> {
 
     fn next_element_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<Option<T::Value>, Refused> {
         match self.items.next() {
-            Some(id) => seed.deserialize(Value { tree: self.tree, id }).map(Some),
+            Some(id) => seed.deserialize(Value { nodes: self.nodes, id }).map(Some),
             None => Ok(None),
         }
     }
@@ -660,7 +720,7 @@ impl<'de> SeqAccess<'de> for Items<'_, 'de> {
 }
 
 struct Entries<'t, 'de> {
-    tree: &'t mut Tree<'de>,
+    nodes: &'t mut Vec<Node<'de>>,
     entries: std::vec::IntoIter<(Cow<'de, str>, Id)>,
     value: Option<Id>,
 }
@@ -681,7 +741,7 @@ impl<'de> MapAccess<'de> for Entries<'_, 'de> {
 
     fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, Refused> {
         let id = self.value.take().ok_or(Refused)?;
-        seed.deserialize(Value { tree: self.tree, id })
+        seed.deserialize(Value { nodes: self.nodes, id })
     }
 
     fn size_hint(&self) -> Option<usize> {

@@ -522,3 +522,61 @@ fn numbers_read_as_with_the_toml_crate() {
     }
     assert!(plain > 300 && accepted > plain, "{plain} plain numbers, {accepted} accepted");
 }
+
+/// The `(file, density_grid)` hints of `text`'s `[[volumes]]` tables, in the order given.
+fn volume_hints(text: &str) -> Vec<(String, Option<String>)> {
+    let mut hints = Vec::new();
+    let table = super::from_str_with_volumes::<toml::Table>(text, &mut |hint| {
+        hints.push((hint.file.to_owned(), hint.density_grid.map(str::to_owned)));
+    });
+    // The hints change nothing read.
+    assert_eq!(table, from_str::<toml::Table>(text), "{text}");
+    hints
+}
+
+#[test]
+fn each_complete_volumes_table_is_hinted_once() {
+    let hint = |file: &str, grid: Option<&str>| (file.to_owned(), grid.map(str::to_owned));
+    assert_eq!(volume_hints(&instances(3)), vec![hint("/assets/cloud.vdb", None); 3]);
+    // Sub-tables of the last volume belong to it: the hint comes after them.
+    let text = "[[volumes]]\nfile = \"a.vdb\"\n[volumes.transform]\ntranslate = [1, 2, 3]\n[volumes.phase]\nkind = \"hg\"\n\
+                [[volumes]]\ndensity_grid = \"d\"\nfile = \"b\\u0062.vdb\"\n[film]\nwidth = 4\n[[volumes]]\nfile = 'c.vdb'\n";
+    assert_eq!(
+        volume_hints(text),
+        vec![hint("a.vdb", None), hint("bb.vdb", Some("d")), hint("c.vdb", None)]
+    );
+    // No hint for a volume with a shader (its grids are the shader's), without a string
+    // `file` or with a `density_grid` that is not a string, nor for other tables.
+    for text in [
+        "[[volumes]]\nfile = \"a.vdb\"\nshader = { kind = \"principled\" }\n",
+        "[[volumes]]\nfile = \"a.vdb\"\n[volumes.shader]\nkind = \"principled\"\n[film]\nwidth = 4\n",
+        "[[volumes]]\nfile = 3\n",
+        "[[volumes]]\nfile = [\"a.vdb\"]\n",
+        "[[volumes]]\nfile = \"a.vdb\"\ndensity_grid = 1\n",
+        "[[volumes]]\ndensity_scale = 1.0\n",
+        "[volumes]\nfile = \"a.vdb\"\n",
+        "volumes = [{ file = \"a.vdb\" }]\n",
+        "[[lights]]\nfile = \"a.vdb\"\n",
+        "[[scene.volumes]]\nfile = \"a.vdb\"\n",
+    ] {
+        assert_eq!(volume_hints(text), vec![], "{text}");
+    }
+    // A document refused before its last volume is complete: no hint for it (the earlier
+    // ones were given when complete).
+    let hints = RefusedHints::of("[[volumes]]\nfile = \"a.vdb\"\n[[volumes]]\nfile = \"b.vdb\"\nfile = \"c.vdb\"\n");
+    assert_eq!(hints, vec!["a.vdb".to_owned()]);
+    let hints = RefusedHints::of("[[volumes]]\nfile = \"a.vdb\"\nx = [\n");
+    assert!(hints.is_empty());
+}
+
+/// The files hinted while reading a document the fast reader refuses.
+struct RefusedHints;
+
+impl RefusedHints {
+    fn of(text: &str) -> Vec<String> {
+        let mut files = Vec::new();
+        let table = super::from_str_with_volumes::<toml::Table>(text, &mut |hint| files.push(hint.file.to_owned()));
+        assert!(table.is_none() && toml::from_str::<toml::Table>(text).is_err(), "{text}");
+        files
+    }
+}

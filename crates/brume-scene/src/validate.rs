@@ -104,6 +104,7 @@ pub(crate) fn validate_scene(raw: RawScene, path: &Path, frame: Option<u64>) -> 
         volumes,
         meshes,
         animation,
+        prefetch: crate::prefetch::Prefetch::default(),
     })
 }
 
