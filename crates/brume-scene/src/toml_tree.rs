@@ -61,13 +61,47 @@ pub(crate) struct VolumeHint<'a> {
 /// has a string `file`, a string or no `density_grid` and no `shader`, in document order,
 /// while the rest of the document is still being read (issue 17: the build's grids can be
 /// decoded meanwhile).
+///
+/// The whole document is lexed before it is parsed (~1 ms for 1,000 volumes), so the first
+/// `[[volumes]]` table is hinted sooner by reading [`first_volume_prefix`] alone first: that
+/// table may be hinted twice, and a hint from the prefix is right only when the prefix
+/// ends where the table does (a cut inside a multi-line value makes the prefix a
+/// different document, or none).
 pub(crate) fn from_str_with_volumes<'i, T: de::Deserialize<'i>>(text: &'i str, volume: &mut dyn FnMut(VolumeHint<'_>)) -> Option<T> {
+    if let Some(prefix) = first_volume_prefix(text) {
+        let _ = Tree::parse(prefix, volume);
+    }
     let mut nodes = Tree::parse(text, volume)?;
     T::deserialize(Value {
         nodes: &mut nodes,
         id: ROOT,
     })
     .ok()
+}
+
+/// [`first_volume_prefix`] is read ahead only up to this many bytes.
+const MAX_PREFIX: usize = 64 << 10;
+
+/// The text up to the end of the first `[[volumes]]` table: to the first line after its
+/// header that starts with `[` but not `[volumes.` (another header, if that line is not
+/// inside a multi-line value). `None` without such a line, or when the prefix is longer
+/// than [`MAX_PREFIX`] or than half the text (then reading it twice would cost more than
+/// it saves).
+fn first_volume_prefix(text: &str) -> Option<&str> {
+    const HEADER: &str = "[[volumes]]";
+    let start = if text.starts_with(HEADER) {
+        0
+    } else {
+        text.find("\n[[volumes]]")? + 1
+    };
+    let mut end = start + HEADER.len();
+    loop {
+        end += text.get(end..MAX_PREFIX.min(text.len()))?.find("\n[")? + 1;
+        if !text.get(end..)?.starts_with("[volumes.") {
+            break;
+        }
+    }
+    (end <= text.len() / 2).then(|| text.get(..end)).flatten()
 }
 
 type Id = usize;

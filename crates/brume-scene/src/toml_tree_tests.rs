@@ -537,19 +537,44 @@ fn volume_hints(text: &str) -> Vec<(String, Option<String>)> {
 #[test]
 fn each_complete_volumes_table_is_hinted_once() {
     let hint = |file: &str, grid: Option<&str>| (file.to_owned(), grid.map(str::to_owned));
-    assert_eq!(volume_hints(&instances(3)), vec![hint("/assets/cloud.vdb", None); 3]);
+    // The first volume twice: from the text up to the second, then from the whole text.
+    assert_eq!(volume_hints(&instances(3)), vec![hint("/assets/cloud.vdb", None); 4]);
     // Sub-tables of the last volume belong to it: the hint comes after them.
     let text = "[[volumes]]\nfile = \"a.vdb\"\n[volumes.transform]\ntranslate = [1, 2, 3]\n[volumes.phase]\nkind = \"hg\"\n\
                 [[volumes]]\ndensity_grid = \"d\"\nfile = \"b\\u0062.vdb\"\n[film]\nwidth = 4\n[[volumes]]\nfile = 'c.vdb'\n";
+    let text = &format!("{text}# {}\n", "-".repeat(100));
     assert_eq!(
         volume_hints(text),
-        vec![hint("a.vdb", None), hint("bb.vdb", Some("d")), hint("c.vdb", None)]
+        vec![
+            hint("a.vdb", None),
+            hint("a.vdb", None),
+            hint("bb.vdb", Some("d")),
+            hint("c.vdb", None)
+        ]
     );
+    // The prefix read ahead ends at the first header outside the first volume, and only
+    // when it is at most half the text.
+    let prefix = super::first_volume_prefix(text).expect("a prefix");
+    assert!(prefix.ends_with("kind = \"hg\"\n") && prefix.len() < text.len() / 2, "{prefix}");
+    assert_eq!(super::first_volume_prefix(&instances(3)), Some(instances(1).as_str()));
+    for text in [
+        "[[volumes]]\nfile = \"a.vdb\"\n",
+        "[[volumes]]\nfile = \"a.vdb\"\n[film]\n",
+        "[film]\nwidth = 4\n",
+    ] {
+        assert_eq!(super::first_volume_prefix(text), None, "{text}");
+    }
+    let long = format!(
+        "[[volumes]]\nfile = \"a.vdb\"\nx = \"{}\"\n[[volumes]]\n{}",
+        "x".repeat(70_000),
+        " ".repeat(80_000)
+    );
+    assert_eq!(super::first_volume_prefix(&long), None);
     // No hint for a volume with a shader (its grids are the shader's), without a string
     // `file` or with a `density_grid` that is not a string, nor for other tables.
     for text in [
         "[[volumes]]\nfile = \"a.vdb\"\nshader = { kind = \"principled\" }\n",
-        "[[volumes]]\nfile = \"a.vdb\"\n[volumes.shader]\nkind = \"principled\"\n[film]\nwidth = 4\n",
+        "[[volumes]]\nfile = \"a.vdb\"\n[volumes.shader]\nkind = \"principled\"\n[film]\nwidth = 4\n[lights]\nx = 1\n[camera]\ny = 2\n",
         "[[volumes]]\nfile = 3\n",
         "[[volumes]]\nfile = [\"a.vdb\"]\n",
         "[[volumes]]\nfile = \"a.vdb\"\ndensity_grid = 1\n",
@@ -561,10 +586,10 @@ fn each_complete_volumes_table_is_hinted_once() {
     ] {
         assert_eq!(volume_hints(text), vec![], "{text}");
     }
-    // A document refused before its last volume is complete: no hint for it (the earlier
-    // ones were given when complete).
+    // A document refused before its last volume is complete: no hint for it (the first
+    // one was given when complete, from the prefix and from the whole text).
     let hints = RefusedHints::of("[[volumes]]\nfile = \"a.vdb\"\n[[volumes]]\nfile = \"b.vdb\"\nfile = \"c.vdb\"\n");
-    assert_eq!(hints, vec!["a.vdb".to_owned()]);
+    assert_eq!(hints, vec!["a.vdb".to_owned(); 2]);
     let hints = RefusedHints::of("[[volumes]]\nfile = \"a.vdb\"\nx = [\n");
     assert!(hints.is_empty());
 }
