@@ -133,6 +133,8 @@ pub(crate) struct Prefetch {
     jobs: Vec<Arc<Job>>,
     /// `file` as written (before resolving) of every hint seen, to skip repeats cheaply.
     written: HashSet<String>,
+    /// The last of `written` (the empty string before the first).
+    last: String,
     /// Resolved path to its job; the identities of the jobs' files.
     paths: HashMap<PathBuf, usize>,
     ids: HashSet<FileId>,
@@ -143,10 +145,13 @@ impl Prefetch {
     /// [`Self::start`] the first time the loader sees `file`, nothing after (a scene of
     /// 1,000 instances names one file 1,000 times).
     pub(crate) fn hint(&mut self, base: &Path, file: &str, density_grid: Option<&str>) {
-        if !self.written.contains(file) {
-            self.written.insert(file.to_owned());
-            self.start(base.join(file), density_grid);
+        // The last one first: instances of one file usually follow each other.
+        if self.last == file || self.written.contains(file) {
+            return;
         }
+        self.written.insert(file.to_owned());
+        file.clone_into(&mut self.last);
+        self.start(base.join(file), density_grid);
     }
 
     /// Starts decoding `path`'s density grid (`density_grid`, else the default one) on the
