@@ -182,7 +182,9 @@ fn main() -> Result<()> {
         let path = dir.join(format!("instances_{n}.{}", if args.json { "json" } else { "toml" }));
         std::fs::write(&path, scene_text(&vdb, centre, n, &args))?;
         let mut loads = Vec::new();
-        // The two parts of the load: parsing and validation, and the build.
+        // The two parts of the load: parsing and validation, and the build. The grid decode
+        // starts while a TOML scene is read (brume-scene's prefetch.rs), so it is in the
+        // build part only where it outlasts the parse; their sum is the load.
         let (mut parse_best, mut build_best) = (f64::INFINITY, f64::INFINITY);
         let mut built = None;
         for _ in 0..args.repeats.max(1) {
