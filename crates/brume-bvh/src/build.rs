@@ -33,9 +33,11 @@
 use glam::{DVec3, Vec3A};
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::{Bvh2, node::Bvh2Node, reinsertion::ReinsertionOptimizer};
-use obvhs::cwbvh::CwBvh;
+use obvhs::cwbvh::{CwBvh, node::CwBvhNode};
 use obvhs::ploc::morton::morton_encode_u64_unorm;
 use rayon::prelude::*;
+
+use crate::huge::HugeBuf;
 
 /// Search radius of the clustering passes (obvhs's `PlocSearchDistance::Low`). On the
 /// bench's 1M-triangle mesh, after reinsertion, radii 2 to 14 give trees within 2% of each
@@ -78,12 +80,19 @@ pub struct BuildStats {
 
 /// Builds a CWBVH over `boxes` (finite); leaf primitive indices are indices into `boxes`.
 pub(crate) fn build(boxes: &[Aabb]) -> (CwBvh, BuildStats) {
+    let (nodes, mut cwbvh, stats) = build_wide(boxes);
+    cwbvh.nodes = nodes.to_vec();
+    (cwbvh, stats)
+}
+
+/// [`build`] with the nodes apart, on huge pages (the returned `CwBvh` has no nodes).
+pub(crate) fn build_wide(boxes: &[Aabb]) -> (HugeBuf<CwBvhNode>, CwBvh, BuildStats) {
     let mut stats = BuildStats {
         primitives: boxes.len(),
         ..BuildStats::default()
     };
     if boxes.is_empty() {
-        return (CwBvh::default(), stats);
+        return (HugeBuf::default(), CwBvh::default(), stats);
     }
     let order = morton_order(boxes);
     let mut bvh2 = cluster(boxes, &order, &mut stats);
@@ -91,14 +100,14 @@ pub(crate) fn build(boxes: &[Aabb]) -> (CwBvh, BuildStats) {
     if bvh2.nodes[0].aabb().half_area().is_finite() {
         ReinsertionOptimizer::default().run(&mut bvh2, REINSERTION_RATIO, None);
     }
-    let mut cwbvh = crate::wide::to_cwbvh(&bvh2);
-    stats.wide_depth = wide_depth(&cwbvh);
+    let (mut nodes, mut cwbvh) = crate::wide::convert(&bvh2);
+    stats.wide_depth = wide_depth(&nodes);
     if stats.wide_depth > MAX_WIDE_DEPTH {
-        cwbvh = crate::wide::to_cwbvh(&balanced(boxes, &order));
-        stats.wide_depth = wide_depth(&cwbvh);
+        (nodes, cwbvh) = crate::wide::convert(&balanced(boxes, &order));
+        stats.wide_depth = wide_depth(&nodes);
         stats.balanced_fallback = true;
     }
-    (cwbvh, stats)
+    (nodes, cwbvh, stats)
 }
 
 /// Primitive indices sorted by the Morton code of their box centres (ties by index).
@@ -448,15 +457,15 @@ fn finish(nodes: Vec<Bvh2Node>, n: usize, depth: u32) -> Bvh2 {
 }
 
 /// Depth of a CWBVH (the root alone: 0): the traversal stack needs one entry per level.
-fn wide_depth(bvh: &CwBvh) -> u32 {
-    if bvh.nodes.is_empty() {
+fn wide_depth(nodes: &[CwBvhNode]) -> u32 {
+    if nodes.is_empty() {
         return 0;
     }
     let mut deepest = 0;
     let mut stack = vec![(0usize, 0u32)];
     while let Some((index, depth)) = stack.pop() {
         deepest = deepest.max(depth);
-        let Some(node) = bvh.nodes.get(index) else { continue };
+        let Some(node) = nodes.get(index) else { continue };
         for child in 0..node.imask.count_ones() as usize {
             stack.push((node.child_base_idx as usize + child, depth + 1));
         }
@@ -581,10 +590,10 @@ pub(crate) mod tests {
             cwbvh.validate(&boxes, false);
             // A balanced tree: binary depth ceil(log2 n), never a deeper wide tree.
             let log2 = usize::BITS - (n - 1).leading_zeros();
-            assert!(wide_depth(&cwbvh) <= log2, "{n}");
+            assert!(wide_depth(&cwbvh.nodes) <= log2, "{n}");
             let (built, stats) = build(&boxes);
             built.validate(&boxes, false);
-            assert_eq!(stats.wide_depth, wide_depth(&built));
+            assert_eq!(stats.wide_depth, wide_depth(&built.nodes));
             assert!(!stats.balanced_fallback);
         }
     }

@@ -47,6 +47,7 @@
 #![forbid(unsafe_code)]
 
 mod build;
+mod huge;
 mod offset;
 mod traversal;
 mod triangle;

@@ -6,13 +6,11 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use glam::{DVec3, Vec3};
-use obvhs::{
-    aabb::Aabb,
-    cwbvh::{CwBvh, node::CwBvhNode},
-};
+use obvhs::{aabb::Aabb, cwbvh::node::CwBvhNode};
 use rayon::prelude::*;
 
 use crate::build::{BuildStats, triangle_box};
+use crate::huge::HugeBuf;
 use crate::traversal::{NodeRay, intersect_node_slots};
 
 /// Coordinates at or beyond this magnitude (metres) are rejected with the non-finite ones:
@@ -36,12 +34,16 @@ pub struct Hit {
 /// `Send + Sync`, so all render threads share one.
 #[derive(Clone, Debug)]
 pub struct TriangleBvh {
-    bvh: CwBvh,
-    /// Triangles in the hierarchy's leaf order (`bvh.primitive_indices` applied), each
+    /// The wide nodes, on huge pages (`crate::huge`: fewer TLB misses per visit).
+    nodes: HugeBuf<CwBvhNode>,
+    /// Triangles in the hierarchy's leaf order (the CWBVH's `primitive_indices` applied), each
     /// with its index in the caller's `Vec` beside its vertices: a hit reads its id from
     /// the cache lines the test just loaded (a separate id array cost one more cache miss
-    /// per hit on a large mesh).
-    triangles: Vec<LeafTriangle>,
+    /// per hit on a large mesh). On huge pages, like the nodes.
+    triangles: HugeBuf<LeafTriangle>,
+    /// Entries the traversal stack needs: `7 D + 1` for a wide tree of depth `D` (see
+    /// [`stack_bound`]).
+    stack_bound: usize,
     /// The caller's triangles by id, degenerate ones included, for [`Self::triangle`].
     len: usize,
     /// Id -> position in `triangles`, `u32::MAX` for skipped triangles.
@@ -63,26 +65,27 @@ impl TriangleBvh {
             .filter(|(_, triangle)| is_hittable(triangle))
             .map(|(id, triangle)| (id as u32, triangle_box(triangle)))
             .unzip();
-        let (bvh, stats) = crate::build::build(&boxes);
+        let (nodes, bvh, stats) = crate::build::build_wide(&boxes);
         // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
-        let ordered: Vec<LeafTriangle> = bvh
-            .primitive_indices
-            .par_iter()
-            .map(|&index| {
+        let mut ordered = HugeBuf::<LeafTriangle>::zeroed(bvh.primitive_indices.len());
+        ordered
+            .par_iter_mut()
+            .zip(bvh.primitive_indices.par_iter())
+            .for_each(|(leaf, &index)| {
                 let id = kept_ids[index as usize];
-                LeafTriangle {
+                *leaf = LeafTriangle {
                     vertices: triangles[id as usize],
                     id,
-                }
-            })
-            .collect();
+                };
+            });
         let mut position_of_id = vec![u32::MAX; len];
         for (position, triangle) in ordered.iter().enumerate() {
             position_of_id[triangle.id as usize] = position as u32;
         }
         Self {
-            bvh,
+            nodes,
             triangles: ordered,
+            stack_bound: stack_bound(stats.wide_depth),
             len,
             position_of_id,
             stats,
@@ -152,7 +155,18 @@ impl TriangleBvh {
         (hit, stats)
     }
 
+    /// The closest-hit loop with a stack of the tree's size: zeroing the stack is part of
+    /// every query (no `unsafe`, so no uninitialised array), and a 1M-triangle tree of depth
+    /// 10 needs 71 entries of the 218 that the deepest tree allowed needs.
     fn intersect_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
+        match self.stack_bound {
+            0..=SMALL_STACK => self.closest::<C, SMALL_STACK>(o, d, t_min, t_max, count),
+            n if n <= MEDIUM_STACK => self.closest::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
+            _ => self.closest::<C, STACK>(o, d, t_min, t_max, count),
+        }
+    }
+
+    fn closest<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
         let ray = WatertightRay::new(o, d)?;
         if !(t_min <= t_max) || t_max.is_nan() {
             return None;
@@ -160,7 +174,8 @@ impl TriangleBvh {
         let mut node_ray = NodeRay::new(o, d, t_min, t_max);
         let mut best: Option<(f64, u32, f64, f64)> = None;
         let mut best_t = t_max;
-        let nodes = &self.bvh.nodes;
+        let nodes = self.nodes.as_slice();
+        let triangles = self.triangles.as_slice();
         if nodes.is_empty() {
             return None;
         }
@@ -169,7 +184,7 @@ impl TriangleBvh {
         // child whose entry lies beyond the closest hit found since is dropped without
         // fetching it. Entries are lower bounds of the exact ones (the conservative node
         // test), so a dropped child holds no closer hit.
-        let mut stack = [(0u32, 0f32); STACK];
+        let mut stack = [(0u32, 0f32); N];
         let mut depth = 0usize;
         let mut current = 0u32;
         'traversal: loop {
@@ -178,7 +193,7 @@ impl TriangleBvh {
             let (hits, t_in) = intersect_node_slots(node, &node_ray);
             let interior = hits & u32::from(node.imask);
             let leaves = hits & !u32::from(node.imask);
-            self.warm_slots(node, interior, leaves);
+            warm_slots(nodes, triangles, node, interior, leaves);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -186,7 +201,7 @@ impl TriangleBvh {
                 let (first, n) = leaf_range(node, slot);
                 for position in first..first + n {
                     count.triangle();
-                    let Some(triangle) = self.triangles.get(position as usize) else {
+                    let Some(triangle) = triangles.get(position as usize) else {
                         continue;
                     };
                     if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, best_t) {
@@ -205,6 +220,7 @@ impl TriangleBvh {
                 }
             }
             depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, entry| (child, entry));
+            count.stack(depth);
             loop {
                 if depth == 0 {
                     break 'traversal;
@@ -225,20 +241,30 @@ impl TriangleBvh {
         })
     }
 
+    /// The occlusion loop with a stack of the tree's size (as [`Self::intersect_counting`]).
     fn occluded_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
+        match self.stack_bound {
+            0..=SMALL_STACK => self.any_hit::<C, SMALL_STACK>(o, d, t_min, t_max, count),
+            n if n <= MEDIUM_STACK => self.any_hit::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
+            _ => self.any_hit::<C, STACK>(o, d, t_min, t_max, count),
+        }
+    }
+
+    fn any_hit<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
         let Some(ray) = WatertightRay::new(o, d) else { return false };
         if !(t_min <= t_max) || t_max.is_nan() {
             return false;
         }
         let node_ray = NodeRay::new(o, d, t_min, t_max);
-        let nodes = &self.bvh.nodes;
+        let nodes = self.nodes.as_slice();
+        let triangles = self.triangles.as_slice();
         if nodes.is_empty() {
             return false;
         }
         // The closest-hit traversal's loop (nearest entry first) ending at the first hit:
         // obvhs's octant order visited 5.7 nodes per segment of the bench, this 5.45
         // (`benches/README.md`). The range never shrinks, so no stacked child is dropped.
-        let mut stack = [0u32; STACK];
+        let mut stack = [0u32; N];
         let mut depth = 0usize;
         let mut current = 0u32;
         loop {
@@ -247,7 +273,7 @@ impl TriangleBvh {
             let (hits, t_in) = intersect_node_slots(node, &node_ray);
             let interior = hits & u32::from(node.imask);
             let leaves = hits & !u32::from(node.imask);
-            self.warm_slots(node, interior, leaves);
+            warm_slots(nodes, triangles, node, interior, leaves);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -255,7 +281,7 @@ impl TriangleBvh {
                 let (first, n) = leaf_range(node, slot);
                 for position in first..first + n {
                     count.triangle();
-                    let Some(triangle) = self.triangles.get(position as usize) else {
+                    let Some(triangle) = triangles.get(position as usize) else {
                         continue;
                     };
                     if ray.intersect(&triangle.vertices, t_min, t_max).is_some() {
@@ -265,6 +291,7 @@ impl TriangleBvh {
                 }
             }
             depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, _| child);
+            count.stack(depth);
             if depth == 0 {
                 return false;
             }
@@ -273,44 +300,12 @@ impl TriangleBvh {
         }
     }
 
-    /// Starts the memory reads of what the traversal will visit after `node`: the hit
-    /// interior children (`interior`, a slot mask) and the triangles of the hit leaves
-    /// (`leaves`). On a large mesh traversal waits on memory, not on arithmetic (a node or
-    /// a triangle is a cache miss per visit: 40% and 68% of the samples of the node test and
-    /// of the leaf test sat on their first load); reading one byte of every cache line now
-    /// lets those misses overlap instead of coming one after the other. The values are
-    /// discarded (`black_box` keeps the loads), so no answer depends on this.
-    #[inline(always)]
-    fn warm_slots(&self, node: &CwBvhNode, interior: u32, leaves: u32) {
-        let mut slots = interior;
-        while slots != 0 {
-            let slot = slots.trailing_zeros() as usize;
-            slots &= slots - 1;
-            if let Some(child) = self.bvh.nodes.get(child_index(node, slot) as usize) {
-                std::hint::black_box(child.imask);
-                std::hint::black_box(child.child_max_z[7]);
-            }
-        }
-        let mut slots = leaves;
-        while slots != 0 {
-            let slot = slots.trailing_zeros() as usize;
-            slots &= slots - 1;
-            let (first, n) = leaf_range(node, slot);
-            for position in [first, first + n - 1] {
-                if let Some(triangle) = self.triangles.get(position as usize) {
-                    std::hint::black_box(triangle.vertices[0].x);
-                    std::hint::black_box(triangle.id);
-                }
-            }
-        }
-    }
-
     /// The closest hit by testing every triangle, for tests: what [`Self::intersect`] must
     /// return.
     pub fn intersect_brute_force(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
         let ray = WatertightRay::new(o, d)?;
         let mut best: Option<Hit> = None;
-        for triangle in &self.triangles {
+        for triangle in self.triangles.iter() {
             let t_limit = best.map_or(t_max, |hit| hit.t.next_up_f64());
             if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, t_limit) {
                 let prim = triangle.id;
@@ -328,20 +323,65 @@ impl TriangleBvh {
     }
 }
 
-/// Entries of the closest-hit traversal stack: at most 7 per level of a wide tree of
-/// depth `MAX_WIDE_DEPTH` (31) plus the 8 children of the deepest node.
+/// Starts the memory reads of what the traversal will visit after `node`: the hit
+/// interior children (`interior`, a slot mask) and the triangles of the hit leaves
+/// (`leaves`). On a large mesh traversal waits on memory, not on arithmetic (a node or
+/// a triangle is a cache miss per visit: 40% and 68% of the samples of the node test and
+/// of the leaf test sat on their first load); reading one byte of every cache line now
+/// lets those misses overlap instead of coming one after the other. The values are
+/// discarded (`black_box` keeps the loads), so no answer depends on this.
+#[inline(always)]
+fn warm_slots(nodes: &[CwBvhNode], triangles: &[LeafTriangle], node: &CwBvhNode, interior: u32, leaves: u32) {
+    let mut slots = interior;
+    while slots != 0 {
+        let slot = slots.trailing_zeros() as usize;
+        slots &= slots - 1;
+        if let Some(child) = nodes.get(child_index(node, slot) as usize) {
+            std::hint::black_box(child.imask);
+            std::hint::black_box(child.child_max_z[7]);
+        }
+    }
+    let mut slots = leaves;
+    while slots != 0 {
+        let slot = slots.trailing_zeros() as usize;
+        slots &= slots - 1;
+        let (first, n) = leaf_range(node, slot);
+        for position in [first, first + n - 1] {
+            if let Some(triangle) = triangles.get(position as usize) {
+                std::hint::black_box(triangle.vertices[0].x);
+                std::hint::black_box(triangle.id);
+            }
+        }
+    }
+}
+
+/// Entries of the traversal stack for a wide tree of depth `depth` (root: 0). When the
+/// loop reaches a node at depth `k`, the stack holds at most 7 entries per level above it
+/// (the hit siblings of its ancestors and of itself not yet popped: at most 8 pushed, one
+/// popped at each level), `7 k`; a node with interior children is at `k <= D - 1` and
+/// pushes at most 8, so `7 (D - 1) + 8 = 7 D + 1` entries are never exceeded.
+/// (`stack_bound_holds` checks this bound against the deepest stack of real queries.)
+pub(crate) const fn stack_bound(depth: u32) -> usize {
+    7 * depth as usize + 1
+}
+
+/// Stack sizes of the traversal loops (entries): depths up to 9, up to 18, and the
+/// deepest tree the build allows (`MAX_WIDE_DEPTH`, 31: 218 entries).
+const SMALL_STACK: usize = 64;
+const MEDIUM_STACK: usize = 128;
 const STACK: usize = 8 * (crate::build::MAX_WIDE_DEPTH as usize + 1);
+const _: () = assert!(stack_bound(crate::build::MAX_WIDE_DEPTH) <= STACK);
 
 /// Pushes the interior children `interior` (a slot mask) of `node` onto `stack` above
 /// `depth`, farthest entry first, so that the nearest is on top (equal entries in slot
 /// order, the higher slot on top); `entry` makes the stack's item from the child's node index and
 /// entry distance. Returns the new depth.
 #[inline(always)]
-fn push_nearest_last<T: Copy>(
+fn push_nearest_last<T: Copy, const N: usize>(
     node: &CwBvhNode,
     interior: u32,
     t_in: &[f32; 8],
-    stack: &mut [T; STACK],
+    stack: &mut [T; N],
     mut depth: usize,
     entry: impl Fn(u32, f32) -> T,
 ) -> usize {
@@ -362,8 +402,8 @@ fn push_nearest_last<T: Copy>(
         n += 1;
     }
     for &(index, t) in &children[..n] {
-        // At most 7 entries per level above plus 8: the depth bound of the build
-        // (`MAX_WIDE_DEPTH`) keeps this within `STACK`.
+        // At most `stack_bound(D)` entries for a tree of depth `D`, and `N` is at least
+        // that (`TriangleBvh::intersect_counting`).
         stack[depth] = entry(index, t);
         depth += 1;
     }
@@ -391,7 +431,8 @@ fn leaf_range(node: &CwBvhNode, slot: usize) -> (u32, u32) {
 }
 
 /// A triangle as the leaves store it: its vertices and its id (40 bytes).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 struct LeafTriangle {
     vertices: [Vec3; 3],
     id: u32,
@@ -414,6 +455,9 @@ trait Counter {
     fn node(&mut self);
     fn triangle(&mut self);
     fn hit(&mut self);
+    /// The stack's depth after a push (only the tests' counter records it).
+    #[inline(always)]
+    fn stack(&mut self, _depth: usize) {}
 }
 
 struct NoCount;
@@ -674,6 +718,60 @@ mod tests {
         assert!(bvh.intersect(DVec3::new(0.5, f64::NAN, -0.25), DVec3::NEG_Y, 0.0, 9.0).is_none());
         assert!(bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, f64::NAN, 9.0).is_none());
         assert!(bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, f64::NAN).is_none());
+    }
+
+    /// Records the deepest stack of the queries it counts.
+    #[derive(Default)]
+    struct DeepestStack(usize);
+
+    impl Counter for DeepestStack {
+        fn node(&mut self) {}
+        fn triangle(&mut self) {}
+        fn hit(&mut self) {}
+        fn stack(&mut self, depth: usize) {
+            self.0 = self.0.max(depth);
+        }
+    }
+
+    /// The traversal stack never holds more than `stack_bound` of the tree's depth, on
+    /// trees of several depths (small triangles on a lattice filling a cube, so that rays
+    /// cross many boxes and push many children), and the stacks chosen are at least that
+    /// big.
+    #[test]
+    fn stack_bound_holds() {
+        for n in [1usize, 4, 12, 30] {
+            // Small triangles on an n^3 lattice: rays cross many boxes at every level.
+            let mut triangles = Vec::new();
+            let step = 2.0 / n as f32;
+            for i in 0..n * n * n {
+                let (x, y, z) = (i % n, i / n % n, i / (n * n));
+                let p = Vec3::new(x as f32, y as f32, z as f32) * step - 1.0;
+                let e = 0.4 * step;
+                triangles.push([p, p + Vec3::new(e, 0.0, 0.3 * e), p + Vec3::new(0.2 * e, e, -0.3 * e)]);
+            }
+            let bvh = TriangleBvh::build(triangles);
+            let bound = stack_bound(bvh.build_stats().wide_depth);
+            let mut deepest = DeepestStack::default();
+            let mut state = 0x9E37_79B9_7F4A_7C15u64;
+            let mut unit = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            };
+            for _ in 0..2000 {
+                let o = DVec3::new(unit(), unit(), unit()) * 4.0 - 2.0;
+                let d = DVec3::new(unit(), unit(), unit()) * 2.0 - 1.0;
+                bvh.intersect_counting(o, d, 0.0, f64::INFINITY, &mut deepest);
+                bvh.occluded_counting(o, d, 0.0, f64::INFINITY, &mut deepest);
+            }
+            assert!(deepest.0 <= bound, "{n}: {} > {bound}", deepest.0);
+            // The queries do stack siblings at several levels (deeper than one per level).
+            let depth = bvh.build_stats().wide_depth as usize;
+            assert!(n < 12 || deepest.0 > depth + 1, "{n}: {} at depth {depth}", deepest.0);
+        }
+        assert!(stack_bound(9) <= SMALL_STACK && stack_bound(18) <= MEDIUM_STACK);
+        assert!(stack_bound(crate::build::MAX_WIDE_DEPTH) <= STACK);
     }
 
     #[test]

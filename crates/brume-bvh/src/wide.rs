@@ -36,6 +36,8 @@ use obvhs::{
 };
 use rayon::prelude::*;
 
+use crate::huge::HugeBuf;
+
 /// obvhs's cost of a primitive in a leaf, relative to a node's (its `PRIM_COST`).
 const PRIM_COST: f32 = 0.3;
 /// obvhs's quantisation step: 1 / 255.
@@ -117,16 +119,26 @@ impl Tables {
 
 /// `bvh2_to_cwbvh(bvh2, 3, true, false)`: leaves of up to 3 primitives, children ordered
 /// by octant, no exact node boxes. Every leaf of `bvh2` holds one primitive.
+#[cfg(test)]
 pub(crate) fn to_cwbvh(bvh2: &Bvh2) -> CwBvh {
+    let (nodes, mut cwbvh) = convert(bvh2);
+    cwbvh.nodes = nodes.to_vec();
+    cwbvh
+}
+
+/// obvhs's `bvh2_to_cwbvh(bvh2, 3, true, false)` (as `to_cwbvh`) with the nodes apart, in
+/// a [`HugeBuf`] (the returned `CwBvh` has none).
+pub(crate) fn convert(bvh2: &Bvh2) -> (HugeBuf<CwBvhNode>, CwBvh) {
     if bvh2.nodes.is_empty() {
-        return CwBvh::default();
+        return (HugeBuf::default(), CwBvh::default());
     }
     let n = bvh2.nodes.len();
     let tables = Tables {
         entries: (0..n).into_par_iter().map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
     };
     let root = cost_parallel(bvh2, &tables, 0, 0);
-    let mut nodes = vec![CwBvhNode::default(); 1 + root.wide[0] as usize];
+    // Zeroed memory is `CwBvhNode::default()`; every node is written below anyway.
+    let mut nodes = HugeBuf::<CwBvhNode>::zeroed(1 + root.wide[0] as usize);
     let mut primitive_indices = vec![0u32; root.leaves as usize];
     let (root_node, descendants) = nodes.split_at_mut(1);
     let layout = Layout { bvh2, tables: &tables };
@@ -141,13 +153,14 @@ pub(crate) fn to_cwbvh(bvh2: &Bvh2) -> CwBvh {
         descendants,
         &mut primitive_indices,
     );
-    CwBvh {
-        nodes,
+    let cwbvh = CwBvh {
+        nodes: Vec::new(),
         primitive_indices,
         total_aabb: *bvh2.nodes[0].aabb(),
         exact_node_aabbs: None,
         uses_spatial_splits: bvh2.uses_spatial_splits,
-    }
+    };
+    (nodes, cwbvh)
 }
 
 fn leaf_record(aabb: &Aabb) -> Record {
