@@ -190,10 +190,11 @@ impl TriangleBvh {
         'traversal: loop {
             let node = &nodes[current as usize];
             count.node();
+            warm_children(nodes, node);
             let (hits, t_in) = intersect_node_slots(node, &node_ray);
             let interior = hits & u32::from(node.imask);
             let leaves = hits & !u32::from(node.imask);
-            warm_slots(nodes, triangles, node, interior, leaves);
+            warm_leaves(triangles, node, leaves);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -270,10 +271,11 @@ impl TriangleBvh {
         loop {
             let node = &nodes[current as usize];
             count.node();
+            warm_children(nodes, node);
             let (hits, t_in) = intersect_node_slots(node, &node_ray);
             let interior = hits & u32::from(node.imask);
             let leaves = hits & !u32::from(node.imask);
-            warm_slots(nodes, triangles, node, interior, leaves);
+            warm_leaves(triangles, node, leaves);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -323,24 +325,37 @@ impl TriangleBvh {
     }
 }
 
-/// Starts the memory reads of what the traversal will visit after `node`: the hit
-/// interior children (`interior`, a slot mask) and the triangles of the hit leaves
-/// (`leaves`). On a large mesh traversal waits on memory, not on arithmetic (a node or
-/// a triangle is a cache miss per visit: 40% and 68% of the samples of the node test and
-/// of the leaf test sat on their first load); reading one byte of every cache line now
-/// lets those misses overlap instead of coming one after the other. The values are
-/// discarded (`black_box` keeps the loads), so no answer depends on this.
+/// Starts the memory reads of all interior children of `node`, as soon as `node` itself
+/// is there and before its child boxes are tested. On a large mesh traversal waits on
+/// memory, not on arithmetic: a node or a triangle is a cache miss per visit, and the
+/// nodes of one ray's path come one after the other, each known only once its parent is
+/// read. Reading one byte of each cache line of the children here (their 80 bytes are
+/// contiguous from `child_base_idx`, two lines each) starts the next miss before the node
+/// test, the leaf tests and the stack work instead of after them: +20% closest hits and
+/// occlusion queries per second on the bench's 1M-triangle mesh, where warming only the
+/// children that the node test reports had started them later (`benches/README.md`,
+/// session 8). It reads the lines of children the ray misses as well; warming the
+/// block of the first child's children too was slower. The values
+/// are discarded (`black_box` keeps the loads), so no answer depends on this.
 #[inline(always)]
-fn warm_slots(nodes: &[CwBvhNode], triangles: &[LeafTriangle], node: &CwBvhNode, interior: u32, leaves: u32) {
-    let mut slots = interior;
-    while slots != 0 {
-        let slot = slots.trailing_zeros() as usize;
-        slots &= slots - 1;
-        if let Some(child) = nodes.get(child_index(node, slot) as usize) {
+fn warm_children(nodes: &[CwBvhNode], node: &CwBvhNode) {
+    let first = node.child_base_idx as usize;
+    let n = node.imask.count_ones() as usize;
+    if let Some(children) = nodes.get(first..first + n) {
+        for child in children {
             std::hint::black_box(child.imask);
             std::hint::black_box(child.child_max_z[7]);
         }
     }
+}
+
+/// Starts the memory reads of the triangles of the leaves `leaves` (a slot mask) of
+/// `node` that the node test reports, before the first of them is tested: a byte of the
+/// first and of the last triangle of each leaf reaches every cache line of its 40 to 120
+/// bytes. Warming the triangles of all leaves before the node test (like the children)
+/// was no faster. Values discarded, as in [`warm_children`].
+#[inline(always)]
+fn warm_leaves(triangles: &[LeafTriangle], node: &CwBvhNode, leaves: u32) {
     let mut slots = leaves;
     while slots != 0 {
         let slot = slots.trailing_zeros() as usize;
@@ -524,6 +539,7 @@ const fn gamma(n: f64) -> f64 {
 /// Ray/Triangle Intersection" (JCGT 2013), in f64.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct WatertightRay {
+    /// The origin's coordinates in the permuted order: `(o[kx], o[ky], o[kz])`.
     origin: DVec3,
     /// Axis permutation: `kz` is the direction's largest component.
     kx: usize,
@@ -557,7 +573,7 @@ impl WatertightRay {
             std::mem::swap(&mut kx, &mut ky);
         }
         Some(Self {
-            origin,
+            origin: DVec3::new(origin[kx], origin[ky], origin[kz]),
             kx,
             ky,
             kz,
@@ -568,26 +584,27 @@ impl WatertightRay {
     }
 
     /// `(t, b1, b2)` of the hit with `t_min < t < t_max` (both faces), or `None`.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn intersect(&self, triangle: &[Vec3; 3], t_min: f64, t_max: f64) -> Option<(f64, f64, f64)> {
         // Translate to the ray origin, permute, shear (in exact f32 -> f64 inputs; the same
         // vertex gives bit-identical sheared coordinates in every triangle that shares it).
-        let [a, b, c] = triangle.map(|v| v.as_dvec3() - self.origin);
-        let (ax, ay, az) = (
-            a[self.kx] - self.shear_x * a[self.kz],
-            a[self.ky] - self.shear_y * a[self.kz],
-            a[self.kz],
-        );
-        let (bx, by, bz) = (
-            b[self.kx] - self.shear_x * b[self.kz],
-            b[self.ky] - self.shear_y * b[self.kz],
-            b[self.kz],
-        );
-        let (cx, cy, cz) = (
-            c[self.kx] - self.shear_x * c[self.kz],
-            c[self.ky] - self.shear_y * c[self.kz],
-            c[self.kz],
-        );
+        // The vertex's f32 coordinates are read in the permuted order and the origin is
+        // stored permuted: the same differences as translating all three axes, then
+        // picking them (a pick from a `DVec3` by a run-time axis compiled to a chain of
+        // branches per coordinate).
+        let (kx, ky, kz) = (self.kx, self.ky, self.kz);
+        let permuted = |v: &Vec3| {
+            let v: &[f32; 3] = v.as_ref();
+            (
+                f64::from(v[kx]) - self.origin.x,
+                f64::from(v[ky]) - self.origin.y,
+                f64::from(v[kz]) - self.origin.z,
+            )
+        };
+        let (a, b, c) = (permuted(&triangle[0]), permuted(&triangle[1]), permuted(&triangle[2]));
+        let (ax, ay, az) = (a.0 - self.shear_x * a.2, a.1 - self.shear_y * a.2, a.2);
+        let (bx, by, bz) = (b.0 - self.shear_x * b.2, b.1 - self.shear_y * b.2, b.2);
+        let (cx, cy, cz) = (c.0 - self.shear_x * c.2, c.1 - self.shear_y * c.2, c.2);
 
         // Edge functions. A shared edge gives exactly negated values in its two triangles
         // (IEEE products commute and rounding is symmetric), so a ray is never outside both.
