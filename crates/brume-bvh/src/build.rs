@@ -160,9 +160,11 @@ const CHUNK: usize = 4096;
 /// own window would, so the result is the same for any chunking or thread count.
 fn best_partners(clusters: &[Bvh2Node], radius: usize, best: &mut Vec<usize>) -> u64 {
     let count = clusters.len();
-    best.clear();
+    // Every entry is reset by its chunk (in parallel), not here.
+    best.truncate(count);
     best.resize(count, usize::MAX);
     let chunk = |(c, out): (usize, &mut [usize])| -> u64 {
+        out.fill(usize::MAX);
         let (a, b) = (c * CHUNK, c * CHUNK + out.len());
         let mut best_cost = vec![f32::INFINITY; out.len()];
         // Costs are finite for finite boxes, so `<` and `==` make a total order (a NaN cost
@@ -390,12 +392,17 @@ fn merge_pass(
 /// (the identity).
 pub(crate) fn cluster(boxes: &[Aabb], order: &[u32], stats: &mut BuildStats) -> Bvh2 {
     let n = boxes.len();
-    let mut nodes = vec![Bvh2Node::default(); 2 * n - 1];
+    // Zeroed allocations (`calloc`: fresh pages, no sequential fill) rather than
+    // `vec![Bvh2Node::default(); ..]`, which wrote 64 MB on one thread for a 1M-triangle
+    // build. Every node slot is written by a merge (and the root at the end); `next`,
+    // `next_depths` and `best` only ever shrink from here, and every entry of theirs that
+    // a pass reads is written first.
+    let mut nodes: Vec<Bvh2Node> = bytemuck::zeroed_vec(2 * n - 1);
     let mut clusters: Vec<Bvh2Node> = order.par_iter().map(|&i| Bvh2Node::new(boxes[i as usize], 1, i)).collect();
     let mut depths: Vec<u32> = vec![0; n];
-    let mut next: Vec<Bvh2Node> = Vec::with_capacity(n);
-    let mut next_depths: Vec<u32> = Vec::with_capacity(n);
-    let mut best: Vec<usize> = Vec::with_capacity(n);
+    let mut next: Vec<Bvh2Node> = bytemuck::zeroed_vec(n);
+    let mut next_depths: Vec<u32> = vec![0; n];
+    let mut best: Vec<usize> = vec![0; n];
     let mut insert = nodes.len();
     while clusters.len() > 1 {
         let count = clusters.len();

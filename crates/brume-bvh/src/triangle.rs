@@ -8,6 +8,7 @@
 use glam::{DVec3, Vec3};
 use obvhs::{aabb::Aabb, cwbvh::node::CwBvhNode};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
 
 use crate::build::{BuildStats, triangle_box};
 use crate::huge::HugeBuf;
@@ -57,14 +58,21 @@ impl TriangleBvh {
     /// they are never hit, but keep their ids.
     pub fn build(triangles: Vec<[Vec3; 3]>) -> Self {
         let len = triangles.len();
-        // Ids are u32: triangles beyond that range are left out.
-        let (kept_ids, boxes): (Vec<u32>, Vec<Aabb>) = triangles
-            .par_iter()
+        // Ids are u32: triangles beyond that range are left out. The kept ids by chunks (a
+        // filtered parallel `unzip` gathered per-thread pieces and then copied all 36 MB
+        // of ids and boxes into place on one thread), then the boxes by an indexed map,
+        // written in place in parallel.
+        const CHUNK: usize = 1 << 16;
+        let kept_ids: Vec<u32> = triangles[..len.min(u32::MAX as usize + 1)]
+            .par_chunks(CHUNK)
             .enumerate()
-            .take(u32::MAX as usize + 1)
-            .filter(|(_, triangle)| is_hittable(triangle))
-            .map(|(id, triangle)| (id as u32, triangle_box(triangle)))
-            .unzip();
+            .map(|(c, chunk)| {
+                let hittable = chunk.iter().enumerate().filter(|(_, triangle)| is_hittable(triangle));
+                hittable.map(|(i, _)| (c * CHUNK + i) as u32).collect::<Vec<u32>>()
+            })
+            .collect::<Vec<_>>()
+            .concat();
+        let boxes: Vec<Aabb> = kept_ids.par_iter().map(|&id| triangle_box(&triangles[id as usize])).collect();
         let (nodes, bvh, stats) = crate::build::build_wide(&boxes);
         // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
         let mut ordered = HugeBuf::<LeafTriangle>::zeroed(bvh.primitive_indices.len());
@@ -78,10 +86,12 @@ impl TriangleBvh {
                     id,
                 };
             });
-        let mut position_of_id = vec![u32::MAX; len];
-        for (position, triangle) in ordered.iter().enumerate() {
-            position_of_id[triangle.id as usize] = position as u32;
-        }
+        // Scattered in parallel (relaxed atomic stores to distinct entries), then unwrapped.
+        let positions: Vec<AtomicU32> = (0..len).into_par_iter().map(|_| AtomicU32::new(u32::MAX)).collect();
+        ordered.par_iter().enumerate().for_each(|(position, triangle)| {
+            positions[triangle.id as usize].store(position as u32, Relaxed);
+        });
+        let position_of_id: Vec<u32> = positions.into_par_iter().map(AtomicU32::into_inner).collect();
         Self {
             nodes,
             triangles: ordered,
@@ -725,6 +735,32 @@ mod tests {
         assert!(empty.is_empty());
         assert!(empty.intersect(DVec3::ZERO, DVec3::X, 0.0, 1.0).is_none());
         assert!(!empty.occluded(DVec3::ZERO, DVec3::X, 0.0, 1.0));
+    }
+
+    /// Over several chunks of the parallel id filter (65,536 triangles each), skipped
+    /// triangles keep their ids and every kept one is found under its own.
+    #[test]
+    fn ids_survive_the_chunked_filter() {
+        let n = 150_000;
+        let triangles: Vec<[Vec3; 3]> = (0..n)
+            .map(|i| {
+                let p = Vec3::new((i % 400) as f32, (i / 400) as f32, 0.0);
+                match i % 7 {
+                    3 => [p, p, p + Vec3::X],
+                    5 => [p, Vec3::splat(f32::INFINITY), p + Vec3::Y],
+                    _ => [p, p + Vec3::X, p + Vec3::Y],
+                }
+            })
+            .collect();
+        let bvh = TriangleBvh::build(triangles.clone());
+        assert_eq!(bvh.len(), n);
+        assert_eq!(bvh.hittable_len(), n - (0..n).filter(|i| i % 7 == 3 || i % 7 == 5).count());
+        for (id, triangle) in triangles.iter().enumerate() {
+            let expected = (id % 7 != 3 && id % 7 != 5).then_some(*triangle);
+            assert_eq!(bvh.triangle(id as u32), expected, "{id}");
+        }
+        let hit = bvh.intersect(DVec3::new(131.25, 200.25, 1.0), DVec3::NEG_Z, 0.0, 2.0).expect("hit");
+        assert_eq!((hit.prim, hit.t), (200 * 400 + 131, 1.0));
     }
 
     #[test]

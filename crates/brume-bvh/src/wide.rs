@@ -133,8 +133,9 @@ pub(crate) fn convert(bvh2: &Bvh2) -> (HugeBuf<CwBvhNode>, CwBvh) {
         return (HugeBuf::default(), CwBvh::default());
     }
     let n = bvh2.nodes.len();
+    // Zeroed (`calloc`, no fill): the cost pass stores every entry before any is read.
     let tables = Tables {
-        entries: (0..n).into_par_iter().map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
+        entries: bytemuck::zeroed_vec(n),
     };
     let root = cost_parallel(bvh2, &tables, 0, 0);
     // Zeroed memory is `CwBvhNode::default()`; every node is written below anyway.
