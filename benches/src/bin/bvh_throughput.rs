@@ -126,6 +126,7 @@ fn main() -> anyhow::Result<()> {
     let per_ray = |count: u32| f64::from(count) / n_rays as f64;
     let rate = |s: f64| n_rays as f64 / s / 1e6;
     println!("triangles {}  rays {n_rays}  hits {hits}  blocked {blocked}", triangles.len());
+    println!("tree       {:?}", bvh.build_stats());
     println!(
         "build      median {:.3} s (1 thread, {} runs)",
         median(build_s.clone()),
