@@ -1,15 +1,17 @@
 //! Large arrays on transparent huge pages (Linux), without `unsafe`.
 //!
 //! On a 1M-triangle mesh the queries wait on memory: every node and triangle visited is a
-//! cache miss, and with 4 KiB pages also a TLB miss (56 MB of nodes and triangles is 14,000
-//! pages, against ~1,500 second-level TLB entries), so a page walk comes on top of most
-//! misses. Embree asks for huge pages for its BVH (`madvise(MADV_HUGEPAGE)` on its
-//! allocations; 100 MB of `AnonHugePages` while `embree_bvh.py` runs); this machine's
-//! kernel, like most distributions', gives them only on request (`enabled` is
-//! `madvise`). A [`HugeBuf`] is an anonymous mapping advised `MADV_HUGEPAGE` (through
-//! memmap2's safe `advise`), its slice starting on a 2 MiB boundary, viewed as `[T]`
-//! by bytemuck. Its pages also come from the kernel zeroed 2 MiB at a time: one page
-//! fault where 4 KiB pages took 512.
+//! cache miss, and with 4 KiB pages also a TLB miss (48 MB of nodes and triangles is 12,000
+//! pages, against a second-level TLB of 1,500 to 2,000 entries on current cores), so a
+//! page walk comes on top of most misses. Embree asks for huge pages for its BVH (its
+//! `os_malloc` advises `MADV_HUGEPAGE` on large allocations; 100 MB of `AnonHugePages`
+//! while `embree_bvh.py` runs); the bench machine's kernel gives them only on request
+//! (`enabled` is `madvise`). A [`HugeBuf`] is an anonymous mapping advised
+//! `MADV_HUGEPAGE` (through memmap2's safe `advise`), its slice starting on a 2 MiB
+//! boundary, viewed as `[T]` by bytemuck. Its pages come from the kernel zeroed 2 MiB at
+//! a time (one page fault where 4 KiB pages took 512), but when no huge page is free the
+//! fault waits for the kernel's compaction: the first 56 MB in a fresh process took
+//! 10–370 ms (`benches/README.md`, session 8).
 //!
 //! Small arrays, other systems and a failed mapping use a `Vec` instead: the contents and
 //! every answer are the same either way, only the speed differs.

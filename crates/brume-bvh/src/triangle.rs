@@ -166,8 +166,8 @@ impl TriangleBvh {
     }
 
     /// The closest-hit loop with a stack of the tree's size: zeroing the stack is part of
-    /// every query (no `unsafe`, so no uninitialised array), and a 1M-triangle tree of depth
-    /// 10 needs 71 entries of the 218 that the deepest tree allowed needs.
+    /// every query (no `unsafe`, so no uninitialised array), and the bench's 1M-triangle
+    /// tree (depth 11) needs 78 entries of the 218 that the deepest tree allowed needs.
     fn intersect_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
         match self.stack_bound {
             0..=SMALL_STACK => self.closest::<C, SMALL_STACK>(o, d, t_min, t_max, count),
@@ -341,10 +341,9 @@ impl TriangleBvh {
 /// nodes of one ray's path come one after the other, each known only once its parent is
 /// read. Reading one byte of each cache line of the children here (their 80 bytes are
 /// contiguous from `child_base_idx`, two lines each) starts the next miss before the node
-/// test, the leaf tests and the stack work instead of after them: +20% closest hits and
-/// occlusion queries per second on the bench's 1M-triangle mesh, where warming only the
-/// children that the node test reports had started them later (`benches/README.md`,
-/// session 8). It reads the lines of children the ray misses as well; warming the
+/// test, the leaf tests and the stack work instead of after them: +7–14% closest hits
+/// and occlusion queries per second on the bench's 1M-triangle mesh over warming only the
+/// children that the node test reports, after it (`benches/README.md`, session 8). It reads the lines of children the ray misses as well; warming the
 /// block of the first child's children too was slower. The values
 /// are discarded (`black_box` keeps the loads), so no answer depends on this.
 #[inline(always)]
