@@ -6,13 +6,12 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use glam::{DVec3, Vec3};
-use obvhs::{
-    aabb::Aabb,
-    cwbvh::{CwBvh, node::CwBvhNode},
-};
+use obvhs::{aabb::Aabb, cwbvh::node::CwBvhNode};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
 
 use crate::build::{BuildStats, triangle_box};
+use crate::huge::HugeBuf;
 use crate::traversal::{NodeRay, intersect_node_slots};
 
 /// Coordinates at or beyond this magnitude (metres) are rejected with the non-finite ones:
@@ -36,12 +35,16 @@ pub struct Hit {
 /// `Send + Sync`, so all render threads share one.
 #[derive(Clone, Debug)]
 pub struct TriangleBvh {
-    bvh: CwBvh,
-    /// Triangles in the hierarchy's leaf order (`bvh.primitive_indices` applied), each
+    /// The wide nodes, on huge pages (`crate::huge`: fewer TLB misses per visit).
+    nodes: HugeBuf<CwBvhNode>,
+    /// Triangles in the hierarchy's leaf order (the CWBVH's `primitive_indices` applied), each
     /// with its index in the caller's `Vec` beside its vertices: a hit reads its id from
     /// the cache lines the test just loaded (a separate id array cost one more cache miss
-    /// per hit on a large mesh).
-    triangles: Vec<LeafTriangle>,
+    /// per hit on a large mesh). On huge pages, like the nodes.
+    triangles: HugeBuf<LeafTriangle>,
+    /// Entries the traversal stack needs: `7 D + 1` for a wide tree of depth `D` (see
+    /// [`stack_bound`]).
+    stack_bound: usize,
     /// The caller's triangles by id, degenerate ones included, for [`Self::triangle`].
     len: usize,
     /// Id -> position in `triangles`, `u32::MAX` for skipped triangles.
@@ -55,34 +58,44 @@ impl TriangleBvh {
     /// they are never hit, but keep their ids.
     pub fn build(triangles: Vec<[Vec3; 3]>) -> Self {
         let len = triangles.len();
-        // Ids are u32: triangles beyond that range are left out.
-        let (kept_ids, boxes): (Vec<u32>, Vec<Aabb>) = triangles
-            .par_iter()
+        // Ids are u32: triangles beyond that range are left out. The kept ids by chunks (a
+        // filtered parallel `unzip` gathered per-thread pieces and then copied all 36 MB
+        // of ids and boxes into place on one thread), then the boxes by an indexed map,
+        // written in place in parallel.
+        const CHUNK: usize = 1 << 16;
+        let kept_ids: Vec<u32> = triangles[..len.min(u32::MAX as usize + 1)]
+            .par_chunks(CHUNK)
             .enumerate()
-            .take(u32::MAX as usize + 1)
-            .filter(|(_, triangle)| is_hittable(triangle))
-            .map(|(id, triangle)| (id as u32, triangle_box(triangle)))
-            .unzip();
-        let (bvh, stats) = crate::build::build(&boxes);
+            .map(|(c, chunk)| {
+                let hittable = chunk.iter().enumerate().filter(|(_, triangle)| is_hittable(triangle));
+                hittable.map(|(i, _)| (c * CHUNK + i) as u32).collect::<Vec<u32>>()
+            })
+            .collect::<Vec<_>>()
+            .concat();
+        let boxes: Vec<Aabb> = kept_ids.par_iter().map(|&id| triangle_box(&triangles[id as usize])).collect();
+        let (nodes, bvh, stats) = crate::build::build_wide(&boxes);
         // Lay the triangles out in leaf order: a leaf's triangles sit together in memory.
-        let ordered: Vec<LeafTriangle> = bvh
-            .primitive_indices
-            .par_iter()
-            .map(|&index| {
+        let mut ordered = HugeBuf::<LeafTriangle>::zeroed(bvh.primitive_indices.len());
+        ordered
+            .par_iter_mut()
+            .zip(bvh.primitive_indices.par_iter())
+            .for_each(|(leaf, &index)| {
                 let id = kept_ids[index as usize];
-                LeafTriangle {
+                *leaf = LeafTriangle {
                     vertices: triangles[id as usize],
                     id,
-                }
-            })
-            .collect();
-        let mut position_of_id = vec![u32::MAX; len];
-        for (position, triangle) in ordered.iter().enumerate() {
-            position_of_id[triangle.id as usize] = position as u32;
-        }
+                };
+            });
+        // Scattered in parallel (relaxed atomic stores to distinct entries), then unwrapped.
+        let positions: Vec<AtomicU32> = (0..len).into_par_iter().map(|_| AtomicU32::new(u32::MAX)).collect();
+        ordered.par_iter().enumerate().for_each(|(position, triangle)| {
+            positions[triangle.id as usize].store(position as u32, Relaxed);
+        });
+        let position_of_id: Vec<u32> = positions.into_par_iter().map(AtomicU32::into_inner).collect();
         Self {
-            bvh,
+            nodes,
             triangles: ordered,
+            stack_bound: stack_bound(stats.wide_depth),
             len,
             position_of_id,
             stats,
@@ -152,7 +165,18 @@ impl TriangleBvh {
         (hit, stats)
     }
 
+    /// The closest-hit loop with a stack of the tree's size: zeroing the stack is part of
+    /// every query (no `unsafe`, so no uninitialised array), and the bench's 1M-triangle
+    /// tree (depth 11) needs 78 entries of the 218 that the deepest tree allowed needs.
     fn intersect_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
+        match self.stack_bound {
+            0..=SMALL_STACK => self.closest::<C, SMALL_STACK>(o, d, t_min, t_max, count),
+            n if n <= MEDIUM_STACK => self.closest::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
+            _ => self.closest::<C, STACK>(o, d, t_min, t_max, count),
+        }
+    }
+
+    fn closest<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
         let ray = WatertightRay::new(o, d)?;
         if !(t_min <= t_max) || t_max.is_nan() {
             return None;
@@ -160,7 +184,8 @@ impl TriangleBvh {
         let mut node_ray = NodeRay::new(o, d, t_min, t_max);
         let mut best: Option<(f64, u32, f64, f64)> = None;
         let mut best_t = t_max;
-        let nodes = &self.bvh.nodes;
+        let nodes = self.nodes.as_slice();
+        let triangles = self.triangles.as_slice();
         if nodes.is_empty() {
             return None;
         }
@@ -169,16 +194,17 @@ impl TriangleBvh {
         // child whose entry lies beyond the closest hit found since is dropped without
         // fetching it. Entries are lower bounds of the exact ones (the conservative node
         // test), so a dropped child holds no closer hit.
-        let mut stack = [(0u32, 0f32); STACK];
+        let mut stack = [(0u32, 0f32); N];
         let mut depth = 0usize;
         let mut current = 0u32;
         'traversal: loop {
             let node = &nodes[current as usize];
             count.node();
+            warm_children(nodes, node);
             let (hits, t_in) = intersect_node_slots(node, &node_ray);
             let interior = hits & u32::from(node.imask);
             let leaves = hits & !u32::from(node.imask);
-            self.warm_slots(node, interior, leaves);
+            warm_leaves(triangles, node, leaves);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -186,7 +212,7 @@ impl TriangleBvh {
                 let (first, n) = leaf_range(node, slot);
                 for position in first..first + n {
                     count.triangle();
-                    let Some(triangle) = self.triangles.get(position as usize) else {
+                    let Some(triangle) = triangles.get(position as usize) else {
                         continue;
                     };
                     if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, best_t) {
@@ -205,6 +231,7 @@ impl TriangleBvh {
                 }
             }
             depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, entry| (child, entry));
+            count.stack(depth);
             loop {
                 if depth == 0 {
                     break 'traversal;
@@ -225,29 +252,40 @@ impl TriangleBvh {
         })
     }
 
+    /// The occlusion loop with a stack of the tree's size (as [`Self::intersect_counting`]).
     fn occluded_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
+        match self.stack_bound {
+            0..=SMALL_STACK => self.any_hit::<C, SMALL_STACK>(o, d, t_min, t_max, count),
+            n if n <= MEDIUM_STACK => self.any_hit::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
+            _ => self.any_hit::<C, STACK>(o, d, t_min, t_max, count),
+        }
+    }
+
+    fn any_hit<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
         let Some(ray) = WatertightRay::new(o, d) else { return false };
         if !(t_min <= t_max) || t_max.is_nan() {
             return false;
         }
         let node_ray = NodeRay::new(o, d, t_min, t_max);
-        let nodes = &self.bvh.nodes;
+        let nodes = self.nodes.as_slice();
+        let triangles = self.triangles.as_slice();
         if nodes.is_empty() {
             return false;
         }
         // The closest-hit traversal's loop (nearest entry first) ending at the first hit:
         // obvhs's octant order visited 5.7 nodes per segment of the bench, this 5.45
         // (`benches/README.md`). The range never shrinks, so no stacked child is dropped.
-        let mut stack = [0u32; STACK];
+        let mut stack = [0u32; N];
         let mut depth = 0usize;
         let mut current = 0u32;
         loop {
             let node = &nodes[current as usize];
             count.node();
+            warm_children(nodes, node);
             let (hits, t_in) = intersect_node_slots(node, &node_ray);
             let interior = hits & u32::from(node.imask);
             let leaves = hits & !u32::from(node.imask);
-            self.warm_slots(node, interior, leaves);
+            warm_leaves(triangles, node, leaves);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -255,7 +293,7 @@ impl TriangleBvh {
                 let (first, n) = leaf_range(node, slot);
                 for position in first..first + n {
                     count.triangle();
-                    let Some(triangle) = self.triangles.get(position as usize) else {
+                    let Some(triangle) = triangles.get(position as usize) else {
                         continue;
                     };
                     if ray.intersect(&triangle.vertices, t_min, t_max).is_some() {
@@ -265,6 +303,7 @@ impl TriangleBvh {
                 }
             }
             depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, _| child);
+            count.stack(depth);
             if depth == 0 {
                 return false;
             }
@@ -273,44 +312,12 @@ impl TriangleBvh {
         }
     }
 
-    /// Starts the memory reads of what the traversal will visit after `node`: the hit
-    /// interior children (`interior`, a slot mask) and the triangles of the hit leaves
-    /// (`leaves`). On a large mesh traversal waits on memory, not on arithmetic (a node or
-    /// a triangle is a cache miss per visit: 40% and 68% of the samples of the node test and
-    /// of the leaf test sat on their first load); reading one byte of every cache line now
-    /// lets those misses overlap instead of coming one after the other. The values are
-    /// discarded (`black_box` keeps the loads), so no answer depends on this.
-    #[inline(always)]
-    fn warm_slots(&self, node: &CwBvhNode, interior: u32, leaves: u32) {
-        let mut slots = interior;
-        while slots != 0 {
-            let slot = slots.trailing_zeros() as usize;
-            slots &= slots - 1;
-            if let Some(child) = self.bvh.nodes.get(child_index(node, slot) as usize) {
-                std::hint::black_box(child.imask);
-                std::hint::black_box(child.child_max_z[7]);
-            }
-        }
-        let mut slots = leaves;
-        while slots != 0 {
-            let slot = slots.trailing_zeros() as usize;
-            slots &= slots - 1;
-            let (first, n) = leaf_range(node, slot);
-            for position in [first, first + n - 1] {
-                if let Some(triangle) = self.triangles.get(position as usize) {
-                    std::hint::black_box(triangle.vertices[0].x);
-                    std::hint::black_box(triangle.id);
-                }
-            }
-        }
-    }
-
     /// The closest hit by testing every triangle, for tests: what [`Self::intersect`] must
     /// return.
     pub fn intersect_brute_force(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
         let ray = WatertightRay::new(o, d)?;
         let mut best: Option<Hit> = None;
-        for triangle in &self.triangles {
+        for triangle in self.triangles.iter() {
             let t_limit = best.map_or(t_max, |hit| hit.t.next_up_f64());
             if let Some((t, b1, b2)) = ray.intersect(&triangle.vertices, t_min, t_limit) {
                 let prim = triangle.id;
@@ -328,20 +335,77 @@ impl TriangleBvh {
     }
 }
 
-/// Entries of the closest-hit traversal stack: at most 7 per level of a wide tree of
-/// depth `MAX_WIDE_DEPTH` (31) plus the 8 children of the deepest node.
+/// Starts the memory reads of all interior children of `node`, as soon as `node` itself
+/// is there and before its child boxes are tested. On a large mesh traversal waits on
+/// memory, not on arithmetic: a node or a triangle is a cache miss per visit, and the
+/// nodes of one ray's path come one after the other, each known only once its parent is
+/// read. Reading one byte of each cache line of the children here (their 80 bytes are
+/// contiguous from `child_base_idx`, two lines each) starts the next miss before the node
+/// test, the leaf tests and the stack work instead of after them: +7–14% closest hits
+/// and occlusion queries per second on the bench's 1M-triangle mesh over warming only the
+/// children that the node test reports, after it (`benches/README.md`, session 8). It reads the lines of children the ray misses as well; warming the
+/// block of the first child's children too was slower. The values
+/// are discarded (`black_box` keeps the loads), so no answer depends on this.
+#[inline(always)]
+fn warm_children(nodes: &[CwBvhNode], node: &CwBvhNode) {
+    let first = node.child_base_idx as usize;
+    let n = node.imask.count_ones() as usize;
+    if let Some(children) = nodes.get(first..first + n) {
+        for child in children {
+            std::hint::black_box(child.imask);
+            std::hint::black_box(child.child_max_z[7]);
+        }
+    }
+}
+
+/// Starts the memory reads of the triangles of the leaves `leaves` (a slot mask) of
+/// `node` that the node test reports, before the first of them is tested: a byte of the
+/// first and of the last triangle of each leaf reaches every cache line of its 40 to 120
+/// bytes. Warming the triangles of all leaves before the node test (like the children)
+/// was no faster. Values discarded, as in [`warm_children`].
+#[inline(always)]
+fn warm_leaves(triangles: &[LeafTriangle], node: &CwBvhNode, leaves: u32) {
+    let mut slots = leaves;
+    while slots != 0 {
+        let slot = slots.trailing_zeros() as usize;
+        slots &= slots - 1;
+        let (first, n) = leaf_range(node, slot);
+        for position in [first, first + n - 1] {
+            if let Some(triangle) = triangles.get(position as usize) {
+                std::hint::black_box(triangle.vertices[0].x);
+                std::hint::black_box(triangle.id);
+            }
+        }
+    }
+}
+
+/// Entries of the traversal stack for a wide tree of depth `depth` (root: 0). When the
+/// loop reaches a node at depth `k`, the stack holds at most 7 entries per level above it
+/// (the hit siblings of its ancestors and of itself not yet popped: at most 8 pushed, one
+/// popped at each level), `7 k`; a node with interior children is at `k <= D - 1` and
+/// pushes at most 8, so `7 (D - 1) + 8 = 7 D + 1` entries are never exceeded.
+/// (`stack_bound_holds` checks this bound against the deepest stack of real queries.)
+pub(crate) const fn stack_bound(depth: u32) -> usize {
+    7 * depth as usize + 1
+}
+
+/// Stack sizes of the traversal loops (entries): depths up to 9, up to 18, and the
+/// deepest tree the build allows (`MAX_WIDE_DEPTH`, 31: 218 entries).
+const SMALL_STACK: usize = 64;
+const MEDIUM_STACK: usize = 128;
 const STACK: usize = 8 * (crate::build::MAX_WIDE_DEPTH as usize + 1);
+const _: () = assert!(stack_bound(crate::build::MAX_WIDE_DEPTH) <= STACK);
 
 /// Pushes the interior children `interior` (a slot mask) of `node` onto `stack` above
 /// `depth`, farthest entry first, so that the nearest is on top (equal entries in slot
 /// order, the higher slot on top); `entry` makes the stack's item from the child's node index and
 /// entry distance. Returns the new depth.
 #[inline(always)]
-fn push_nearest_last<T: Copy>(
+fn push_nearest_last<T: Copy, const N: usize>(
     node: &CwBvhNode,
     interior: u32,
     t_in: &[f32; 8],
-    stack: &mut [T; STACK],
+    stack: &mut [T; N],
     mut depth: usize,
     entry: impl Fn(u32, f32) -> T,
 ) -> usize {
@@ -362,8 +426,8 @@ fn push_nearest_last<T: Copy>(
         n += 1;
     }
     for &(index, t) in &children[..n] {
-        // At most 7 entries per level above plus 8: the depth bound of the build
-        // (`MAX_WIDE_DEPTH`) keeps this within `STACK`.
+        // At most `stack_bound(D)` entries for a tree of depth `D`, and `N` is at least
+        // that (`TriangleBvh::intersect_counting`).
         stack[depth] = entry(index, t);
         depth += 1;
     }
@@ -391,7 +455,8 @@ fn leaf_range(node: &CwBvhNode, slot: usize) -> (u32, u32) {
 }
 
 /// A triangle as the leaves store it: its vertices and its id (40 bytes).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 struct LeafTriangle {
     vertices: [Vec3; 3],
     id: u32,
@@ -414,6 +479,9 @@ trait Counter {
     fn node(&mut self);
     fn triangle(&mut self);
     fn hit(&mut self);
+    /// The stack's depth after a push (only the tests' counter records it).
+    #[inline(always)]
+    fn stack(&mut self, _depth: usize) {}
 }
 
 struct NoCount;
@@ -480,6 +548,7 @@ const fn gamma(n: f64) -> f64 {
 /// Ray/Triangle Intersection" (JCGT 2013), in f64.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct WatertightRay {
+    /// The origin's coordinates in the permuted order: `(o[kx], o[ky], o[kz])`.
     origin: DVec3,
     /// Axis permutation: `kz` is the direction's largest component.
     kx: usize,
@@ -513,7 +582,7 @@ impl WatertightRay {
             std::mem::swap(&mut kx, &mut ky);
         }
         Some(Self {
-            origin,
+            origin: DVec3::new(origin[kx], origin[ky], origin[kz]),
             kx,
             ky,
             kz,
@@ -524,26 +593,27 @@ impl WatertightRay {
     }
 
     /// `(t, b1, b2)` of the hit with `t_min < t < t_max` (both faces), or `None`.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn intersect(&self, triangle: &[Vec3; 3], t_min: f64, t_max: f64) -> Option<(f64, f64, f64)> {
         // Translate to the ray origin, permute, shear (in exact f32 -> f64 inputs; the same
         // vertex gives bit-identical sheared coordinates in every triangle that shares it).
-        let [a, b, c] = triangle.map(|v| v.as_dvec3() - self.origin);
-        let (ax, ay, az) = (
-            a[self.kx] - self.shear_x * a[self.kz],
-            a[self.ky] - self.shear_y * a[self.kz],
-            a[self.kz],
-        );
-        let (bx, by, bz) = (
-            b[self.kx] - self.shear_x * b[self.kz],
-            b[self.ky] - self.shear_y * b[self.kz],
-            b[self.kz],
-        );
-        let (cx, cy, cz) = (
-            c[self.kx] - self.shear_x * c[self.kz],
-            c[self.ky] - self.shear_y * c[self.kz],
-            c[self.kz],
-        );
+        // The vertex's f32 coordinates are read in the permuted order and the origin is
+        // stored permuted: the same differences as translating all three axes, then
+        // picking them (a pick from a `DVec3` by a run-time axis compiled to a chain of
+        // branches per coordinate).
+        let (kx, ky, kz) = (self.kx, self.ky, self.kz);
+        let permuted = |v: &Vec3| {
+            let v: &[f32; 3] = v.as_ref();
+            (
+                f64::from(v[kx]) - self.origin.x,
+                f64::from(v[ky]) - self.origin.y,
+                f64::from(v[kz]) - self.origin.z,
+            )
+        };
+        let (a, b, c) = (permuted(&triangle[0]), permuted(&triangle[1]), permuted(&triangle[2]));
+        let (ax, ay, az) = (a.0 - self.shear_x * a.2, a.1 - self.shear_y * a.2, a.2);
+        let (bx, by, bz) = (b.0 - self.shear_x * b.2, b.1 - self.shear_y * b.2, b.2);
+        let (cx, cy, cz) = (c.0 - self.shear_x * c.2, c.1 - self.shear_y * c.2, c.2);
 
         // Edge functions. A shared edge gives exactly negated values in its two triangles
         // (IEEE products commute and rounding is symmetric), so a ray is never outside both.
@@ -666,6 +736,32 @@ mod tests {
         assert!(!empty.occluded(DVec3::ZERO, DVec3::X, 0.0, 1.0));
     }
 
+    /// Over several chunks of the parallel id filter (65,536 triangles each), skipped
+    /// triangles keep their ids and every kept one is found under its own.
+    #[test]
+    fn ids_survive_the_chunked_filter() {
+        let n = 150_000;
+        let triangles: Vec<[Vec3; 3]> = (0..n)
+            .map(|i| {
+                let p = Vec3::new((i % 400) as f32, (i / 400) as f32, 0.0);
+                match i % 7 {
+                    3 => [p, p, p + Vec3::X],
+                    5 => [p, Vec3::splat(f32::INFINITY), p + Vec3::Y],
+                    _ => [p, p + Vec3::X, p + Vec3::Y],
+                }
+            })
+            .collect();
+        let bvh = TriangleBvh::build(triangles.clone());
+        assert_eq!(bvh.len(), n);
+        assert_eq!(bvh.hittable_len(), n - (0..n).filter(|i| i % 7 == 3 || i % 7 == 5).count());
+        for (id, triangle) in triangles.iter().enumerate() {
+            let expected = (id % 7 != 3 && id % 7 != 5).then_some(*triangle);
+            assert_eq!(bvh.triangle(id as u32), expected, "{id}");
+        }
+        let hit = bvh.intersect(DVec3::new(131.25, 200.25, 1.0), DVec3::NEG_Z, 0.0, 2.0).expect("hit");
+        assert_eq!((hit.prim, hit.t), (200 * 400 + 131, 1.0));
+    }
+
     #[test]
     fn single_triangle_and_bad_rays() {
         let bvh = TriangleBvh::build(vec![quad()[0]]);
@@ -674,6 +770,60 @@ mod tests {
         assert!(bvh.intersect(DVec3::new(0.5, f64::NAN, -0.25), DVec3::NEG_Y, 0.0, 9.0).is_none());
         assert!(bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, f64::NAN, 9.0).is_none());
         assert!(bvh.intersect(DVec3::new(0.5, 2.0, -0.25), DVec3::NEG_Y, 0.0, f64::NAN).is_none());
+    }
+
+    /// Records the deepest stack of the queries it counts.
+    #[derive(Default)]
+    struct DeepestStack(usize);
+
+    impl Counter for DeepestStack {
+        fn node(&mut self) {}
+        fn triangle(&mut self) {}
+        fn hit(&mut self) {}
+        fn stack(&mut self, depth: usize) {
+            self.0 = self.0.max(depth);
+        }
+    }
+
+    /// The traversal stack never holds more than `stack_bound` of the tree's depth, on
+    /// trees of several depths (small triangles on a lattice filling a cube, so that rays
+    /// cross many boxes and push many children), and the stacks chosen are at least that
+    /// big.
+    #[test]
+    fn stack_bound_holds() {
+        for n in [1usize, 4, 12, 30] {
+            // Small triangles on an n^3 lattice: rays cross many boxes at every level.
+            let mut triangles = Vec::new();
+            let step = 2.0 / n as f32;
+            for i in 0..n * n * n {
+                let (x, y, z) = (i % n, i / n % n, i / (n * n));
+                let p = Vec3::new(x as f32, y as f32, z as f32) * step - 1.0;
+                let e = 0.4 * step;
+                triangles.push([p, p + Vec3::new(e, 0.0, 0.3 * e), p + Vec3::new(0.2 * e, e, -0.3 * e)]);
+            }
+            let bvh = TriangleBvh::build(triangles);
+            let bound = stack_bound(bvh.build_stats().wide_depth);
+            let mut deepest = DeepestStack::default();
+            let mut state = 0x9E37_79B9_7F4A_7C15u64;
+            let mut unit = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            };
+            for _ in 0..2000 {
+                let o = DVec3::new(unit(), unit(), unit()) * 4.0 - 2.0;
+                let d = DVec3::new(unit(), unit(), unit()) * 2.0 - 1.0;
+                bvh.intersect_counting(o, d, 0.0, f64::INFINITY, &mut deepest);
+                bvh.occluded_counting(o, d, 0.0, f64::INFINITY, &mut deepest);
+            }
+            assert!(deepest.0 <= bound, "{n}: {} > {bound}", deepest.0);
+            // The queries do stack siblings at several levels (deeper than one per level).
+            let depth = bvh.build_stats().wide_depth as usize;
+            assert!(n < 12 || deepest.0 > depth + 1, "{n}: {} at depth {depth}", deepest.0);
+        }
+        assert!(stack_bound(9) <= SMALL_STACK && stack_bound(18) <= MEDIUM_STACK);
+        assert!(stack_bound(crate::build::MAX_WIDE_DEPTH) <= STACK);
     }
 
     #[test]
