@@ -54,6 +54,17 @@ mod triangle;
 mod volume;
 mod wide;
 
+/// A deterministic stream of uniform numbers in [0, 1) for this crate's tests (xorshift64).
+#[cfg(test)]
+fn test_unit_stream(mut state: u64) -> impl FnMut() -> f64 {
+    move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 pub use build::BuildStats;
 pub use offset::offset_ray_origin;
 pub use triangle::{Hit, TraversalStats, TriangleBvh};

@@ -239,13 +239,7 @@ mod tests {
     /// far away, infinite ranges).
     #[test]
     fn node_test_keeps_every_crossed_child() {
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
-        let mut unit = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut unit = crate::test_unit_stream(0x9E37_79B9_7F4A_7C15u64);
         let boxes: Vec<Aabb> = (0..3000)
             .map(|_| {
                 let lo = Vec3A::new(unit() as f32, unit() as f32, unit() as f32) * 20.0 - 10.0;

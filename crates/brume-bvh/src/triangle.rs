@@ -804,13 +804,7 @@ mod tests {
             let bvh = TriangleBvh::build(triangles);
             let bound = stack_bound(bvh.build_stats().wide_depth);
             let mut deepest = DeepestStack::default();
-            let mut state = 0x9E37_79B9_7F4A_7C15u64;
-            let mut unit = move || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64
-            };
+            let mut unit = crate::test_unit_stream(0x9E37_79B9_7F4A_7C15u64);
             for _ in 0..2000 {
                 let o = DVec3::new(unit(), unit(), unit()) * 4.0 - 2.0;
                 let d = DVec3::new(unit(), unit(), unit()) * 2.0 - 1.0;
