@@ -351,6 +351,11 @@ def export(scene: bs.Scene, out: Path, spp: int, seed: int, max_depth: int) -> P
 
 def render(pbrt: Path, scene_file: Path, seed: int, threads: int, spp=None, quiet=True):
     """Runs pbrt-v4 on scene_file; returns (seconds of the whole process, CPU seconds)."""
+    # pbrt runs in the scene's folder: a relative path to the binary is made absolute first
+    # (a bare name is left to PATH).
+    pbrt = Path(pbrt)
+    if pbrt.parent != Path("."):
+        pbrt = pbrt.resolve()
     cmd = [str(pbrt), "--nthreads", str(threads), "--seed", str(seed)]
     if spp is not None:
         cmd += ["--spp", str(spp)]
