@@ -68,6 +68,7 @@ pub(crate) struct NodeRay {
 
 impl NodeRay {
     /// Prepares `o + t d`, `t` in `[t_min, t_max]`, rounding the range outwards.
+    #[inline]
     pub(crate) fn new(o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Self {
         let mut direction = [0.0f32; 3];
         let mut negative = [false; 3];
@@ -136,12 +137,19 @@ pub(crate) fn intersect_node(node: &CwBvhNode, ray: &NodeRay, oct_inv4: u32) -> 
 #[inline(always)]
 pub(crate) fn intersect_node_slots(node: &CwBvhNode, ray: &NodeRay) -> (u32, [f32; 8]) {
     let (t_in, t_out) = child_intervals(node, ray);
-    let mut lanes = [0u32; 8];
-    for child in 0..8 {
-        let occupied = node.child_meta[child] != 0;
-        lanes[child] = if occupied && t_in[child] <= t_out[child] { 1 << child } else { 0 };
-    }
-    (lanes.iter().fold(0, |mask, &lane| mask | lane), t_in)
+    // One byte per child, 1 where its interval is not empty: a vector compare, packed to
+    // bytes. (A fold of `if occupied && t_in <= t_out { 1 << child }` over the lanes was
+    // 52 instructions per node, 14% of all the queries' instructions, by callgrind.)
+    let crossed = (0..8).fold(0u32, |mask, child| mask | (u32::from(t_in[child] <= t_out[child]) << child));
+    // Empty slots have a zero meta byte. 1 in every byte whose meta byte is not zero: bit
+    // 7 of `(b & 0x7f) + 0x7f | b` is set exactly when `b != 0`, and no byte carries into
+    // the next. Then bit `b` of the mask from the low bit of byte `b`: the product gathers
+    // bit 8 b at bit 56 + b, with no carries between the partial products.
+    let meta = u64::from_le_bytes(node.child_meta);
+    const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+    let occupied = ((((meta & LOW7) + LOW7) | meta) >> 7) & 0x0101_0101_0101_0101;
+    let occupied = (occupied.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32;
+    (crossed & occupied, t_in)
 }
 
 /// Entry and exit distances of the ray through each of the eight child boxes of `node`,
@@ -199,6 +207,34 @@ fn child_intervals(node: &CwBvhNode, ray: &NodeRay) -> ([f32; 8], [f32; 8]) {
 mod tests {
     use super::*;
     use obvhs::aabb::Aabb;
+
+    /// The byte tricks of `intersect_node_slots`: occupied bytes for every byte value, in
+    /// every position, and the product that gathers the low bits of eight bytes, on every
+    /// pattern.
+    #[test]
+    fn slot_mask_bit_tricks() {
+        for byte in 0u8..=255 {
+            for (position, filler) in [(0usize, 0xffu8), (3, 0x00), (7, 0x80)] {
+                let mut meta = [filler; 8];
+                meta[position] = byte;
+                let meta = u64::from_le_bytes(meta);
+                const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+                let occupied = ((((meta & LOW7) + LOW7) | meta) >> 7) & 0x0101_0101_0101_0101;
+                let occupied = occupied.to_le_bytes();
+                assert_eq!(occupied[position], u8::from(byte != 0), "{byte} at {position}");
+                for (other, &o) in occupied.iter().enumerate() {
+                    if other != position {
+                        assert_eq!(o, u8::from(filler != 0));
+                    }
+                }
+            }
+        }
+        for pattern in 0u32..256 {
+            let bytes: [u8; 8] = std::array::from_fn(|b| ((pattern >> b) & 1) as u8);
+            let gathered = u64::from_le_bytes(bytes).wrapping_mul(0x0102_0408_1020_4080) >> 56;
+            assert_eq!(gathered as u32, pattern);
+        }
+    }
 
     #[test]
     fn rounding_brackets_the_value() {

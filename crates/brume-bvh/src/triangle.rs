@@ -168,18 +168,37 @@ impl TriangleBvh {
     /// The closest-hit loop with a stack of the tree's size: zeroing the stack is part of
     /// every query (no `unsafe`, so no uninitialised array), and the bench's 1M-triangle
     /// tree (depth 11) needs 78 entries of the 218 that the deepest tree allowed needs.
+    ///
+    /// Queries that count nothing first try a stack of [`TRY_STACK`] entries (zeroed in a
+    /// few stores, where the bound's 1 KiB took a `memset` call per query), and only if a
+    /// push would overflow it start again with the bound's stack: the same loop, so the
+    /// same answer either way.
     fn intersect_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
+        self.intersect_trying::<C, TRY_STACK>(o, d, t_min, t_max, count)
+    }
+
+    #[inline(always)]
+    fn intersect_trying<C: Counter, const TRY: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
+        if C::RESTARTABLE && self.stack_bound > TRY {
+            if let Some(hit) = self.closest::<C, TRY>(o, d, t_min, t_max, count) {
+                return hit;
+            }
+        }
+        // `None` (an overflow) cannot come from a stack of the bound's size.
         match self.stack_bound {
             0..=SMALL_STACK => self.closest::<C, SMALL_STACK>(o, d, t_min, t_max, count),
             n if n <= MEDIUM_STACK => self.closest::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
             _ => self.closest::<C, STACK>(o, d, t_min, t_max, count),
         }
+        .flatten()
     }
 
-    fn closest<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Hit> {
-        let ray = WatertightRay::new(o, d)?;
+    /// The closest hit (inner `Option`), or `None` if a push would overflow the stack of
+    /// `N` entries.
+    fn closest<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<Option<Hit>> {
+        let Some(ray) = WatertightRay::new(o, d) else { return Some(None) };
         if !(t_min <= t_max) || t_max.is_nan() {
-            return None;
+            return Some(None);
         }
         let mut node_ray = NodeRay::new(o, d, t_min, t_max);
         let mut best: Option<(f64, u32, f64, f64)> = None;
@@ -187,7 +206,7 @@ impl TriangleBvh {
         let nodes = self.nodes.as_slice();
         let triangles = self.triangles.as_slice();
         if nodes.is_empty() {
-            return None;
+            return Some(None);
         }
         // Our own traversal rather than obvhs's `traverse!` (octant order, node groups on
         // the stack): hit interior children are visited nearest entry first, and a stacked
@@ -230,7 +249,7 @@ impl TriangleBvh {
                     }
                 }
             }
-            depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, entry| (child, entry));
+            depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, entry| (child, entry))?;
             count.stack(depth);
             loop {
                 if depth == 0 {
@@ -244,33 +263,46 @@ impl TriangleBvh {
                 }
             }
         }
-        best.map(|(t, prim, b1, b2)| Hit {
+        Some(best.map(|(t, prim, b1, b2)| Hit {
             t,
             prim,
             b1: b1 as f32,
             b2: b2 as f32,
-        })
+        }))
     }
 
     /// The occlusion loop with a stack of the tree's size (as [`Self::intersect_counting`]).
     fn occluded_counting<C: Counter>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
+        self.occluded_trying::<C, TRY_STACK>(o, d, t_min, t_max, count)
+    }
+
+    #[inline(always)]
+    fn occluded_trying<C: Counter, const TRY: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
+        if C::RESTARTABLE && self.stack_bound > TRY {
+            if let Some(blocked) = self.any_hit::<C, TRY>(o, d, t_min, t_max, count) {
+                return blocked;
+            }
+        }
         match self.stack_bound {
             0..=SMALL_STACK => self.any_hit::<C, SMALL_STACK>(o, d, t_min, t_max, count),
             n if n <= MEDIUM_STACK => self.any_hit::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
             _ => self.any_hit::<C, STACK>(o, d, t_min, t_max, count),
         }
+        .unwrap_or(false)
     }
 
-    fn any_hit<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> bool {
-        let Some(ray) = WatertightRay::new(o, d) else { return false };
+    /// Whether the segment is blocked, or `None` if a push would overflow the stack of `N`
+    /// entries.
+    fn any_hit<C: Counter, const N: usize>(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64, count: &mut C) -> Option<bool> {
+        let Some(ray) = WatertightRay::new(o, d) else { return Some(false) };
         if !(t_min <= t_max) || t_max.is_nan() {
-            return false;
+            return Some(false);
         }
         let node_ray = NodeRay::new(o, d, t_min, t_max);
         let nodes = self.nodes.as_slice();
         let triangles = self.triangles.as_slice();
         if nodes.is_empty() {
-            return false;
+            return Some(false);
         }
         // The closest-hit traversal's loop (nearest entry first) ending at the first hit:
         // obvhs's octant order visited 5.7 nodes per segment of the bench, this 5.45
@@ -298,14 +330,14 @@ impl TriangleBvh {
                     };
                     if ray.intersect(&triangle.vertices, t_min, t_max).is_some() {
                         count.hit();
-                        return true;
+                        return Some(true);
                     }
                 }
             }
-            depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, _| child);
+            depth = push_nearest_last(node, interior, &t_in, &mut stack, depth, |child, _| child)?;
             count.stack(depth);
             if depth == 0 {
-                return false;
+                return Some(false);
             }
             depth -= 1;
             current = stack[depth];
@@ -392,6 +424,10 @@ pub(crate) const fn stack_bound(depth: u32) -> usize {
 /// Stack sizes of the traversal loops (entries): depths up to 9, up to 18, and the
 /// deepest tree the build allows (`MAX_WIDE_DEPTH`, 31: 218 entries).
 const SMALL_STACK: usize = 64;
+/// The stack a query that counts nothing tries first (384 bytes for closest hit): enough
+/// for nearly every ray, whose stack holds a few pending siblings per level, far from the
+/// bound's 7 per level.
+const TRY_STACK: usize = 48;
 const MEDIUM_STACK: usize = 128;
 const STACK: usize = 8 * (crate::build::MAX_WIDE_DEPTH as usize + 1);
 const _: () = assert!(stack_bound(crate::build::MAX_WIDE_DEPTH) <= STACK);
@@ -399,7 +435,7 @@ const _: () = assert!(stack_bound(crate::build::MAX_WIDE_DEPTH) <= STACK);
 /// Pushes the interior children `interior` (a slot mask) of `node` onto `stack` above
 /// `depth`, farthest entry first, so that the nearest is on top (equal entries in slot
 /// order, the higher slot on top); `entry` makes the stack's item from the child's node index and
-/// entry distance. Returns the new depth.
+/// entry distance. Returns the new depth, or `None` (nothing pushed) if they do not fit.
 #[inline(always)]
 fn push_nearest_last<T: Copy, const N: usize>(
     node: &CwBvhNode,
@@ -408,7 +444,10 @@ fn push_nearest_last<T: Copy, const N: usize>(
     stack: &mut [T; N],
     mut depth: usize,
     entry: impl Fn(u32, f32) -> T,
-) -> usize {
+) -> Option<usize> {
+    if depth + interior.count_ones() as usize > N {
+        return None;
+    }
     let mut children = [(0u32, 0f32); 8];
     let mut n = 0;
     let mut slots = interior;
@@ -426,12 +465,12 @@ fn push_nearest_last<T: Copy, const N: usize>(
         n += 1;
     }
     for &(index, t) in &children[..n] {
-        // At most `stack_bound(D)` entries for a tree of depth `D`, and `N` is at least
-        // that (`TriangleBvh::intersect_counting`).
+        // Within `N` (checked above). At most `stack_bound(D)` entries for a tree of
+        // depth `D`, so the bound's stacks never overflow (`TriangleBvh::intersect_counting`).
         stack[depth] = entry(index, t);
         depth += 1;
     }
-    depth
+    Some(depth)
 }
 
 /// The node index of interior child `slot` of `node`: obvhs stores interior children
@@ -482,11 +521,15 @@ trait Counter {
     /// The stack's depth after a push (only the tests' counter records it).
     #[inline(always)]
     fn stack(&mut self, _depth: usize) {}
+    /// Whether a query may be run again from the start (after a stack overflow) without
+    /// changing what is counted: only if nothing is.
+    const RESTARTABLE: bool = false;
 }
 
 struct NoCount;
 
 impl Counter for NoCount {
+    const RESTARTABLE: bool = true;
     #[inline(always)]
     fn node(&mut self) {}
     #[inline(always)]
@@ -563,32 +606,34 @@ pub(crate) struct WatertightRay {
 impl WatertightRay {
     /// `None` for a zero or non-finite direction or a non-finite origin (such rays hit
     /// nothing).
+    #[inline]
     pub(crate) fn new(origin: DVec3, direction: DVec3) -> Option<Self> {
         if !origin.is_finite() || !direction.is_finite() || direction == DVec3::ZERO {
             return None;
         }
         let abs = direction.abs();
-        let kz = if abs.x >= abs.y && abs.x >= abs.z {
-            0
+        // `(kx, ky, kz)` with `ky = kz + 2`, `kx = kz + 1` (mod 3), as constants: an index
+        // into a `DVec3` by a run-time axis is a chain of branches per component.
+        let (mut kx, mut ky, kz) = if abs.x >= abs.y && abs.x >= abs.z {
+            (1, 2, 0)
         } else if abs.y >= abs.z {
-            1
+            (2, 0, 1)
         } else {
-            2
+            (0, 1, 2)
         };
-        let mut kx = (kz + 1) % 3;
-        let mut ky = (kx + 1) % 3;
+        let (o, d) = (origin.to_array(), direction.to_array());
         // Swapping keeps the winding, so the sign of the edge functions means the same.
-        if direction[kz] < 0.0 {
+        if d[kz] < 0.0 {
             std::mem::swap(&mut kx, &mut ky);
         }
         Some(Self {
-            origin: DVec3::new(origin[kx], origin[ky], origin[kz]),
+            origin: DVec3::new(o[kx], o[ky], o[kz]),
             kx,
             ky,
             kz,
-            shear_x: direction[kx] / direction[kz],
-            shear_y: direction[ky] / direction[kz],
-            shear_z: 1.0 / direction[kz],
+            shear_x: d[kx] / d[kz],
+            shear_y: d[ky] / d[kz],
+            shear_z: 1.0 / d[kz],
         })
     }
 
@@ -818,6 +863,56 @@ mod tests {
         }
         assert!(stack_bound(9) <= SMALL_STACK && stack_bound(18) <= MEDIUM_STACK);
         assert!(stack_bound(crate::build::MAX_WIDE_DEPTH) <= STACK);
+    }
+
+    /// A query that counts nothing tries a small stack first and starts again with the
+    /// bound's on overflow: forced here with a first stack of 4 entries, on a lattice where
+    /// many rays stack more than that, both queries give the answers of the bound's stack.
+    #[test]
+    fn overflowing_first_stack_gives_the_same_answers() {
+        let n = 12;
+        let mut triangles = Vec::new();
+        let step = 2.0 / n as f32;
+        for i in 0..n * n * n {
+            let (x, y, z) = (i % n, i / n % n, i / (n * n));
+            let p = Vec3::new(x as f32, y as f32, z as f32) * step - 1.0;
+            let e = 0.4 * step;
+            triangles.push([p, p + Vec3::new(e, 0.0, 0.3 * e), p + Vec3::new(0.2 * e, e, -0.3 * e)]);
+        }
+        let bvh = TriangleBvh::build(triangles);
+        assert!(bvh.stack_bound > 4);
+        let mut unit = crate::test_unit_stream(0x1234_5678_9ABC_DEF1u64);
+        let (mut overflows, mut hits, mut blocked) = (0, 0, 0);
+        let rays = 3000;
+        for ray in 0..rays {
+            let o = DVec3::new(unit(), unit(), unit()) * 4.0 - 2.0;
+            let d = DVec3::new(unit(), unit(), unit()) * 2.0 - 1.0;
+            let t_max = if ray % 2 == 0 { f64::INFINITY } else { 2.0 * unit() };
+            // The bound's stack: the stats' counter never restarts.
+            let (expected, _) = bvh.intersect_with_stats(o, d, 0.0, t_max);
+            let (expected_blocked, _) = bvh.occluded_with_stats(o, d, 0.0, t_max);
+            assert_eq!(
+                bvh.intersect_trying::<NoCount, 4>(o, d, 0.0, t_max, &mut NoCount),
+                expected,
+                "ray {ray}"
+            );
+            assert_eq!(
+                bvh.occluded_trying::<NoCount, 4>(o, d, 0.0, t_max, &mut NoCount),
+                expected_blocked,
+                "ray {ray}"
+            );
+            assert_eq!(bvh.intersect(o, d, 0.0, t_max), expected, "ray {ray}");
+            assert_eq!(bvh.occluded(o, d, 0.0, t_max), expected_blocked, "ray {ray}");
+            let overflowed = bvh.closest::<NoCount, 4>(o, d, 0.0, t_max, &mut NoCount).is_none();
+            overflows += u32::from(overflowed);
+            if !overflowed {
+                assert_eq!(bvh.closest::<NoCount, 4>(o, d, 0.0, t_max, &mut NoCount), Some(expected));
+            }
+            hits += u32::from(expected.is_some());
+            blocked += u32::from(expected_blocked);
+        }
+        assert!(overflows > 20 && overflows < rays - 20, "{overflows} of {rays}");
+        assert!(hits > 50 && blocked > 50, "{hits} {blocked}");
     }
 
     #[test]
