@@ -120,17 +120,19 @@ pub(crate) fn morton_order(boxes: &[Aabb]) -> Vec<u32> {
     let lo = total.min.as_dvec3();
     let extent = (total.max - total.min).as_dvec3();
     let scale = DVec3::select(extent.cmpgt(DVec3::ZERO), extent.recip(), DVec3::ZERO);
-    let mut keys: Vec<(u64, u32)> = boxes
+    // The code above the index, in one integer: the order of `(code, index)` pairs, with
+    // one comparison instead of two.
+    let mut keys: Vec<u128> = boxes
         .par_iter()
         .enumerate()
         .map(|(i, b)| {
             let centre = (b.center().as_dvec3() - lo) * scale;
-            (morton_encode_u64_unorm(centre.clamp(DVec3::ZERO, DVec3::ONE)), i as u32)
+            u128::from(morton_encode_u64_unorm(centre.clamp(DVec3::ZERO, DVec3::ONE))) << 32 | i as u128
         })
         .collect();
     // Keys are unique (the index), so the unstable sort is deterministic.
     keys.par_sort_unstable();
-    keys.into_iter().map(|(_, i)| i).collect()
+    keys.par_iter().map(|&key| key as u32).collect()
 }
 
 /// The union's half surface area: the clustering cost of merging `a` and `b`.
