@@ -585,6 +585,26 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn morton_order_sorts_by_code_then_index() {
+        let boxes = boxes(5000);
+        let order = morton_order(&boxes);
+        let total = boxes.iter().fold(Aabb::empty(), |total, b| total.union(b));
+        let (lo, extent) = (total.min.as_dvec3(), (total.max - total.min).as_dvec3());
+        let code = |i: u32| {
+            let centre = (boxes[i as usize].center().as_dvec3() - lo) * extent.recip();
+            morton_encode_u64_unorm(centre.clamp(DVec3::ZERO, DVec3::ONE))
+        };
+        let mut seen = vec![false; boxes.len()];
+        for &i in &order {
+            assert!(!std::mem::replace(&mut seen[i as usize], true), "{i} twice");
+        }
+        // A third of the boxes coincide: equal codes, ordered by index.
+        for pair in order.windows(2) {
+            assert!((code(pair[0]), pair[0]) < (code(pair[1]), pair[1]), "{pair:?}");
+        }
+    }
+
+    #[test]
     fn clustered_and_balanced_trees_are_valid_obvhs_layouts() {
         for n in [1usize, 2, 3, 7, 1000, 5000] {
             let boxes = boxes(n);

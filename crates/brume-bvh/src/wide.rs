@@ -134,8 +134,9 @@ impl Node {
     }
 }
 
-/// Nodes per page of the relaid array: the cost pass's groups take pages one at a time.
-const PAGE: usize = 4096;
+/// Nodes per page of the relaid array: the cost pass's groups take pages one at a time
+/// (small pages in tests, so that groups span many).
+const PAGE: usize = if cfg!(test) { 64 } else { 4096 };
 /// Binary depth of the subtrees that the cost pass runs in parallel (in groups).
 const FRONTIER_DEPTH: u32 = 10;
 /// Groups of frontier subtrees (each fills its own pages).
@@ -675,8 +676,10 @@ mod tests {
     /// (subtrees laid out in parallel).
     #[test]
     fn equals_obvhs_conversion() {
-        for n in [1usize, 2, 3, 4, 5, 9, 100, 1000, 20_000] {
-            let boxes = crate::build::tests::boxes(n);
+        // Nested boxes make a deep, lopsided tree: one group of the cost pass walks most of it.
+        let nested: Vec<Aabb> = (0..5000).map(|i| Aabb::new(Vec3A::ZERO, Vec3A::splat(i as f32 + 1.0))).collect();
+        for n in [1usize, 2, 3, 4, 5, 9, 100, 1000, 20_000, 0] {
+            let boxes = if n == 0 { nested.clone() } else { crate::build::tests::boxes(n) };
             let order = crate::build::morton_order(&boxes);
             let mut stats = crate::build::BuildStats::default();
             let mut clustered = crate::build::cluster(&boxes, &order, &mut stats);
