@@ -26,7 +26,8 @@
 //! the f32 range), the split is the first one (`0 + 6`), and a child whose octant costs
 //! are all infinite takes the first free slot.
 
-use bytemuck::{Pod, Zeroable};
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+
 use glam::{UVec3, Vec3A};
 use obvhs::{
     aabb::Aabb,
@@ -48,6 +49,8 @@ const LEAF: u8 = 0;
 const INTERNAL: u8 = 1;
 const DISTRIBUTE: u8 = 2;
 
+/// Subtrees of the cost pass run in parallel down to this binary depth.
+const PARALLEL_DEPTH: u32 = 12;
 /// A wide subtree with at least this many nodes lays its children out in parallel.
 const PARALLEL_NODES: u32 = 2048;
 
@@ -85,114 +88,32 @@ struct Record {
     leaves: u32,
 }
 
-/// A binary node as the layout pass reads it, relaid out by the cost pass in depth-first
-/// order (the two children of an interior node side by side, then the left child's
-/// subtree, then the right's), with its decisions and counts: 44 bytes per node,
-/// read in the order of the layout pass.
-#[derive(Clone, Copy, Zeroable, Pod)]
-#[repr(C)]
-struct Node {
-    min: [f32; 3],
-    max: [f32; 3],
-    /// Interior: index of the left child (the right one follows). Leaf: its primitive.
-    first: u32,
-    /// Primitives below the node (a leaf holds one, an interior node at least two).
-    leaves: u32,
-    /// Wide nodes below the node as a wide node.
-    wide: u32,
-    /// The 7 decisions (the last byte unused).
-    decisions: [u8; 8],
+/// Per binary node, what the layout pass reads: the 7 decisions, and the wide nodes and
+/// primitives under it, side by side (one cache line per node visited).
+struct Tables {
+    entries: Vec<[AtomicU64; 2]>,
 }
 
-impl Node {
-    fn new(aabb: &Aabb, first: u32, record: &Record) -> Self {
-        let mut decisions = [0; 8];
-        decisions[..7].copy_from_slice(&record.decision);
-        Self {
-            min: aabb.min.into(),
-            max: aabb.max.into(),
-            first,
-            leaves: record.leaves,
-            wide: record.wide[0],
-            decisions,
-        }
+impl Tables {
+    fn decision(&self, node: u32, slot: usize) -> u8 {
+        (self.entries[node as usize][0].load(Relaxed) >> (8 * slot)) as u8
     }
 
-    #[inline(always)]
-    fn aabb(&self) -> Aabb {
-        Aabb::new(self.min.into(), self.max.into())
+    /// `(wide nodes below, primitives below)` of `node` as a wide node.
+    fn counts(&self, node: u32) -> (u32, u32) {
+        let packed = self.entries[node as usize][1].load(Relaxed);
+        (packed as u32, (packed >> 32) as u32)
     }
 
-    #[inline(always)]
-    fn decision(&self, slot: usize) -> u8 {
-        self.decisions[slot]
-    }
-
-    #[inline(always)]
-    fn is_leaf(&self) -> bool {
-        self.leaves == 1
-    }
-}
-
-/// Nodes per page of the relaid array: the cost pass's groups take pages one at a time
-/// (small pages in tests, so that groups span many).
-const PAGE: usize = if cfg!(test) { 64 } else { 4096 };
-/// Binary depth of the subtrees that the cost pass runs in parallel (in groups).
-const FRONTIER_DEPTH: u32 = 10;
-/// Groups of frontier subtrees (each fills its own pages).
-const GROUPS: usize = 64;
-
-/// A slot of the top of the tree (above the frontier), in depth-first order.
-#[derive(Clone, Copy)]
-enum Top {
-    Leaf {
-        old: u32,
-        new: u32,
-    },
-    Interior {
-        old: u32,
-        new: u32,
-        first: u32,
-    },
-    /// The root of a subtree that a group relays out (an index into the frontier).
-    Frontier {
-        new: u32,
-        index: usize,
-    },
-}
-
-/// A group's pages of the relaid array: `(index of the first node, nodes)`, in increasing
-/// order, and how much of the last one is used.
-struct Pages<'a> {
-    pages: Vec<(u32, &'a mut [Node])>,
-    used: usize,
-}
-
-type Pool<'a> = std::sync::Mutex<std::iter::Enumerate<std::slice::ChunksMut<'a, Node>>>;
-
-impl<'a> Pages<'a> {
-    /// Two adjacent slots (never across pages).
-    fn pair(&mut self, pool: &Pool<'a>, page_base: u32) -> u32 {
-        let full = self.pages.last().is_none_or(|(_, page)| self.used + 2 > page.len());
-        if full {
-            let next = pool.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next();
-            let Some((p, page)) = next else {
-                unreachable!("the pool holds a page per group more than the nodes need")
-            };
-            self.pages.push((page_base + (p * PAGE) as u32, page));
-            self.used = 0;
-        }
-        let Some((base, _)) = self.pages.last() else {
-            unreachable!("a page was just taken")
-        };
-        self.used += 2;
-        base + self.used as u32 - 2
-    }
-
-    fn get(&mut self, slot: u32) -> &mut Node {
-        let page = self.pages.partition_point(|(base, _)| *base <= slot) - 1;
-        let (base, nodes) = &mut self.pages[page];
-        &mut nodes[(slot - *base) as usize]
+    fn store(&self, node: u32, record: &Record) {
+        let decisions = record
+            .decision
+            .iter()
+            .enumerate()
+            .fold(0u64, |packed, (slot, &d)| packed | u64::from(d) << (8 * slot));
+        let entry = &self.entries[node as usize];
+        entry[0].store(decisions, Relaxed);
+        entry[1].store(u64::from(record.wide[0]) | u64::from(record.leaves) << 32, Relaxed);
     }
 }
 
@@ -211,12 +132,17 @@ pub(crate) fn convert(bvh2: &Bvh2) -> (HugeBuf<CwBvhNode>, CwBvh) {
     if bvh2.nodes.is_empty() {
         return (HugeBuf::default(), CwBvh::default());
     }
-    let (nodes, root) = relayout(bvh2);
+    let n = bvh2.nodes.len();
+    // Zeroed (`calloc`, no fill): the cost pass stores every entry before any is read.
+    let tables = Tables {
+        entries: bytemuck::zeroed_vec(n),
+    };
+    let root = cost_parallel(bvh2, &tables, 0, 0);
     // Zeroed memory is `CwBvhNode::default()`; every node is written below anyway.
-    let mut wide = HugeBuf::<CwBvhNode>::zeroed(1 + root.wide[0] as usize);
+    let mut nodes = HugeBuf::<CwBvhNode>::zeroed(1 + root.wide[0] as usize);
     let mut primitive_indices = vec![0u32; root.leaves as usize];
-    let (root_node, descendants) = wide.split_at_mut(1);
-    let layout = Layout { nodes: &nodes };
+    let (root_node, descendants) = nodes.split_at_mut(1);
+    let layout = Layout { bvh2, tables: &tables };
     layout.subtree(
         Task {
             binary: 0,
@@ -235,124 +161,7 @@ pub(crate) fn convert(bvh2: &Bvh2) -> (HugeBuf<CwBvhNode>, CwBvh) {
         exact_node_aabbs: None,
         uses_spatial_splits: bvh2.uses_spatial_splits,
     };
-    (wide, cwbvh)
-}
-
-/// The cost pass: every binary node's decisions and counts, into a copy of the tree laid
-/// out depth-first (root at 0). The top of the tree (to [`FRONTIER_DEPTH`]) is planned
-/// first, on one thread; the subtrees below it run in [`GROUPS`] parallel groups, each a
-/// post-order walk on an explicit stack that writes its nodes into pages of the copy as it
-/// finishes them (which pages a group gets depends on the threads' timing, the tree's
-/// structure does not); then the top is finished bottom-up. Returns the copy and the
-/// root's record.
-fn relayout(bvh2: &Bvh2) -> (HugeBuf<Node>, Record) {
-    // The top, in pre-order: reversed, children come before their parents.
-    let mut top = Vec::new();
-    let mut frontier: Vec<(u32, u32)> = Vec::new();
-    let mut next = 1u32;
-    let mut todo = vec![(0u32, 0u32, 0u32)];
-    while let Some((old, new, depth)) = todo.pop() {
-        let binary = &bvh2.nodes[old as usize];
-        if binary.is_leaf() {
-            top.push(Top::Leaf { old, new });
-        } else if depth >= FRONTIER_DEPTH {
-            top.push(Top::Frontier {
-                new,
-                index: frontier.len(),
-            });
-            frontier.push((old, new));
-        } else {
-            let first = next;
-            next += 2;
-            top.push(Top::Interior { old, new, first });
-            todo.push((binary.first_index + 1, first + 1, depth + 1));
-            todo.push((binary.first_index, first, depth + 1));
-        }
-    }
-    let top_len = next as usize;
-    let pages = bvh2.nodes.len().div_ceil(PAGE) + GROUPS + 1;
-    // Zeroed, on huge pages (no fill, few page faults); the nodes read are all written first.
-    let mut nodes = HugeBuf::<Node>::zeroed(top_len + pages * PAGE);
-    let (top_nodes, paged) = nodes.split_at_mut(top_len);
-    let pool: Pool = std::sync::Mutex::new(paged.chunks_mut(PAGE).enumerate());
-    let group = |roots: &[(u32, u32)]| -> Vec<(Record, Node)> {
-        let mut pages = Pages {
-            pages: Vec::new(),
-            used: 0,
-        };
-        roots
-            .iter()
-            .map(|&(old, new)| cost_subtree(bvh2, old, new, &mut pages, &pool, top_len as u32))
-            .collect()
-    };
-    let size = frontier.len().div_ceil(GROUPS).max(1);
-    let done: Vec<(Record, Node)> = if frontier.len() > 1 {
-        frontier.par_chunks(size).map(group).collect::<Vec<_>>().concat()
-    } else {
-        frontier.chunks(size).map(group).collect::<Vec<_>>().concat()
-    };
-    let mut records: Vec<Option<Record>> = vec![None; top_len];
-    for slot in top.iter().rev() {
-        let (new, record, node) = match *slot {
-            Top::Leaf { old, new } => {
-                let binary = &bvh2.nodes[old as usize];
-                let record = leaf_record(binary.aabb());
-                let prim = bvh2.primitive_indices[binary.first_index as usize];
-                (new, record, Node::new(binary.aabb(), prim, &record))
-            }
-            Top::Frontier { new, index } => (new, done[index].0, done[index].1),
-            Top::Interior { old, new, first } => {
-                let binary = &bvh2.nodes[old as usize];
-                let (Some(l), Some(r)) = (records[first as usize], records[first as usize + 1]) else {
-                    unreachable!("both children are done before their parent")
-                };
-                let record = combine(binary.aabb(), &l, &r);
-                (new, record, Node::new(binary.aabb(), first, &record))
-            }
-        };
-        top_nodes[new as usize] = node;
-        records[new as usize] = Some(record);
-    }
-    let Some(root) = records[0] else { unreachable!("the root is done") };
-    (nodes, root)
-}
-
-/// The cost pass over the subtree of `old` (whose own slot, `new`, its caller writes):
-/// post-order on an explicit stack (a binary tree may be deep), each node written into
-/// its slot of `pages` once its children are done. Returns the subtree root's record and
-/// node.
-fn cost_subtree<'a>(bvh2: &Bvh2, old: u32, new: u32, pages: &mut Pages<'a>, pool: &Pool<'a>, page_base: u32) -> (Record, Node) {
-    // (old index, new slot, new slot of the left child once expanded)
-    let mut todo = vec![(old, new, u32::MAX)];
-    let mut done: Vec<Record> = Vec::new();
-    while let Some((index, slot, first)) = todo.pop() {
-        let binary = &bvh2.nodes[index as usize];
-        let (record, node) = if binary.is_leaf() {
-            debug_assert_eq!(binary.prim_count, 1);
-            let record = leaf_record(binary.aabb());
-            let prim = bvh2.primitive_indices[binary.first_index as usize];
-            (record, Node::new(binary.aabb(), prim, &record))
-        } else if first == u32::MAX {
-            let first = pages.pair(pool, page_base);
-            todo.push((index, slot, first));
-            todo.push((binary.first_index + 1, first + 1, u32::MAX));
-            todo.push((binary.first_index, first, u32::MAX));
-            continue;
-        } else {
-            let (Some(r), Some(l)) = (done.pop(), done.pop()) else {
-                unreachable!("both children are done before their parent")
-            };
-            let record = combine(binary.aabb(), &l, &r);
-            (record, Node::new(binary.aabb(), first, &record))
-        };
-        if slot == new {
-            debug_assert!(todo.is_empty());
-            return (record, node);
-        }
-        *pages.get(slot) = node;
-        done.push(record);
-    }
-    unreachable!("the subtree's root is done")
+    (nodes, cwbvh)
 }
 
 fn leaf_record(aabb: &Aabb) -> Record {
@@ -427,6 +236,48 @@ fn combine(aabb: &Aabb, l: &Record, r: &Record) -> Record {
     }
 }
 
+/// The cost pass over the subtree of `node` (at binary depth `depth`), subtrees in parallel.
+fn cost_parallel(bvh2: &Bvh2, tables: &Tables, node: u32, depth: u32) -> Record {
+    let binary = &bvh2.nodes[node as usize];
+    if depth >= PARALLEL_DEPTH || binary.is_leaf() {
+        return cost_sequential(bvh2, tables, node);
+    }
+    let first = binary.first_index;
+    let (l, r) = rayon::join(
+        || cost_parallel(bvh2, tables, first, depth + 1),
+        || cost_parallel(bvh2, tables, first + 1, depth + 1),
+    );
+    let record = combine(binary.aabb(), &l, &r);
+    tables.store(node, &record);
+    record
+}
+
+/// The cost pass over the subtree of `node`: post-order on an explicit stack (a binary
+/// tree may be deep).
+fn cost_sequential(bvh2: &Bvh2, tables: &Tables, node: u32) -> Record {
+    let mut todo = vec![(node, false)];
+    let mut done: Vec<Record> = Vec::new();
+    while let Some((index, expanded)) = todo.pop() {
+        let binary = &bvh2.nodes[index as usize];
+        let record = if binary.is_leaf() {
+            leaf_record(binary.aabb())
+        } else if !expanded {
+            todo.push((index, true));
+            todo.push((binary.first_index + 1, false));
+            todo.push((binary.first_index, false));
+            continue;
+        } else {
+            let (Some(r), Some(l)) = (done.pop(), done.pop()) else {
+                unreachable!("both children are done before their parent")
+            };
+            combine(binary.aabb(), &l, &r)
+        };
+        tables.store(index, &record);
+        done.push(record);
+    }
+    done.pop().unwrap_or_else(|| unreachable!("the subtree's root is done"))
+}
+
 /// A wide node to write: its binary node, its own index, where its interior children and
 /// its primitives begin (global indices).
 #[derive(Clone, Copy)]
@@ -438,22 +289,23 @@ struct Task {
 }
 
 struct Layout<'a> {
-    nodes: &'a [Node],
+    bvh2: &'a Bvh2,
+    tables: &'a Tables,
 }
 
 impl Layout<'_> {
     /// obvhs's `get_children`: the binary nodes that become the children of a wide node
     /// made from `node` when it is expanded at `slot`.
     fn children(&self, node: u32, slot: usize, out: &mut [u32; 8], count: &mut usize) {
-        let binary = &self.nodes[node as usize];
+        let binary = &self.bvh2.nodes[node as usize];
         if binary.is_leaf() {
             out[*count] = node;
             *count += 1;
             return;
         }
-        let decision = binary.decision(slot);
-        for (child, child_slot) in [(binary.first, left(decision)), (binary.first + 1, right(decision))] {
-            if kind(self.nodes[child as usize].decision(child_slot)) == DISTRIBUTE {
+        let decision = self.tables.decision(node, slot);
+        for (child, child_slot) in [(binary.first_index, left(decision)), (binary.first_index + 1, right(decision))] {
+            if kind(self.tables.decision(child, child_slot)) == DISTRIBUTE {
                 self.children(child, child_slot, out, count);
             } else {
                 out[*count] = child;
@@ -465,14 +317,14 @@ impl Layout<'_> {
     /// obvhs's `order_children`: children into the slots whose octant direction they lie
     /// farthest against (greedy assignment of the cheapest pair first).
     fn order(&self, node: u32, children: &mut [u32; 8], count: usize) {
-        let p = self.nodes[node as usize].aabb().center();
+        let p = self.bvh2.nodes[node as usize].aabb().center();
         // The costs of child `c` at slot `s` at `8 c + s`, each computed once; a pair taken
         // out of the search (its child assigned or its slot filled) is NaN, never below the
         // minimum. The search is obvhs's: the first strictly smallest cost below `f32::MAX`
         // in (child, slot) order.
         let mut cost = [f32::NAN; 64];
         for c in 0..count {
-            let v = self.nodes[children[c] as usize].aabb().center() - p;
+            let v = self.bvh2.nodes[children[c] as usize].aabb().center() - p;
             for s in 0..8 {
                 cost[8 * c + s] = octant_direction(s).dot(v);
             }
@@ -521,7 +373,7 @@ impl Layout<'_> {
     /// recursion) and its leaves' primitives (`prims` from the node's `prim_base`); returns
     /// its interior children as tasks, in slot order.
     fn node(&self, task: Task, out: &mut CwBvhNode, prims: &mut [u32]) -> ([Task; 8], usize) {
-        let aabb = &self.nodes[task.binary as usize].aabb();
+        let aabb = self.bvh2.nodes[task.binary as usize].aabb();
         let mut node = CwBvhNode::default();
         let node_p = aabb.min;
         node.p = node_p.into();
@@ -544,7 +396,7 @@ impl Layout<'_> {
             if child == u32::MAX {
                 continue;
             }
-            let child_aabb = &self.nodes[child as usize].aabb();
+            let child_aabb = self.bvh2.nodes[child as usize].aabb();
             let child_min = ((child_aabb.min - node_p) * rcp_e).floor().clamp(Vec3A::ZERO, Vec3A::splat(255.0));
             let child_max = ((child_aabb.max - node_p) * rcp_e).ceil().clamp(Vec3A::ZERO, Vec3A::splat(255.0));
             node.child_min_x[i] = child_min.x as u8;
@@ -553,7 +405,7 @@ impl Layout<'_> {
             node.child_max_x[i] = child_max.x as u8;
             node.child_max_y[i] = child_max.y as u8;
             node.child_max_z[i] = child_max.z as u8;
-            if kind(self.nodes[child as usize].decision(0)) == INTERNAL && !self.nodes[child as usize].is_leaf() {
+            if kind(self.tables.decision(child, 0)) == INTERNAL && !self.bvh2.nodes[child as usize].is_leaf() {
                 node.imask |= 1 << i;
                 node.child_meta[i] = (24 + i as u8) | 0b0010_0000;
                 interior[n_interior] = Task {
@@ -576,7 +428,7 @@ impl Layout<'_> {
         let mut child_base = task.child_base + n_interior as u32;
         let mut prim_base = task.prim_base + prim;
         for child in &mut interior[..n_interior] {
-            let Node { wide, leaves, .. } = self.nodes[child.binary as usize];
+            let (wide, leaves) = self.tables.counts(child.binary);
             child.child_base = child_base;
             child.prim_base = prim_base;
             child_base += wide;
@@ -594,13 +446,14 @@ impl Layout<'_> {
         stack[0] = node;
         while depth > 0 {
             depth -= 1;
-            let binary = &self.nodes[stack[depth] as usize];
+            let binary = &self.bvh2.nodes[stack[depth] as usize];
             if binary.is_leaf() {
-                prims[*next as usize] = binary.first;
+                debug_assert_eq!(binary.prim_count, 1);
+                prims[*next as usize] = self.bvh2.primitive_indices[binary.first_index as usize];
                 *next += 1;
             } else if depth + 2 <= stack.len() {
-                stack[depth] = binary.first + 1;
-                stack[depth + 1] = binary.first;
+                stack[depth] = binary.first_index + 1;
+                stack[depth + 1] = binary.first_index;
                 depth += 2;
             }
         }
@@ -621,7 +474,7 @@ impl Layout<'_> {
         let (_, mut rest_prims) = prims.split_at_mut(own as usize);
         let mut jobs = Vec::with_capacity(n);
         for (child, child_out) in interior[..n].iter().zip(children_out) {
-            let Node { wide, leaves, .. } = self.nodes[child.binary as usize];
+            let (wide, leaves) = self.tables.counts(child.binary);
             let (mine, others) = rest.split_at_mut(wide as usize);
             let (mine_prims, other_prims) = rest_prims.split_at_mut(leaves as usize);
             jobs.push((*child, child_out, mine, mine_prims));
@@ -676,7 +529,7 @@ mod tests {
     /// (subtrees laid out in parallel).
     #[test]
     fn equals_obvhs_conversion() {
-        // Nested boxes make a deep, lopsided tree: one group of the cost pass walks most of it.
+        // Nested boxes make a deep, lopsided tree.
         let nested: Vec<Aabb> = (0..5000).map(|i| Aabb::new(Vec3A::ZERO, Vec3A::splat(i as f32 + 1.0))).collect();
         for n in [1usize, 2, 3, 4, 5, 9, 100, 1000, 20_000, 0] {
             let boxes = if n == 0 { nested.clone() } else { crate::build::tests::boxes(n) };
