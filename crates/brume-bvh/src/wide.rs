@@ -341,7 +341,8 @@ impl Layout<'_> {
                 }
             }
             let min_cost = lanes.iter().copied().fold(f32::MAX, f32::min);
-            if !(min_cost < f32::MAX) {
+            // Never NaN: `f32::min` returns the other operand.
+            if min_cost >= f32::MAX {
                 break;
             }
             let Some(min) = cost.iter().position(|&x| x == min_cost) else {
