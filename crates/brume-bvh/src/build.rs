@@ -120,17 +120,19 @@ pub(crate) fn morton_order(boxes: &[Aabb]) -> Vec<u32> {
     let lo = total.min.as_dvec3();
     let extent = (total.max - total.min).as_dvec3();
     let scale = DVec3::select(extent.cmpgt(DVec3::ZERO), extent.recip(), DVec3::ZERO);
-    let mut keys: Vec<(u64, u32)> = boxes
+    // The code above the index, in one integer: the order of `(code, index)` pairs, with
+    // one comparison instead of two.
+    let mut keys: Vec<u128> = boxes
         .par_iter()
         .enumerate()
         .map(|(i, b)| {
             let centre = (b.center().as_dvec3() - lo) * scale;
-            (morton_encode_u64_unorm(centre.clamp(DVec3::ZERO, DVec3::ONE)), i as u32)
+            u128::from(morton_encode_u64_unorm(centre.clamp(DVec3::ZERO, DVec3::ONE))) << 32 | i as u128
         })
         .collect();
     // Keys are unique (the index), so the unstable sort is deterministic.
     keys.par_sort_unstable();
-    keys.into_iter().map(|(_, i)| i).collect()
+    keys.par_iter().map(|&key| key as u32).collect()
 }
 
 /// The union's half surface area: the clustering cost of merging `a` and `b`.
@@ -579,6 +581,26 @@ pub(crate) mod tests {
                     "{n}: node {k}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn morton_order_sorts_by_code_then_index() {
+        let boxes = boxes(5000);
+        let order = morton_order(&boxes);
+        let total = boxes.iter().fold(Aabb::empty(), |total, b| total.union(b));
+        let (lo, extent) = (total.min.as_dvec3(), (total.max - total.min).as_dvec3());
+        let code = |i: u32| {
+            let centre = (boxes[i as usize].center().as_dvec3() - lo) * extent.recip();
+            morton_encode_u64_unorm(centre.clamp(DVec3::ZERO, DVec3::ONE))
+        };
+        let mut seen = vec![false; boxes.len()];
+        for &i in &order {
+            assert!(!std::mem::replace(&mut seen[i as usize], true), "{i} twice");
+        }
+        // A third of the boxes coincide: equal codes, ordered by index.
+        for pair in order.windows(2) {
+            assert!((code(pair[0]), pair[0]) < (code(pair[1]), pair[1]), "{pair:?}");
         }
     }
 

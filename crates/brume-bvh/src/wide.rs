@@ -318,33 +318,43 @@ impl Layout<'_> {
     /// farthest against (greedy assignment of the cheapest pair first).
     fn order(&self, node: u32, children: &mut [u32; 8], count: usize) {
         let p = self.bvh2.nodes[node as usize].aabb().center();
-        let mut cost = [[f32::MAX; 8]; 8];
-        for (s, direction) in (0..8).map(|s| (s, octant_direction(s))) {
-            for c in 0..count {
-                let v = self.bvh2.nodes[children[c] as usize].aabb().center() - p;
-                cost[c][s] = direction.dot(v);
+        // The costs of child `c` at slot `s` at `8 c + s`, each computed once; a pair taken
+        // out of the search (its child assigned or its slot filled) is NaN, never below the
+        // minimum. The search is obvhs's: the first strictly smallest cost below `f32::MAX`
+        // in (child, slot) order.
+        let mut cost = [f32::NAN; 64];
+        for c in 0..count {
+            let v = self.bvh2.nodes[children[c] as usize].aabb().center() - p;
+            for s in 0..8 {
+                cost[8 * c + s] = octant_direction(s).dot(v);
             }
         }
         let mut assignment = [usize::MAX; 8];
         let mut filled = [false; 8];
         loop {
-            let mut min_cost = f32::MAX;
-            let (mut min_slot, mut min_child) = (usize::MAX, usize::MAX);
-            for c in 0..count {
-                if assignment[c] == usize::MAX {
-                    for s in 0..8 {
-                        if !filled[s] && cost[c][s] < min_cost {
-                            min_cost = cost[c][s];
-                            (min_slot, min_child) = (s, c);
-                        }
-                    }
+            // The smallest cost (`f32::min` skips NaN), lane by lane first, then its first
+            // position: ties and zeros of either sign go to the first, as with `<`.
+            let mut lanes = [f32::MAX; 8];
+            for row in cost[..8 * count].chunks_exact(8) {
+                for (lane, &x) in lanes.iter_mut().zip(row) {
+                    *lane = lane.min(x);
                 }
             }
-            if min_slot == usize::MAX {
+            let min_cost = lanes.iter().copied().fold(f32::MAX, f32::min);
+            // Never NaN: `f32::min` returns the other operand.
+            if min_cost >= f32::MAX {
                 break;
             }
+            let Some(min) = cost.iter().position(|&x| x == min_cost) else {
+                unreachable!("the minimum is one of the costs")
+            };
+            let (min_child, min_slot) = (min / 8, min % 8);
             filled[min_slot] = true;
             assignment[min_child] = min_slot;
+            cost[8 * min_child..8 * min_child + 8].fill(f32::NAN);
+            for c in 0..count {
+                cost[8 * c + min_slot] = f32::NAN;
+            }
         }
         // Children whose costs are all infinite or NaN (obvhs panics): first free slots.
         for slot in assignment.iter_mut().take(count) {
@@ -520,8 +530,10 @@ mod tests {
     /// (subtrees laid out in parallel).
     #[test]
     fn equals_obvhs_conversion() {
-        for n in [1usize, 2, 3, 4, 5, 9, 100, 1000, 20_000] {
-            let boxes = crate::build::tests::boxes(n);
+        // Nested boxes make a deep, lopsided tree.
+        let nested: Vec<Aabb> = (0..5000).map(|i| Aabb::new(Vec3A::ZERO, Vec3A::splat(i as f32 + 1.0))).collect();
+        for n in [1usize, 2, 3, 4, 5, 9, 100, 1000, 20_000, 0] {
+            let boxes = if n == 0 { nested.clone() } else { crate::build::tests::boxes(n) };
             let order = crate::build::morton_order(&boxes);
             let mut stats = crate::build::BuildStats::default();
             let mut clustered = crate::build::cluster(&boxes, &order, &mut stats);
