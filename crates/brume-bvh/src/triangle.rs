@@ -185,12 +185,13 @@ impl TriangleBvh {
             }
         }
         // `None` (an overflow) cannot come from a stack of the bound's size.
-        match self.stack_bound {
+        let hit = match self.stack_bound {
             0..=SMALL_STACK => self.closest::<C, SMALL_STACK>(o, d, t_min, t_max, count),
             n if n <= MEDIUM_STACK => self.closest::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
             _ => self.closest::<C, STACK>(o, d, t_min, t_max, count),
-        }
-        .flatten()
+        };
+        debug_assert!(hit.is_some(), "the traversal stack outgrew its bound {}", self.stack_bound);
+        hit.flatten()
     }
 
     /// The closest hit (inner `Option`), or `None` if a push would overflow the stack of
@@ -283,12 +284,13 @@ impl TriangleBvh {
                 return blocked;
             }
         }
-        match self.stack_bound {
+        let blocked = match self.stack_bound {
             0..=SMALL_STACK => self.any_hit::<C, SMALL_STACK>(o, d, t_min, t_max, count),
             n if n <= MEDIUM_STACK => self.any_hit::<C, MEDIUM_STACK>(o, d, t_min, t_max, count),
             _ => self.any_hit::<C, STACK>(o, d, t_min, t_max, count),
-        }
-        .unwrap_or(false)
+        };
+        debug_assert!(blocked.is_some(), "the traversal stack outgrew its bound {}", self.stack_bound);
+        blocked.unwrap_or(false)
     }
 
     /// Whether the segment is blocked, or `None` if a push would overflow the stack of `N`
