@@ -219,12 +219,7 @@ impl TriangleBvh {
         let mut current = 0u32;
         'traversal: loop {
             let node = &nodes[current as usize];
-            count.node();
-            warm_children(nodes, node);
-            let (hits, t_in) = intersect_node_slots(node, &node_ray);
-            let interior = hits & u32::from(node.imask);
-            let leaves = hits & !u32::from(node.imask);
-            warm_leaves(triangles, node, leaves);
+            let (interior, leaves, t_in) = open_node(nodes, triangles, node, &node_ray, count);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -314,12 +309,7 @@ impl TriangleBvh {
         let mut current = 0u32;
         loop {
             let node = &nodes[current as usize];
-            count.node();
-            warm_children(nodes, node);
-            let (hits, t_in) = intersect_node_slots(node, &node_ray);
-            let interior = hits & u32::from(node.imask);
-            let leaves = hits & !u32::from(node.imask);
-            warm_leaves(triangles, node, leaves);
+            let (interior, leaves, t_in) = open_node(nodes, triangles, node, &node_ray, count);
             let mut leaf_slots = leaves;
             while leaf_slots != 0 {
                 let slot = leaf_slots.trailing_zeros() as usize;
@@ -367,6 +357,26 @@ impl TriangleBvh {
         }
         best
     }
+}
+
+/// A node's visit as both traversals begin it: counted, its interior children read
+/// early, its slots tested; returns the hit interior slots, the hit leaf slots (their
+/// triangles read early) and the slots' entry distances.
+#[inline(always)]
+fn open_node<C: Counter>(
+    nodes: &[CwBvhNode],
+    triangles: &[LeafTriangle],
+    node: &CwBvhNode,
+    node_ray: &NodeRay,
+    count: &mut C,
+) -> (u32, u32, [f32; 8]) {
+    count.node();
+    warm_children(nodes, node);
+    let (hits, t_in) = intersect_node_slots(node, node_ray);
+    let interior = hits & u32::from(node.imask);
+    let leaves = hits & !u32::from(node.imask);
+    warm_leaves(triangles, node, leaves);
+    (interior, leaves, t_in)
 }
 
 /// Starts the memory reads of all interior children of `node`, as soon as `node` itself
