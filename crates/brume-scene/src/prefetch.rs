@@ -380,4 +380,55 @@ mod tests {
         assert!(prefetch.take(&base.join("../assets/box.vdb")).is_none());
         assert!(prefetch.take(&base.join("box.vdb")).is_some_and(|f| f.grid.is_some()));
     }
+
+    /// A FIFO and a character device as a volume's file: the job opens nothing that can
+    /// block (brume_vdb refuses them from their metadata) and delivers nothing, so the
+    /// build gives validation's error. Taken on another thread with a deadline, so that a
+    /// job that did block fails the test instead of hanging it.
+    #[cfg(unix)]
+    #[test]
+    fn fifos_and_devices_deliver_nothing_and_never_block() {
+        let dir = scratch("fifo");
+        let fifo = dir.join("grid.vdb");
+        let _ = std::fs::remove_file(&fifo);
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo {}", fifo.display());
+        for path in [fifo.clone(), PathBuf::from("/dev/zero"), PathBuf::from("/dev/null")] {
+            let mut prefetch = Prefetch::default();
+            prefetch.start(path.clone(), None);
+            let (send, receive) = std::sync::mpsc::channel();
+            let taken = path.clone();
+            std::thread::spawn(move || {
+                let _ = send.send(prefetch.take(&taken).is_none());
+            });
+            let nothing = receive.recv_timeout(std::time::Duration::from_secs(20));
+            assert_eq!(nothing, Ok(true), "{}", path.display());
+        }
+        // Loading the scene refuses the FIFO by name, with the jobs or without.
+        let text = format!(
+            "[film]\nwidth = 8\nheight = 6\nspp = 1\n[camera]\nposition = [0, 0.5, 6]\nlook_at = [0, 0.5, 0]\nup = [0, 1, 0]\nfov_y = 40\n[[volumes]]\nfile = {:?}\ndensity_scale = 1.0\nalbedo = [0.5, 0.5, 0.5]\n",
+            fifo.to_str().expect("a UTF-8 path")
+        );
+        let error = parse_scene_str(&text, SceneFormat::Toml, &dir.join("scene.toml")).expect_err("a FIFO is refused");
+        assert!(format!("{error}").contains("a FIFO"), "{error}");
+        let _ = std::fs::remove_file(&fifo);
+    }
+
+    /// A scene naming 10^5 volumes: one job for one file however it is repeated, none for
+    /// 10^5 files that do not exist, and every hint after the first of a name is a lookup.
+    #[test]
+    fn a_hundred_thousand_hints_start_one_job() {
+        let base = asset("");
+        let mut prefetch = Prefetch::default();
+        for k in 0..100_000 {
+            prefetch.hint(&base, if k % 2 == 0 { "cloud.vdb" } else { "../assets/cloud.vdb" }, None);
+        }
+        assert_eq!((prefetch.len(), prefetch.written.len()), (1, 2));
+        let mut missing = Prefetch::default();
+        for k in 0..100_000 {
+            missing.hint(&base, &format!("missing-{k}.vdb"), None);
+        }
+        assert_eq!(missing.len(), 0);
+        assert!(prefetch.take(&base.join("cloud.vdb")).is_some_and(|f| f.grid.is_some()));
+    }
 }
